@@ -1,0 +1,261 @@
+"""Fixed-radius neighbour search with a cell list built by counting sort.
+
+For particles ``0 .. n-1`` with positions ``x`` the list holds, for each particle i, every
+j != i with |x_j - x_i| <= h (minimum image when the box is periodic in x), in a
+deterministic order.
+
+Construction, each step O(n):
+
+1. bin: cell c(i) = floor((x_i - origin) / cell_size) (wrapped in periodic x, clamped to
+   the grid otherwise, so particles slightly outside the box are still found), and an
+   atomic count per cell;
+2. exclusive prefix sum of the counts gives each cell's start (a serial loop over the
+   cells: microseconds, and the CPU backend has no parallel scan);
+3. scatter every particle into its cell's range, then sort each (short) range by particle
+   index, which makes the order independent of thread scheduling;
+4. for each particle scan the 3 x 3 surrounding cells (cell size >= h) and keep the
+   particles within h.
+
+There is no silent cap: the table has ``width`` slots per particle, the true count is
+always stored, and when a particle has more neighbours than slots the table is
+reallocated wider and refilled (``grown`` counts how often).  A non-finite position is an
+error naming the particle.  A periodic box needs at least 3 cells across (width >= 3 h)
+so that no neighbour is seen through two images.
+"""
+
+
+import math
+
+import numpy as np
+import taichi as ti
+
+from .domain import Box, displacement
+
+
+class NonFinitePosition(RuntimeError):
+    """A particle position is NaN or infinite."""
+
+
+@ti.kernel
+def _bin(x: ti.template(), n: ti.i32, cell_of: ti.template(), cell_count: ti.template(),
+         x0: float, y0: float, inv_cx: float, inv_cy: float, ncx: ti.i32, ncy: ti.i32,
+         periodic: ti.i32, first_bad: ti.template()):
+    for c in cell_count:
+        cell_count[c] = 0
+    for i in range(n):
+        p = x[i]
+        cell = 0
+        if ti.math.isnan(p[0]) or ti.math.isnan(p[1]) or ti.math.isinf(p[0]) \
+                or ti.math.isinf(p[1]):
+            ti.atomic_min(first_bad[None], i)
+        else:
+            cx = ti.cast(ti.floor((p[0] - x0) * inv_cx), ti.i32)
+            cy = ti.cast(ti.floor((p[1] - y0) * inv_cy), ti.i32)
+            if periodic:
+                cx = cx % ncx
+                if cx < 0:
+                    cx += ncx
+            else:
+                cx = ti.min(ti.max(cx, 0), ncx - 1)
+            cy = ti.min(ti.max(cy, 0), ncy - 1)
+            cell = cy * ncx + cx
+        cell_of[i] = cell
+        ti.atomic_add(cell_count[cell], 1)
+
+
+@ti.kernel
+def _exclusive_scan(cell_count: ti.template(), cell_start: ti.template(),
+                    cursor: ti.template(), ncell: ti.i32):
+    ti.loop_config(serialize=True)
+    for c in range(ncell):
+        start = 0
+        if c > 0:
+            start = cell_start[c - 1] + cell_count[c - 1]
+        cell_start[c] = start
+        cursor[c] = 0
+    cell_start[ncell] = cell_start[ncell - 1] + cell_count[ncell - 1]
+
+
+@ti.kernel
+def _scatter_and_sort(n: ti.i32, cell_of: ti.template(), cell_start: ti.template(),
+                      cursor: ti.template(), members: ti.template(), ncell: ti.i32):
+    for i in range(n):
+        c = cell_of[i]
+        members[cell_start[c] + ti.atomic_add(cursor[c], 1)] = i
+    for c in range(ncell):  # insertion sort of each short cell range by index
+        lo = cell_start[c]
+        hi = cell_start[c + 1]
+        for a in range(lo + 1, hi):
+            key = members[a]
+            b = a - 1
+            while b >= lo and members[b] > key:
+                members[b + 1] = members[b]
+                b -= 1
+            members[b + 1] = key
+
+
+@ti.kernel
+def _fill(x: ti.template(), n: ti.i32, cell_of: ti.template(), cell_start: ti.template(),
+          members: ti.template(), index: ti.template(), count: ti.template(),
+          width: ti.i32, h: float, ncx: ti.i32, ncy: ti.i32, periodic: ti.i32,
+          period_x: float, max_count: ti.template()):
+    h2 = h * h
+    for i in range(n):
+        c = cell_of[i]
+        cx = c % ncx
+        cy = c // ncx
+        found = 0
+        for oy in range(-1, 2):
+            ny = cy + oy
+            if 0 <= ny < ncy:
+                for ox in range(-1, 2):
+                    nx = cx + ox
+                    if periodic:
+                        nx = (nx + ncx) % ncx
+                    if 0 <= nx < ncx:
+                        cell = ny * ncx + nx
+                        for s in range(cell_start[cell], cell_start[cell + 1]):
+                            j = members[s]
+                            if j != i:
+                                d = displacement(x[i], x[j], period_x)
+                                if d.dot(d) <= h2:
+                                    if found < width:
+                                        index[i, found] = j
+                                    found += 1
+        count[i] = found
+        ti.atomic_max(max_count[None], found)
+
+
+class NeighborList:
+    """Neighbours within radius ``h`` of up to ``capacity`` particles in ``box``.
+
+    After :meth:`build`, ``count[i]`` is the number of neighbours of particle i and
+    ``index[i, k]`` for ``k < count[i]`` are their indices.  ``width`` (slots per
+    particle) grows automatically; ``generation`` increases each time it does, so that
+    per-neighbour tables elsewhere know when to reallocate.  The cell tables are sized
+    for the smallest radius seen: build with the finest ``h`` first when a study
+    changes it.
+    """
+
+    def __init__(self, capacity: int, box: Box, h: float, width: int = 32):
+        if not isinstance(width, int) or width < 1:
+            raise ValueError(f"width must be a positive integer; got {width!r}")
+        self.capacity = int(capacity)
+        self.box = box
+        self.cell_of = ti.field(ti.i32, self.capacity)
+        self.members = ti.field(ti.i32, self.capacity)
+        self.count = ti.field(ti.i32, self.capacity)
+        self._max_count = ti.field(ti.i32, ())
+        self._first_bad = ti.field(ti.i32, ())
+        self.width = 0
+        self.generation = 0
+        self.grown = 0
+        self._tree = None
+        self._cell_tree = None
+        self._cell_capacity = 0
+        self._allocate(width)
+        self.set_radius(h)
+        self.n = 0
+
+    def set_radius(self, h: float):
+        """Change the search radius (the cell grid follows; call :meth:`build` next)."""
+        box = self.box
+        if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0):
+            raise ValueError(f"h must be a positive finite number; got {h!r}")
+        if box.periodic_x and box.width < 3 * h:
+            raise ValueError(
+                f"a periodic box must be at least 3 h wide (width {box.width} < 3 h = "
+                f"{3 * h}): a neighbour would be seen through two periodic images")
+        self.h = float(h)
+        self.ncx = max(1, int(box.width / h))
+        self.ncy = max(1, int(box.height / h))
+        self.ncell = self.ncx * self.ncy
+        self._inv_cx = self.ncx / box.width
+        self._inv_cy = self.ncy / box.height
+        if self.ncell > self._cell_capacity:
+            if self._cell_tree is not None:
+                self._cell_tree.destroy()
+            builder = ti.FieldsBuilder()
+            self.cell_count = ti.field(ti.i32)
+            self.cell_start = ti.field(ti.i32)
+            self._cursor = ti.field(ti.i32)
+            builder.dense(ti.i, self.ncell).place(self.cell_count, self._cursor)
+            builder.dense(ti.i, self.ncell + 1).place(self.cell_start)
+            self._cell_tree = builder.finalize()
+            self._cell_capacity = self.ncell
+
+    def _allocate(self, width: int):
+        if self._tree is not None:
+            self._tree.destroy()
+        builder = ti.FieldsBuilder()
+        self.index = ti.field(ti.i32)
+        builder.dense(ti.ij, (self.capacity, width)).place(self.index)
+        self._tree = builder.finalize()
+        self.width = width
+        self.generation += 1
+
+    def build(self, x, n: int):
+        """Rebuild the list for positions ``x[0:n]`` (a vec2 field)."""
+        if not 0 <= n <= self.capacity:
+            raise ValueError(f"n must be in [0, {self.capacity}]; got {n}")
+        self.n = n
+        if n == 0:
+            return
+        big = np.iinfo(np.int32).max
+        self._first_bad[None] = big
+        b = self.box
+        _bin(x, n, self.cell_of, self.cell_count, b.x0, b.y0, self._inv_cx, self._inv_cy,
+             self.ncx, self.ncy, int(b.periodic_x), self._first_bad)
+        bad = self._first_bad[None]
+        if bad != big:
+            raise NonFinitePosition(f"particle {bad} has a non-finite position {x[bad]}")
+        _exclusive_scan(self.cell_count, self.cell_start, self._cursor, self.ncell)
+        _scatter_and_sort(n, self.cell_of, self.cell_start, self._cursor, self.members,
+                          self.ncell)
+        while True:
+            self._max_count[None] = 0
+            _fill(x, n, self.cell_of, self.cell_start, self.members, self.index,
+                  self.count, self.width, self.h, self.ncx, self.ncy, int(b.periodic_x),
+                  b.period, self._max_count)
+            most = self._max_count[None]
+            if most <= self.width:
+                return
+            self._allocate(4 * ((most + 4) // 4))  # room for a few more, multiple of 4
+            self.grown += 1
+
+    def counts(self) -> np.ndarray:
+        """Neighbour counts of the active particles (NumPy copy)."""
+        return self.count.to_numpy()[: self.n]
+
+    def to_lists(self) -> list[np.ndarray]:
+        """Neighbour indices per particle as NumPy arrays, in the stored order."""
+        index = self.index.to_numpy()
+        return [index[i, :c].copy() for i, c in enumerate(self.counts())]
+
+
+class SlotTable:
+    """A field with one value per neighbour slot, shape (capacity, width).
+
+    It follows its :class:`NeighborList`: when the list grows wider, the next call to
+    :meth:`field` reallocates (contents are then undefined until rewritten).
+    """
+
+    def __init__(self, neighbors: NeighborList, dtype):
+        self.neighbors = neighbors
+        self.dtype = dtype
+        self._generation = -1
+        self._tree = None
+        self._field = None
+
+    def field(self):
+        nl = self.neighbors
+        if self._generation != nl.generation:
+            if self._tree is not None:
+                self._tree.destroy()
+            builder = ti.FieldsBuilder()
+            self._field = self.dtype.field() if hasattr(self.dtype, "field") \
+                else ti.field(self.dtype)
+            builder.dense(ti.ij, (nl.capacity, nl.width)).place(self._field)
+            self._tree = builder.finalize()
+            self._generation = nl.generation
+        return self._field

@@ -1,0 +1,125 @@
+"""Gradient, divergence and Laplacian of particle fields from the least-squares fit.
+
+For particle i, the fit of method.md section 2 over its neighbours j != i gives
+a = M^{-1} sum_j w_j m_j psi_j (scaled unknowns, see :mod:`fpm_taichi.lsq`).  Any
+derivative is a linear functional e^T a, so it is a stencil over the neighbours:
+
+    D psi(x_i) = sum_j c_ij psi_j,   c_ij = w_j m_j^T M^{-1} e / h^k
+
+with e = e_1, e_2 for d/dx, d/dy (k = 1) and e = e_3 + e_5 for the Laplacian (k = 2).
+The fit reproduces constants, so sum_j c_ij = 0 and the stencil is applied to the
+differences psi_j - psi_i, which loses less to rounding.  The stencils reproduce every
+quadratic polynomial exactly; on scattered points the gradient is second order and the
+Laplacian first order in h.
+"""
+
+import taichi as ti
+
+from .domain import displacement
+from .lsq import StencilGuard, cholesky, cholesky_solve, guard_check, mat6, taylor_row, \
+    unit, weight
+from .neighbors import NeighborList, SlotTable
+from .runtime import epsilon
+
+DEFAULT_ALPHA = 6.25
+
+
+@ti.kernel
+def _build(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.template(),
+           coef: ti.template(), h: float, alpha: float, period_x: float,
+           rcond_min: float, first_bad: ti.template(), rcond: ti.template()):
+    for i in range(n):
+        c = count[i]
+        M = mat6(0.0)
+        for k in range(c):
+            d = displacement(x[i], x[index[i, k]], period_x)
+            m = taylor_row(d, h)
+            M += weight(d, h, alpha) * m.outer_product(m)
+        L = cholesky(M)
+        if guard_check(first_bad, rcond, i, L, c, rcond_min):
+            sx = cholesky_solve(L, unit(1))
+            sy = cholesky_solve(L, unit(2))
+            sl = cholesky_solve(L, unit(3) + unit(5))
+            for k in range(c):
+                d = displacement(x[i], x[index[i, k]], period_x)
+                m = taylor_row(d, h)
+                w = weight(d, h, alpha)
+                coef[i, k] = ti.Vector([w * m.dot(sx) / h, w * m.dot(sy) / h,
+                                        w * m.dot(sl) / (h * h)])
+
+
+@ti.kernel
+def _gradient(f: ti.template(), n: ti.i32, index: ti.template(), count: ti.template(),
+              coef: ti.template(), out: ti.template()):
+    for i in range(n):
+        g = ti.Vector([0.0, 0.0])
+        for k in range(count[i]):
+            df = f[index[i, k]] - f[i]
+            g += df * ti.Vector([coef[i, k][0], coef[i, k][1]])
+        out[i] = g
+
+
+@ti.kernel
+def _divergence(u: ti.template(), n: ti.i32, index: ti.template(), count: ti.template(),
+                coef: ti.template(), out: ti.template()):
+    for i in range(n):
+        s = 0.0
+        for k in range(count[i]):
+            du = u[index[i, k]] - u[i]
+            s += coef[i, k][0] * du[0] + coef[i, k][1] * du[1]
+        out[i] = s
+
+
+@ti.kernel
+def _laplacian(f: ti.template(), n: ti.i32, index: ti.template(), count: ti.template(),
+               coef: ti.template(), out: ti.template()):
+    for i in range(n):
+        s = 0.0
+        for k in range(count[i]):
+            s += coef[i, k][2] * (f[index[i, k]] - f[i])
+        out[i] = s
+
+
+class DerivativeOperators:
+    """Least-squares gradient, divergence and Laplacian on a neighbour list.
+
+    Call :meth:`build` after every neighbour rebuild (the stencils depend on the
+    positions), then apply the operators to any fields of the same particles.
+    ``rcond_min`` defaults to ``100 * eps`` of the running precision.
+    """
+
+    def __init__(self, neighbors: NeighborList, alpha: float = DEFAULT_ALPHA,
+                 rcond_min: float | None = None):
+        if not alpha > 0:
+            raise ValueError(f"alpha must be positive; got {alpha!r}")
+        self.neighbors = neighbors
+        self.alpha = float(alpha)
+        self.rcond_min = 100.0 * epsilon() if rcond_min is None else float(rcond_min)
+        self._coef = SlotTable(neighbors, ti.types.vector(3, float))
+        self.guard = StencilGuard(neighbors.capacity)
+        self.n = 0
+
+    def build(self, x):
+        """Compute the stencils for positions ``x`` (the field the list was built on)."""
+        nl = self.neighbors
+        self.n = nl.n
+        self.guard.reset()
+        _build(x, nl.n, nl.index, nl.count, self._coef.field(), nl.h, self.alpha,
+               nl.box.period, self.rcond_min, self.guard.first_bad, self.guard.rcond)
+        self.guard.raise_if_bad(x, nl.count, "derivative stencil", self.rcond_min)
+
+    def _args(self):
+        nl = self.neighbors
+        return self.n, nl.index, nl.count, self._coef.field()
+
+    def gradient(self, f, out):
+        """out_i = (grad f)(x_i) for a scalar field f; out is a vec2 field."""
+        _gradient(f, *self._args(), out)
+
+    def divergence(self, u, out):
+        """out_i = (div u)(x_i) for a vec2 field u."""
+        _divergence(u, *self._args(), out)
+
+    def laplacian(self, f, out):
+        """out_i = (lap f)(x_i) for a scalar field f."""
+        _laplacian(f, *self._args(), out)

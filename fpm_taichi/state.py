@@ -1,0 +1,106 @@
+"""Particle state: structure-of-arrays Taichi fields allocated once for a capacity.
+
+The state knows nothing about the equations.  It holds, for particles ``0 .. n-1``:
+
+=========  ===========  ====================================================
+field      type         meaning
+=========  ===========  ====================================================
+``x``      vec2 float   position
+``v``      vec2 float   velocity
+``p``      float        pressure
+``phase``  i32          colour flag of a fluid particle (0, 1, ...); -1 on walls
+``kind``   i32          :data:`FLUID` or :data:`WALL`
+``normal`` vec2 float   outward unit normal of a wall particle (0 for fluid)
+=========  ===========  ====================================================
+
+Slots ``n .. capacity-1`` are free; particle management (later) fills them.
+Data goes in and out through NumPy (one bulk transfer per field), never element-wise.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import taichi as ti
+
+from .runtime import ensure_initialized
+
+FLUID = 0
+WALL = 1
+
+
+class ParticleState:
+    """Fields for up to ``capacity`` particles in 2D."""
+
+    def __init__(self, capacity: int):
+        if not isinstance(capacity, (int, np.integer)) or capacity < 1:
+            raise ValueError(f"capacity must be a positive integer; got {capacity!r}")
+        ensure_initialized()
+        self.capacity = int(capacity)
+        self.n = 0
+        self.x = ti.Vector.field(2, float, self.capacity)
+        self.v = ti.Vector.field(2, float, self.capacity)
+        self.p = ti.field(float, self.capacity)
+        self.phase = ti.field(ti.i32, self.capacity)
+        self.kind = ti.field(ti.i32, self.capacity)
+        self.normal = ti.Vector.field(2, float, self.capacity)
+
+    def set_particles(self, x, *, kind=None, normal=None, v=None, p=None, phase=None):
+        """Replace the particles by ``len(x)`` new ones given as NumPy arrays.
+
+        ``x`` and optional ``v``, ``normal`` have shape (n, 2); ``kind``, ``phase``,
+        ``p`` shape (n,).  Omitted arrays default to fluid, zero, phase 0 (-1 on walls).
+        Wall normals must be unit vectors.
+        """
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim != 2 or x.shape[1] != 2:
+            raise ValueError(f"x must have shape (n, 2); got {x.shape}")
+        n = x.shape[0]
+        if n > self.capacity:
+            raise ValueError(f"{n} particles exceed the capacity {self.capacity}")
+        if not np.all(np.isfinite(x)):
+            raise ValueError("x holds non-finite positions")
+        kind = np.full(n, FLUID, np.int32) if kind is None else np.asarray(kind, np.int32)
+        self._check_shape("kind", kind, (n,))
+        if not np.all((kind == FLUID) | (kind == WALL)):
+            raise ValueError("kind must hold only FLUID (0) or WALL (1)")
+        walls = kind == WALL
+        normal = np.zeros((n, 2)) if normal is None else np.asarray(normal, np.float64)
+        self._check_shape("normal", normal, (n, 2))
+        if walls.any():
+            lengths = np.linalg.norm(normal[walls], axis=1)
+            if not np.allclose(lengths, 1.0, atol=1e-9):
+                raise ValueError("every wall particle needs a unit outward normal")
+        if phase is None:
+            phase = np.where(walls, -1, 0).astype(np.int32)
+        arrays = {
+            "x": x,
+            "v": np.zeros((n, 2)) if v is None else np.asarray(v, np.float64),
+            "p": np.zeros(n) if p is None else np.asarray(p, np.float64),
+            "phase": np.asarray(phase, np.int32),
+            "kind": kind,
+            "normal": normal,
+        }
+        for name, shape in (("v", (n, 2)), ("p", (n,)), ("phase", (n,))):
+            self._check_shape(name, arrays[name], shape)
+        for name, value in arrays.items():
+            field = getattr(self, name)
+            padded = np.zeros((self.capacity,) + value.shape[1:], dtype=value.dtype)
+            padded[:n] = value
+            field.from_numpy(padded.astype(numpy_dtype(field.dtype), copy=False))
+        self.n = n
+
+    @staticmethod
+    def _check_shape(name, array, shape):
+        if array.shape != shape:
+            raise ValueError(f"{name} must have shape {shape}; got {array.shape}")
+
+    def to_numpy(self) -> dict[str, np.ndarray]:
+        """The active particles' data as NumPy arrays (copies)."""
+        n = self.n
+        return {name: getattr(self, name).to_numpy()[:n]
+                for name in ("x", "v", "p", "phase", "kind", "normal")}
+
+
+def numpy_dtype(taichi_dtype):
+    """NumPy dtype of a Taichi primitive type."""
+    return {ti.f32: np.float32, ti.f64: np.float64, ti.i32: np.int32}[taichi_dtype]

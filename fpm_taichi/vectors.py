@@ -1,0 +1,84 @@
+"""Vector kernels on the first n entries of 1-D fields, with deterministic reductions.
+
+A parallel sum by atomics adds the partial sums of the threads in whatever order they
+finish, so its last bits change from run to run.  Here every sum is blocked in a fixed
+way instead:
+
+    partial_b = sum_{i in block b} a_i b_i     (blocks of BLOCK entries, one thread each)
+    result    = sum_b partial_b                (serial, in block order)
+
+so a result depends only on n and the data: not on the thread count, nor on scheduling.
+Results land in a slot of a small scalar field (``Scalars``), where later kernels read
+them without a trip to the host; only convergence checks read a value back.
+"""
+
+import taichi as ti
+
+BLOCK = 512
+
+
+@ti.kernel
+def _dot_partial(a: ti.template(), b: ti.template(), n: ti.i32, partial: ti.template()):
+    for blk in range((n + BLOCK - 1) // BLOCK):
+        s = 0.0
+        for i in range(blk * BLOCK, ti.min(n, (blk + 1) * BLOCK)):
+            s += a[i] * b[i]
+        partial[blk] = s
+
+
+@ti.kernel
+def _sum_partial(a: ti.template(), n: ti.i32, partial: ti.template()):
+    for blk in range((n + BLOCK - 1) // BLOCK):
+        s = 0.0
+        for i in range(blk * BLOCK, ti.min(n, (blk + 1) * BLOCK)):
+            s += a[i]
+        partial[blk] = s
+
+
+@ti.kernel
+def _finish(partial: ti.template(), nblocks: ti.i32, out: ti.template(), slot: ti.i32):
+    ti.loop_config(serialize=True)
+    for _ in range(1):
+        s = 0.0
+        for blk in range(nblocks):
+            s += partial[blk]
+        out[slot] = s
+
+
+@ti.kernel
+def copy(src: ti.template(), dst: ti.template(), n: ti.i32):
+    """dst = src."""
+    for i in range(n):
+        dst[i] = src[i]
+
+
+@ti.kernel
+def fill(dst: ti.template(), value: float, n: ti.i32):
+    """dst = value."""
+    for i in range(n):
+        dst[i] = value
+
+
+@ti.kernel
+def add_scalar_slot(dst: ti.template(), scalars: ti.template(), slot: ti.i32,
+                    factor: float, n: ti.i32):
+    """dst += factor * scalars[slot]."""
+    for i in range(n):
+        dst[i] += factor * scalars[slot]
+
+
+class Reducer:
+    """Deterministic dot products and sums of fields with up to ``capacity`` entries."""
+
+    def __init__(self, capacity: int):
+        self.partial = ti.field(float, max(1, (capacity + BLOCK - 1) // BLOCK))
+
+    def dot(self, a, b, n: int, out, slot: int):
+        """out[slot] = sum_{i<n} a_i b_i."""
+        _dot_partial(a, b, n, self.partial)
+        _finish(self.partial, (n + BLOCK - 1) // BLOCK, out, slot)
+
+    def sum(self, a, n: int, out, slot: int):
+        """out[slot] = sum_{i<n} a_i."""
+        _sum_partial(a, n, self.partial)
+        _finish(self.partial, (n + BLOCK - 1) // BLOCK, out, slot)

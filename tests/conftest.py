@@ -1,0 +1,24 @@
+"""Test set-up: one Taichi runtime per session, a pinned kernel cache, arch selection.
+
+``FPM_TAICHI_TEST_ARCH`` (default ``cpu``) picks the backend the whole suite runs on;
+``tests/test_cuda.py`` reruns the suite with ``cuda`` when a CUDA device is present.
+The offline kernel cache is pinned to ``.taichi_cache`` at the repository root (unless
+``FPM_TAICHI_CACHE`` is already set), so kernels compile once per machine.
+"""
+
+import os
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+os.environ.setdefault("FPM_TAICHI_CACHE", str(ROOT / ".taichi_cache"))
+TEST_ARCH = os.environ.get("FPM_TAICHI_TEST_ARCH", "cpu")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def taichi_runtime():
+    """Start the runtime once (float64) for every test of the session."""
+    from fpm_taichi import runtime
+
+    return runtime.init(TEST_ARCH, "f64")
