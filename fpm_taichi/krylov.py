@@ -8,7 +8,9 @@ An operator is any object with
 
 No global matrix is assembled.  The solvers own their work fields (allocated once for a
 capacity), keep every Krylov scalar in a small Taichi field so the iteration never
-waits for the host, and read the residual back only every ``check_every`` iterations.
+waits for the host, and read the residual back only every ``check_every`` iterations.  Each dot product is
+fused with the scalar and vector updates that use it: a BiCGSTAB iteration is two
+operator applications and three more kernel launches, a CG iteration one and one.
 All reductions are deterministic (:mod:`fpm_taichi.vectors`).
 
 Stopping rule (one function, :func:`converged`): ||b - A x||_2 <= rtol ||b||_2.  The
@@ -29,7 +31,7 @@ from dataclasses import dataclass
 
 import taichi as ti
 
-from .vectors import Reducer, copy, fill
+from .vectors import Reducer, blocked_dot, copy, fill
 
 # slots of the scalar field
 RHO, RHO_OLD, ALPHA, OMEGA, BETA, R0V, TS, TT, RR, BB, PQ, RZ, RZ_NEW, FLAG = range(14)
@@ -62,12 +64,6 @@ def _residual(b: ti.template(), ax: ti.template(), r: ti.template(), n: ti.i32):
 
 
 @ti.kernel
-def _scale(src: ti.template(), w: ti.template(), dst: ti.template(), n: ti.i32):
-    for i in range(n):
-        dst[i] = w[i] * src[i]
-
-
-@ti.kernel
 def _invert(d: ti.template(), inv: ti.template(), n: ti.i32, first_zero: ti.template()):
     for i in range(n):
         if d[i] != 0.0:
@@ -86,72 +82,92 @@ def _bicg_reset(s: ti.template()):
 
 
 @ti.kernel
-def _bicg_beta(s: ti.template()):
+def _bicg_direction(r0: ti.template(), r: ti.template(), p: ti.template(),
+                    v: ti.template(), phat: ti.template(), inv: ti.template(),
+                    n: ti.i32, partial: ti.template(), s: ti.template()):
+    """rho = (r0, r); beta = (rho / rho_old)(alpha / omega); p = r + beta (p - omega v);
+    phat = M^-1 p."""
+    blocked_dot(r0, r, n, partial, s, RHO)
     if s[RHO_OLD] == 0.0 or s[OMEGA] == 0.0:
         s[BETA] = 0.0
         s[FLAG] = 1.0
     else:
         s[BETA] = (s[RHO] / s[RHO_OLD]) * (s[ALPHA] / s[OMEGA])
-
-
-@ti.kernel
-def _bicg_p(p: ti.template(), r: ti.template(), v: ti.template(), s: ti.template(),
-            n: ti.i32):
     for i in range(n):
         p[i] = r[i] + s[BETA] * (p[i] - s[OMEGA] * v[i])
+        phat[i] = inv[i] * p[i]
 
 
 @ti.kernel
-def _bicg_alpha(s: ti.template()):
+def _bicg_half(r0: ti.template(), v: ti.template(), r: ti.template(), sv: ti.template(),
+               shat: ti.template(), inv: ti.template(), n: ti.i32, partial: ti.template(),
+               s: ti.template()):
+    """alpha = rho / (r0, v); s = r - alpha v; shat = M^-1 s."""
+    blocked_dot(r0, v, n, partial, s, R0V)
     if s[R0V] == 0.0:
         s[ALPHA] = 0.0
         s[FLAG] = 1.0
     else:
         s[ALPHA] = s[RHO] / s[R0V]
-
-
-@ti.kernel
-def _axpy_slot(y: ti.template(), x: ti.template(), out: ti.template(), s: ti.template(),
-               slot: ti.i32, sign: float, n: ti.i32):
-    """out = y + sign * s[slot] * x."""
     for i in range(n):
-        out[i] = y[i] + sign * s[slot] * x[i]
+        sv[i] = r[i] - s[ALPHA] * v[i]
+        shat[i] = inv[i] * sv[i]
 
 
 @ti.kernel
-def _bicg_omega(s: ti.template()):
+def _bicg_update(t: ti.template(), sv: ti.template(), x: ti.template(), r: ti.template(),
+                 phat: ti.template(), shat: ti.template(), n: ti.i32,
+                 partial: ti.template(), s: ti.template()):
+    """omega = (t, s) / (t, t); x += alpha phat + omega shat; r = s - omega t; ||r||^2."""
+    blocked_dot(t, sv, n, partial, s, TS)
+    blocked_dot(t, t, n, partial, s, TT)
     if s[TT] == 0.0:
         s[OMEGA] = 0.0
     else:
         s[OMEGA] = s[TS] / s[TT]
     s[RHO_OLD] = s[RHO]
-
-
-@ti.kernel
-def _bicg_xr(x: ti.template(), r: ti.template(), phat: ti.template(),
-             shat: ti.template(), sv: ti.template(), t: ti.template(), s: ti.template(),
-             n: ti.i32):
     for i in range(n):
         x[i] += s[ALPHA] * phat[i] + s[OMEGA] * shat[i]
         r[i] = sv[i] - s[OMEGA] * t[i]
+    blocked_dot(r, r, n, partial, s, RR)
 
 
 @ti.kernel
-def _cg_alpha(s: ti.template()):
-    if s[PQ] <= 0.0:
+def _cg_start(r: ti.template(), z: ti.template(), p: ti.template(), inv: ti.template(),
+              n: ti.i32, partial: ti.template(), s: ti.template()):
+    """z = M^-1 r; p = z; rz = (r, z)."""
+    s[FLAG] = 0.0
+    for i in range(n):
+        z[i] = inv[i] * r[i]
+        p[i] = z[i]
+    blocked_dot(r, z, n, partial, s, RZ)
+
+
+@ti.kernel
+def _cg_update(p: ti.template(), q: ti.template(), x: ti.template(), r: ti.template(),
+               z: ti.template(), inv: ti.template(), n: ti.i32, partial: ti.template(),
+               s: ti.template()):
+    """alpha = rz / (p, q); x += alpha p; r -= alpha q; z = M^-1 r;
+    beta = (r, z)_new / rz; p = z + beta p; ||r||^2."""
+    blocked_dot(p, q, n, partial, s, PQ)
+    if s[PQ] <= 0.0:  # not positive definite along p
         s[ALPHA] = 0.0
         s[FLAG] = 1.0
     else:
         s[ALPHA] = s[RZ] / s[PQ]
-
-
-@ti.kernel
-def _cg_beta(s: ti.template()):
+    for i in range(n):
+        x[i] += s[ALPHA] * p[i]
+        r[i] -= s[ALPHA] * q[i]
+        z[i] = inv[i] * r[i]
+    blocked_dot(r, z, n, partial, s, RZ_NEW)
     if s[RZ] == 0.0:
         s[BETA] = 0.0
     else:
         s[BETA] = s[RZ_NEW] / s[RZ]
     s[RZ] = s[RZ_NEW]
+    for i in range(n):
+        p[i] = z[i] + s[BETA] * p[i]
+    blocked_dot(r, r, n, partial, s, RR)
 
 
 class KrylovSolver:
@@ -221,9 +237,22 @@ class KrylovSolver:
         return SolveInfo(method, reason == "converged", iterations, residual, reason,
                          restarts, time.perf_counter() - start)
 
+    def _check(self, it, budget, check_every, b_norm, rtol, initial):
+        """Every ``check_every`` iterations: read ||r|| back and decide whether to stop."""
+        if it % check_every and it != budget:
+            return None
+        norm = math.sqrt(max(self.s[RR], 0.0))
+        if converged(norm, b_norm, rtol):
+            return "converged"
+        if not math.isfinite(norm) or norm > 1e8 * initial:
+            return "diverged"
+        if self.s[FLAG] != 0.0:
+            return "breakdown"
+        return None
+
     # -- BiCGSTAB --------------------------------------------------------------------
     def _bicgstab_cycle(self, op, b, x, b_norm, rtol, budget, check_every):
-        n, s, red = op.n, self.s, self.reducer
+        n, s, part = op.n, self.s, self.reducer.partial
         op.matvec(x, self.tmp)
         _residual(b, self.tmp, self.r, n)
         copy(self.r, self.r0, n)
@@ -234,58 +263,31 @@ class KrylovSolver:
         if converged(initial, b_norm, rtol):
             return 0, "converged"
         for it in range(1, budget + 1):
-            red.dot(self.r0, self.r, n, s, RHO)
-            _bicg_beta(s)
-            _bicg_p(self.p, self.r, self.v, s, n)
-            _scale(self.p, self.inv_diag, self.phat, n)
+            _bicg_direction(self.r0, self.r, self.p, self.v, self.phat, self.inv_diag, n,
+                            part, s)
             op.matvec(self.phat, self.v)
-            red.dot(self.r0, self.v, n, s, R0V)
-            _bicg_alpha(s)
-            _axpy_slot(self.r, self.v, self.sv, s, ALPHA, -1.0, n)
-            _scale(self.sv, self.inv_diag, self.shat, n)
+            _bicg_half(self.r0, self.v, self.r, self.sv, self.shat, self.inv_diag, n,
+                       part, s)
             op.matvec(self.shat, self.t)
-            red.dot(self.t, self.sv, n, s, TS)
-            red.dot(self.t, self.t, n, s, TT)
-            _bicg_omega(s)
-            _bicg_xr(x, self.r, self.phat, self.shat, self.sv, self.t, s, n)
-            if it % check_every == 0 or it == budget:
-                norm = self._norm(self.r, n)
-                if converged(norm, b_norm, rtol):
-                    return it, "converged"
-                if not math.isfinite(norm) or norm > 1e8 * initial:
-                    return it, "diverged"
-                if s[FLAG] != 0.0:
-                    return it, "breakdown"
+            _bicg_update(self.t, self.sv, x, self.r, self.phat, self.shat, n, part, s)
+            reason = self._check(it, budget, check_every, b_norm, rtol, initial)
+            if reason:
+                return it, reason
         return budget, "max_iterations"
 
     # -- CG --------------------------------------------------------------------------
     def _cg_cycle(self, op, b, x, b_norm, rtol, budget, check_every):
-        n, s, red = op.n, self.s, self.reducer
+        n, s, part = op.n, self.s, self.reducer.partial
         op.matvec(x, self.tmp)
         _residual(b, self.tmp, self.r, n)
         initial = self._norm(self.r, n)
         if converged(initial, b_norm, rtol):
             return 0, "converged"
-        s[FLAG] = 0.0
-        _scale(self.r, self.inv_diag, self.shat, n)  # z
-        copy(self.shat, self.p, n)
-        red.dot(self.r, self.shat, n, s, RZ)
+        _cg_start(self.r, self.shat, self.p, self.inv_diag, n, part, s)
         for it in range(1, budget + 1):
-            op.matvec(self.p, self.v)  # q = A p
-            red.dot(self.p, self.v, n, s, PQ)
-            _cg_alpha(s)
-            _axpy_slot(x, self.p, x, s, ALPHA, 1.0, n)
-            _axpy_slot(self.r, self.v, self.r, s, ALPHA, -1.0, n)
-            _scale(self.r, self.inv_diag, self.shat, n)
-            red.dot(self.r, self.shat, n, s, RZ_NEW)
-            _cg_beta(s)
-            _axpy_slot(self.shat, self.p, self.p, s, BETA, 1.0, n)
-            if it % check_every == 0 or it == budget:
-                norm = self._norm(self.r, n)
-                if converged(norm, b_norm, rtol):
-                    return it, "converged"
-                if not math.isfinite(norm) or norm > 1e8 * initial:
-                    return it, "diverged"
-                if s[FLAG] != 0.0:
-                    return it, "breakdown"
+            op.matvec(self.p, self.v)
+            _cg_update(self.p, self.v, x, self.r, self.shat, self.inv_diag, n, part, s)
+            reason = self._check(it, budget, check_every, b_norm, rtol, initial)
+            if reason:
+                return it, reason
         return budget, "max_iterations"

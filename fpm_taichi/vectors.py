@@ -8,8 +8,10 @@ way instead:
     result    = sum_b partial_b                (serial, in block order)
 
 so a result depends only on n and the data: not on the thread count, nor on scheduling.
-Results land in a slot of a small scalar field (``Scalars``), where later kernels read
-them without a trip to the host; only convergence checks read a value back.
+Results land in a slot of a small scalar field, where later kernels read them without a
+trip to the host; only convergence checks read a value back.  The ``blocked_*`` functions
+are inlined into the Krylov kernels, so that a dot product, the scalar update that needs
+it and the vector update that follows cost one kernel launch.
 """
 
 import taichi as ti
@@ -17,32 +19,49 @@ import taichi as ti
 BLOCK = 512
 
 
-@ti.kernel
-def _dot_partial(a: ti.template(), b: ti.template(), n: ti.i32, partial: ti.template()):
+@ti.func
+def blocked_dot(a: ti.template(), b: ti.template(), n, partial: ti.template(),
+                out: ti.template(), slot):
+    """out[slot] = sum_{i<n} a_i b_i, blocked in a fixed order (call at kernel top level)."""
     for blk in range((n + BLOCK - 1) // BLOCK):
         s = 0.0
         for i in range(blk * BLOCK, ti.min(n, (blk + 1) * BLOCK)):
             s += a[i] * b[i]
         partial[blk] = s
+    ti.loop_config(serialize=True)
+    for _ in range(1):
+        total = 0.0
+        for blk in range((n + BLOCK - 1) // BLOCK):
+            total += partial[blk]
+        out[slot] = total
 
 
-@ti.kernel
-def _sum_partial(a: ti.template(), n: ti.i32, partial: ti.template()):
+@ti.func
+def blocked_sum(a: ti.template(), n, partial: ti.template(), out: ti.template(), slot):
+    """out[slot] = sum_{i<n} a_i, blocked in a fixed order (call at kernel top level)."""
     for blk in range((n + BLOCK - 1) // BLOCK):
         s = 0.0
         for i in range(blk * BLOCK, ti.min(n, (blk + 1) * BLOCK)):
             s += a[i]
         partial[blk] = s
+    ti.loop_config(serialize=True)
+    for _ in range(1):
+        total = 0.0
+        for blk in range((n + BLOCK - 1) // BLOCK):
+            total += partial[blk]
+        out[slot] = total
 
 
 @ti.kernel
-def _finish(partial: ti.template(), nblocks: ti.i32, out: ti.template(), slot: ti.i32):
-    ti.loop_config(serialize=True)
-    for _ in range(1):
-        s = 0.0
-        for blk in range(nblocks):
-            s += partial[blk]
-        out[slot] = s
+def _dot(a: ti.template(), b: ti.template(), n: ti.i32, partial: ti.template(),
+         out: ti.template(), slot: ti.i32):
+    blocked_dot(a, b, n, partial, out, slot)
+
+
+@ti.kernel
+def _sum(a: ti.template(), n: ti.i32, partial: ti.template(), out: ti.template(),
+         slot: ti.i32):
+    blocked_sum(a, n, partial, out, slot)
 
 
 @ti.kernel
@@ -75,10 +94,8 @@ class Reducer:
 
     def dot(self, a, b, n: int, out, slot: int):
         """out[slot] = sum_{i<n} a_i b_i."""
-        _dot_partial(a, b, n, self.partial)
-        _finish(self.partial, (n + BLOCK - 1) // BLOCK, out, slot)
+        _dot(a, b, n, self.partial, out, slot)
 
     def sum(self, a, n: int, out, slot: int):
         """out[slot] = sum_{i<n} a_i."""
-        _sum_partial(a, n, self.partial)
-        _finish(self.partial, (n + BLOCK - 1) // BLOCK, out, slot)
+        _sum(a, n, self.partial, out, slot)
