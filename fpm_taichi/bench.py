@@ -34,11 +34,13 @@ by ``ti.sync()``:
   with the PDE row); ``derivative_stencil_ms``: ``DerivativeOperators.build``;
 * ``matvec_ms``: one application of (I - beta), ``solver.operator.matvec(psi, out)``.
   One call is far shorter than the timer's resolution is useful for, so a timed sample
-  is a batch of calls (enough for about 10 ms) divided by the batch length: the
+  is a batch of calls (enough for about 30 ms) divided by the batch length: the
   throughput cost of a call as the Krylov loop pays it, launch included.
   ``matvec_single_ms`` is one call plus ``ti.sync()`` (latency).
 * ``solve_s``: BiCGSTAB (the package's, Jacobi right preconditioner, which is the
-  identity here) from psi = 0 to ||b - A psi|| <= rtol ||b||; ``iterations``,
+  identity here) from psi = 0 to ||b - A psi|| <= rtol ||b||, at most ``maxiter``
+  iterations (warm-up: a 20-iteration solve, which compiles every kernel; a solve that
+  does not converge is timed once, since it only measures the iteration cap); ``iterations``,
   ``converged``, ``residual`` (true relative residual at exit) and ``reason`` are the
   solver's own report, recorded whatever they are (float32 typically does not reach a
   tight rtol: that is recorded, not hidden).  ``ms_per_iteration`` = solve / iterations;
@@ -108,7 +110,7 @@ from .state import ParticleState, WALL, numpy_dtype
 
 BOX = Box(0.0, 0.0, 1.0, 1.0)
 COPY_MIN = 4 * 1024 * 1024  # floats in the bandwidth reference copy, at least
-MATVEC_BATCH_S = 0.01  # a timed matvec / copy sample lasts about this long
+MATVEC_BATCH_S = 0.03  # a timed matvec / copy sample lasts about this long
 
 
 def exact(x, y):
@@ -249,10 +251,10 @@ def kernel_benchmark(sizes, precisions=("f32", "f64"), arch="cpu", h_factor=3.0,
     scipy_direct_max : largest N for ``spsolve`` (None: no limit).
     threads : CPU threads for Taichi (None: all cores).
     progress : callable taking a string, called after each measurement.
-    maxiter : iteration cap of both BiCGSTAB solves; default
-        max(1000, 40 sqrt(N)), about 10x what float64 needs, so that a float32 solve
-        that cannot reach ``rtol`` stops in reasonable time (it is reported as not
-        converged).
+    maxiter : iteration cap of both BiCGSTAB solves; default max(500, 10 sqrt(N)),
+        5-8x what float64 needs (about 1.3 sqrt(N) at rtol 1e-8), so that a float32
+        solve that cannot reach ``rtol`` stops in reasonable time; it is then reported
+        as not converged, with its residual, and timed once.
     measure_budget_s : stop repeating a measurement once its runs took this long.
 
     Returns a dict ``{"machine", "arch", "threads", "h_factor", "rtol", "results"}``;
@@ -273,6 +275,7 @@ def kernel_benchmark(sizes, precisions=("f32", "f64"), arch="cpu", h_factor=3.0,
     requested = {m: [s for s in sizes if points_across(s) == m] for m in ms}
     clouds = {m: jittered_box(BOX, m) for m in ms}
     cap = clouds[ms[0]].n
+    load_start = _loadavg()
     out = {"machine": machine_info(), "arch": None, "threads": None,
            "h_factor": float(h_factor), "rtol": float(rtol),
            "scipy_bicgstab_preconditioner": "none (diagonal is 1, Jacobi = identity)",
@@ -364,15 +367,21 @@ def kernel_benchmark(sizes, precisions=("f32", "f64"), arch="cpu", h_factor=3.0,
                 f"= {row['bandwidth_ratio']:.2f}; kernel launch {launch_us:.1f} us")
 
             # -- our BiCGSTAB -----------------------------------------------------------
-            cap_it = int(maxiter) if maxiter is not None else max(1000, int(40 * math.sqrt(n)))
-            last = {}
-
-            def solve():
+            cap_it = int(maxiter) if maxiter is not None else max(500, int(10 * math.sqrt(n)))
+            es.psi.fill(0.0)
+            es.solve(method="bicgstab", rtol=rtol, maxiter=20)  # warm-up: compiles all
+            ti.sync()
+            times = []
+            for _ in range(max(1, repeats)):
                 es.psi.fill(0.0)
-                last["info"] = es.solve(method="bicgstab", rtol=rtol, maxiter=cap_it)
-
-            t_solve, runs = _timed(solve, repeats, measure_budget_s)
-            si = last["info"]
+                ti.sync()
+                t0 = time.perf_counter()
+                si = es.solve(method="bicgstab", rtol=rtol, maxiter=cap_it)
+                ti.sync()
+                times.append(time.perf_counter() - t0)
+                if not si.converged or sum(times) >= measure_budget_s:
+                    break  # a solve that runs to maxiter is timed once
+            t_solve, runs = statistics.median(times), len(times)
             psi = es.psi.to_numpy()[:n].astype(np.float64)
             row.update(solve_s=t_solve, solve_repeats=runs, iterations=si.iterations,
                        converged=bool(si.converged), residual=float(si.residual),
@@ -435,8 +444,18 @@ def kernel_benchmark(sizes, precisions=("f32", "f64"), arch="cpu", h_factor=3.0,
         say(f"[{precision}] done in {time.perf_counter() - t_setup:.1f} s "
             f"(including compilation)")
         out["results"].extend(rows)
+    out["machine"]["loadavg_start"] = load_start
+    out["machine"]["loadavg_end"] = _loadavg()
     out["scipy"] = scipy.__version__
     return out
+
+
+def _loadavg():
+    """1, 5 and 15 minute load averages: other work on the machine skews timings."""
+    try:
+        return [round(v, 2) for v in os.getloadavg()]
+    except (AttributeError, OSError):
+        return None
 
 
 COLUMNS = (
@@ -483,7 +502,8 @@ def format_table(result: dict) -> str:
             f"taichi {mach.get('taichi', '?')}, numpy {mach.get('numpy', '?')}, "
             f"scipy {mach.get('scipy', '?')}; arch {result.get('arch')}, threads "
             f"{result.get('threads')}, h = {result.get('h_factor')} dx, rtol "
-            f"{result.get('rtol')}")
+            f"{result.get('rtol')}; load average {mach.get('loadavg_start')} -> "
+            f"{mach.get('loadavg_end')}")
     table = [[title for title, _, _ in COLUMNS]]
     for r in result.get("results", []):
         table.append([_cell(fmt, r.get(key)) for _, key, fmt in COLUMNS])

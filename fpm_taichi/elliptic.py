@@ -44,8 +44,8 @@ import taichi as ti
 
 from .domain import displacement
 from .krylov import KrylovSolver, SolveInfo
-from .lsq import StencilGuard, cholesky, cholesky_solve, guard_check, mat6, taylor_row, \
-    unit, vec6, weight
+from .lsq import StencilGuard, cholesky, cholesky_solve, guard_check, taylor_row, unit, \
+    weight, zeros66
 from .neighbors import NeighborList, SlotTable
 from .operators import DEFAULT_ALPHA
 from .runtime import epsilon
@@ -73,19 +73,20 @@ def _assemble(x: ti.template(), normal: ti.template(), n: ti.i32, index: ti.temp
             if A[i] != 0.0:
                 ti.atomic_add(stats[1], 1)
             c = count[i]
-            M = mat6(0.0)
+            M = zeros66()
             for k in range(c):
                 d = displacement(x[i], x[index[i, k]], period_x)
                 m = taylor_row(d, h)
                 M += weight(d, h, alpha) * m.outer_product(m)
-            r = vec6(A[i], B[i][0] / h, B[i][1] / h, C[i] / (h * h), 0.0, C[i] / (h * h))
+            r = ti.Vector([A[i], B[i][0] / h, B[i][1] / h, C[i] / (h * h), 0.0,
+                           C[i] / (h * h)], dt=float)
             r_norm = r.norm()
             rows = c
             if r_norm > 0.0:
                 r /= r_norm
                 M += w_pde * r.outer_product(r)
                 rows += 1
-            q = vec6(0.0, normal[i][0], normal[i][1], 0.0, 0.0, 0.0)
+            q = ti.Vector([0.0, normal[i][0], normal[i][1], 0.0, 0.0, 0.0], dt=float)
             if bc[i] == NEUMANN:
                 M += w_neu * q.outer_product(q)
                 rows += 1

@@ -26,8 +26,21 @@ import taichi as ti
 
 NUNK = 6  # unknowns of the quadratic fit
 MIN_ROWS = 6  # a quadratic fit needs at least six independent rows
-vec6 = ti.types.vector(NUNK, float)
-mat6 = ti.types.matrix(NUNK, NUNK, float)
+# No vector/matrix *types* are built at import time: ``float`` would be bound to the
+# precision in force then (float32 before ``init``).  The helpers below are resolved
+# when a kernel compiles, under the running precision.
+
+
+@ti.func
+def zeros6():
+    """A zero vector of length six in the running precision."""
+    return ti.Vector.zero(float, NUNK)
+
+
+@ti.func
+def zeros66():
+    """A zero 6 x 6 matrix in the running precision."""
+    return ti.Matrix.zero(float, NUNK, NUNK)
 
 
 class IllConditionedStencil(RuntimeError):
@@ -45,13 +58,13 @@ def taylor_row(d, h):
     """The scaled Taylor row m = [1, xi, eta, xi^2/2, xi eta, eta^2/2], (xi, eta) = d/h."""
     xi = d[0] / h
     eta = d[1] / h
-    return vec6(1.0, xi, eta, 0.5 * xi * xi, xi * eta, 0.5 * eta * eta)
+    return ti.Vector([1.0, xi, eta, 0.5 * xi * xi, xi * eta, 0.5 * eta * eta], dt=float)
 
 
 @ti.func
 def cholesky(M):
     """Lower factor L of M = L L^T; a non-positive pivot leaves a zero on the diagonal."""
-    L = mat6(0.0)
+    L = zeros66()
     for k in range(NUNK):
         s = M[k, k]
         for m in range(k):
@@ -83,13 +96,13 @@ def pivot_ratio(L):
 @ti.func
 def cholesky_solve(L, b):
     """Solve L L^T s = b by forward and back substitution (L must be non-singular)."""
-    y = vec6(0.0)
+    y = zeros6()
     for k in range(NUNK):
         t = b[k]
         for m in range(k):
             t -= L[k, m] * y[m]
         y[k] = t / L[k, k]
-    s = vec6(0.0)
+    s = zeros6()
     for kk in range(NUNK):
         k = NUNK - 1 - kk
         t = y[k]
@@ -102,7 +115,7 @@ def cholesky_solve(L, b):
 @ti.func
 def unit(k):
     """The k-th unit vector of length six."""
-    e = vec6(0.0)
+    e = zeros6()
     e[k] = 1.0
     return e
 

@@ -151,6 +151,7 @@ class NeighborList:
         self.generation = 0
         self.grown = 0
         self._tree = None
+        self._retired = []
         self._cell_tree = None
         self._cell_capacity = 0
         self._allocate(width)
@@ -173,8 +174,7 @@ class NeighborList:
         self._inv_cx = self.ncx / box.width
         self._inv_cy = self.ncy / box.height
         if self.ncell > self._cell_capacity:
-            if self._cell_tree is not None:
-                self._cell_tree.destroy()
+            self._retired.append(self._cell_tree)
             builder = ti.FieldsBuilder()
             self.cell_count = ti.field(ti.i32)
             self.cell_start = ti.field(ti.i32)
@@ -185,8 +185,7 @@ class NeighborList:
             self._cell_capacity = self.ncell
 
     def _allocate(self, width: int):
-        if self._tree is not None:
-            self._tree.destroy()
+        self._retired.append(self._tree)  # see SlotTable: never free a field in use
         builder = ti.FieldsBuilder()
         self.index = ti.field(ti.i32)
         builder.dense(ti.ij, (self.capacity, width)).place(self.index)
@@ -238,6 +237,11 @@ class SlotTable:
 
     It follows its :class:`NeighborList`: when the list grows wider, the next call to
     :meth:`field` reallocates (contents are then undefined until rewritten).
+
+    Replaced fields are kept alive, not destroyed: Taichi keys a compiled kernel by the
+    address of each field argument, and a new field allocated where a freed one lived
+    would run the stale kernel compiled for the old shape.  Growth is rare, so the
+    memory kept is small.
     """
 
     def __init__(self, neighbors: NeighborList, dtype):
@@ -246,12 +250,12 @@ class SlotTable:
         self._generation = -1
         self._tree = None
         self._field = None
+        self._retired = []
 
     def field(self):
         nl = self.neighbors
         if self._generation != nl.generation:
-            if self._tree is not None:
-                self._tree.destroy()
+            self._retired.append((self._tree, self._field))
             builder = ti.FieldsBuilder()
             self._field = self.dtype.field() if hasattr(self.dtype, "field") \
                 else ti.field(self.dtype)

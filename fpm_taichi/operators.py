@@ -16,8 +16,8 @@ Laplacian first order in h.
 import taichi as ti
 
 from .domain import displacement
-from .lsq import StencilGuard, cholesky, cholesky_solve, guard_check, mat6, taylor_row, \
-    unit, weight
+from .lsq import StencilGuard, cholesky, cholesky_solve, guard_check, taylor_row, unit, \
+    weight, zeros66
 from .neighbors import NeighborList, SlotTable
 from .runtime import epsilon
 
@@ -30,7 +30,7 @@ def _build(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.template
            rcond_min: float, first_bad: ti.template(), rcond: ti.template()):
     for i in range(n):
         c = count[i]
-        M = mat6(0.0)
+        M = zeros66()
         for k in range(c):
             d = displacement(x[i], x[index[i, k]], period_x)
             m = taylor_row(d, h)

@@ -1,0 +1,202 @@
+"""Command line: ``fpm-taichi verify poisson`` and ``fpm-taichi bench kernels``.
+
+Every command takes ``--arch cpu|cuda|gpu|auto`` and ``--precision f32|f64``.  Bad
+arguments and impossible requests (no CUDA device, a parameter out of range) end with a
+one-line message and exit status 2, never a traceback.
+"""
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from . import __version__
+from .runtime import ARCHES, PRECISIONS, RuntimeNotAvailable
+
+
+class CommandError(Exception):
+    """An error to report to the user as one line."""
+
+
+def _positive_int(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def _positive_float(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
+def _size_list(text):
+    try:
+        sizes = [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated particle counts such as 10000,20000; got {text!r}")
+    if not sizes or min(sizes) < 100:
+        raise argparse.ArgumentTypeError(f"every size must be >= 100 particles; got {text!r}")
+    return sizes
+
+
+def _runtime_options(parser, precision_default="f64", precision_help=None):
+    group = parser.add_argument_group("runtime")
+    group.add_argument("--arch", choices=ARCHES, default="cpu",
+                       help="backend (default cpu; auto falls back to the CPU)")
+    group.add_argument("--precision", choices=PRECISIONS, default=precision_default,
+                       help=precision_help or "floating-point precision (default f64)")
+    group.add_argument("--threads", type=_positive_int, default=None,
+                       help="CPU threads (default: all cores)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="fpm-taichi",
+        description="Finite pointset method for two-phase flow with surface tension.")
+    parser.add_argument("--version", action="version", version=f"fpm-taichi {__version__}")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    verify = commands.add_parser("verify", help="convergence studies with exact solutions")
+    verify_kinds = verify.add_subparsers(dest="kind", required=True, metavar="KIND")
+    poisson = verify_kinds.add_parser(
+        "poisson", help="manufactured elliptic problems on jittered clouds",
+        description="Solve four manufactured problems (dirichlet, mixed, variable, "
+                    "neumann) at LEVELS resolutions doubling the points per side, and "
+                    "write errors, iterations and fitted orders.")
+    poisson.add_argument("--levels", type=_positive_int, default=4,
+                         help="number of resolutions, >= 2 (default 4)")
+    poisson.add_argument("--base", type=_positive_int, default=16,
+                         help="points per side at the coarsest level (default 16)")
+    poisson.add_argument("--h-factor", type=_positive_float, default=3.0,
+                         help="smoothing length h / dx, in [2, 5] (default 3)")
+    poisson.add_argument("--pde-weight", type=_positive_float, default=1.0,
+                         help="weight of the PDE and Neumann rows (default 1)")
+    poisson.add_argument("--jitter", type=float, default=0.3,
+                         help="lattice jitter in spacings, in [0, 0.5) (default 0.3)")
+    poisson.add_argument("--seed", type=int, default=0, help="jitter seed (default 0)")
+    poisson.add_argument("--method", choices=("bicgstab", "cg"), default="bicgstab",
+                         help="Krylov method (default bicgstab; cg is for symmetric "
+                              "operators and is expected to fail here)")
+    poisson.add_argument("--rtol", type=_positive_float, default=1e-12,
+                         help="relative residual tolerance (default 1e-12)")
+    poisson.add_argument("--problems", default=None,
+                         help="comma-separated subset (default: all four)")
+    poisson.add_argument("--json", type=Path, default=None, metavar="FILE",
+                         help="write the results as JSON")
+    _runtime_options(poisson)
+
+    bench = commands.add_parser("bench", help="benchmarks")
+    bench_kinds = bench.add_subparsers(dest="kind", required=True, metavar="KIND")
+    kernels = bench_kinds.add_parser(
+        "kernels", help="time neighbour build, stencils, matvec and Krylov solve",
+        description="Time the engine's kernels for each size and precision, with the "
+                    "copy bandwidth and SciPy's solvers on the same system.")
+    kernels.add_argument("--sizes", type=_size_list,
+                         default=[10_000 * 2**k for k in range(7)],
+                         help="comma-separated particle counts (default 10k doubling to "
+                              "640k)")
+    kernels.add_argument("--repeats", type=_positive_int, default=5,
+                         help="timed repetitions per kernel, median reported (default 5)")
+    kernels.add_argument("--h-factor", type=_positive_float, default=3.0,
+                         help="h / dx (default 3)")
+    kernels.add_argument("--rtol", type=_positive_float, default=1e-8,
+                         help="Krylov tolerance (default 1e-8)")
+    kernels.add_argument("--scipy-direct-max", type=_positive_int, default=None,
+                         help="skip scipy spsolve above this many particles")
+    kernels.add_argument("--json", type=Path, default=None, metavar="FILE",
+                         help="write the results as JSON")
+    _runtime_options(kernels, precision_default=None,
+                     precision_help="run only this precision (default: f32 and f64)")
+    return parser
+
+
+def _write_json(path, data):
+    if path is None:
+        return
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(data, indent=2))
+    except OSError as exc:
+        raise CommandError(f"cannot write --json {path}: {exc.strerror}")
+    print(f"wrote {path}", file=sys.stderr)
+
+
+def _progress(message):
+    print(message, file=sys.stderr, flush=True)
+
+
+def _verify_poisson(args):
+    from . import runtime
+    from .verify import PROBLEMS, format_summary, run_poisson_verification
+
+    problems = None
+    if args.problems:
+        problems = [p.strip() for p in args.problems.split(",") if p.strip()]
+        unknown = [p for p in problems if p not in PROBLEMS]
+        if unknown:
+            raise CommandError(f"--problems: unknown {', '.join(unknown)}; choose from "
+                               f"{', '.join(PROBLEMS)}")
+    if args.levels < 2:
+        raise CommandError("--levels must be at least 2 (an order needs two resolutions)")
+    if not 0 <= args.jitter < 0.5:
+        raise CommandError(f"--jitter must be in [0, 0.5); got {args.jitter}")
+    info = runtime.init(args.arch, args.precision, threads=args.threads)
+    start = time.perf_counter()
+    result = run_poisson_verification(
+        levels=args.levels, base=args.base, h_factor=args.h_factor, jitter=args.jitter,
+        seed=args.seed, pde_weight=args.pde_weight, method=args.method, rtol=args.rtol,
+        problems=problems, progress=_progress)
+    result.update(arch=info.arch, precision=info.precision, threads=info.threads,
+                  version=__version__, seconds=time.perf_counter() - start,
+                  command="fpm-taichi " + " ".join(sys.argv[1:]))
+    print(format_summary(result))
+    _write_json(args.json, result)
+    return 0
+
+
+def _bench_kernels(args):
+    from .bench import format_table, kernel_benchmark
+
+    precisions = (args.precision,) if args.precision else ("f32", "f64")
+    result = kernel_benchmark(
+        args.sizes, precisions=precisions, arch=args.arch, h_factor=args.h_factor,
+        repeats=args.repeats, rtol=args.rtol, scipy_direct_max=args.scipy_direct_max,
+        threads=args.threads, progress=_progress)
+    result["command"] = "fpm-taichi " + " ".join(sys.argv[1:])
+    print(format_table(result))
+    _write_json(args.json, result)
+    return 0
+
+
+HANDLERS = {("verify", "poisson"): _verify_poisson, ("bench", "kernels"): _bench_kernels}
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    from .lsq import IllConditionedStencil
+    from .neighbors import NonFinitePosition
+
+    try:
+        return HANDLERS[(args.command, args.kind)](args)
+    except (CommandError, RuntimeNotAvailable, ValueError, IllConditionedStencil,
+            NonFinitePosition) as exc:
+        print(f"fpm-taichi: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("fpm-taichi: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
