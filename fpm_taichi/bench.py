@@ -73,7 +73,8 @@ diagonal and -beta_ij at the neighbour columns (``solver.beta.field()``, ``nl.in
 ``nl.count``, ``solver.bc``; right-hand side ``solver.rhs``).  ``csr_matvec_diff`` =
 max |A_csr psi - matvec(psi)| checks the copy.  Then
 
-* ``scipy.sparse.linalg.spsolve`` (SuperLU, COLAMD ordering), skipped when
+* ``scipy.sparse.linalg.spsolve`` on the CSC form (SuperLU, COLAMD ordering; factor
+  and solve timed, the CSR -> CSC conversion not), skipped when
   N > ``scipy_direct_max`` (recorded as "skipped" with the reason);
 * ``scipy.sparse.linalg.bicgstab`` with the same ``rtol``, ``atol=0`` (so the same
   stopping rule ||r|| <= rtol ||b||), x0 = 0, the same iteration cap, and **no
@@ -404,8 +405,9 @@ def kernel_benchmark(sizes, precisions=("f32", "f64"), arch="cpu", h_factor=3.0,
                                                  f"{scipy_direct_max}")
                 say(f"{tag} spsolve skipped (N > {scipy_direct_max})")
             else:
+                A_csc = A_csr.tocsc()
                 t_sp, runs_sp, x_sp = _timed_plain(
-                    lambda: spla.spsolve(A_csr.tocsc(), b), repeats, measure_budget_s)
+                    lambda: spla.spsolve(A_csc, b), repeats, measure_budget_s)
                 x_sp = np.asarray(x_sp, np.float64)
                 row.update(scipy_spsolve_s=t_sp, scipy_spsolve_repeats=runs_sp,
                            spsolve_ratio=t_sp / t_solve,

@@ -266,7 +266,9 @@ def test_particles_outside_box(state, nl):
     build(state, nl, x, H)
     expected = assert_exact(nl, x)
     out_idx = np.flatnonzero((x < 0).any(axis=1) | (x > 1).any(axis=1))
-    assert len(out_idx) > 100 and all(len(expected[i]) > 0 for i in out_idx)
+    # the data really has many neighbours of outside particles (the exactness above is
+    # what matters; this guards against a cloud that tests nothing)
+    assert len(out_idx) > 100 and sum(len(expected[i]) for i in out_idx) > 2 * len(out_idx)
     k = len(inside) + len(outside)
     assert k + 1 in expected[k] and k + 3 in expected[k + 2]  # across the wall line
 

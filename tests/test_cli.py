@@ -1,0 +1,67 @@
+"""The command line: clear errors, and the verification JSON."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from fpm_taichi.cli import main
+
+
+def _run(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "fpm_taichi.cli", *args],
+                          capture_output=True, text=True, timeout=timeout,
+                          env={**os.environ, "PYTHONWARNINGS": "ignore"})
+
+
+@pytest.mark.parametrize("args, message", [
+    (["verify", "poisson", "--levels", "1"], "--levels must be at least 2"),
+    (["verify", "poisson", "--levels", "0"], "expected a positive integer"),
+    (["verify", "poisson", "--problems", "dirichlet,bogus"], "unknown bogus"),
+    (["verify", "poisson", "--jitter", "0.7"], "--jitter must be in [0, 0.5)"),
+    (["verify", "poisson", "--arch", "tpu"], "invalid choice: 'tpu'"),
+    (["verify", "poisson", "--precision", "f16"], "invalid choice: 'f16'"),
+    (["bench", "kernels", "--sizes", "10k"], "comma-separated particle counts"),
+    (["bench", "kernels", "--sizes", "50"], "every size must be >= 100"),
+])
+def test_bad_arguments_give_one_clear_line(capsys, args, message):
+    try:
+        code = main(args)
+    except SystemExit as exc:  # argparse's own errors
+        code = exc.code
+    assert code == 2
+    err = capsys.readouterr().err
+    assert message in err
+    assert "Traceback" not in err
+
+
+def test_cuda_request_without_gpu_is_a_clear_error(capsys):
+    from fpm_taichi.runtime import cuda_available
+    if cuda_available():
+        pytest.skip("a CUDA device is present")
+    assert main(["verify", "poisson", "--arch", "cuda", "--levels", "2"]) == 2
+    assert "no usable CUDA device" in capsys.readouterr().err
+
+
+def test_verify_json_and_thread_independence(tmp_path):
+    """The JSON has every field the issue names; 1 and 2 threads give identical bits."""
+    outputs = {}
+    for threads in ("1", "2"):
+        path = tmp_path / f"verify{threads}.json"
+        done = _run("verify", "poisson", "--levels", "2", "--base", "12", "--threads",
+                    threads, "--json", str(path))
+        assert done.returncode == 0, done.stderr
+        outputs[threads] = json.loads(path.read_text())
+    data = outputs["1"]
+    assert set(data["problems"]) == {"dirichlet", "mixed", "variable", "neumann"}
+    for rows in data["problems"].values():
+        for key in ("points_per_side", "n", "l2_error", "max_error", "iterations"):
+            assert len(rows[key]) == 2
+        assert rows["points_per_side"] == [12, 24]
+        assert isinstance(rows["order_l2"], float)
+    assert data["arch"] == "cpu" and data["precision"] == "f64"
+    for name in data["problems"]:
+        one, two = outputs["1"]["problems"][name], outputs["2"]["problems"][name]
+        assert one["l2_error"] == two["l2_error"] and one["iterations"] == two["iterations"]
