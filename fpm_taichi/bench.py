@@ -36,7 +36,8 @@ by ``ti.sync()``:
   One call is far shorter than the timer's resolution is useful for, so a timed sample
   is a batch of calls (enough for about 30 ms) divided by the batch length: the
   throughput cost of a call as the Krylov loop pays it, launch included.
-  ``matvec_single_ms`` is one call plus ``ti.sync()`` (latency).
+  ``matvec_min_ms`` is the fastest batch (less disturbed by other work on a shared
+  machine), ``matvec_single_ms`` one call plus ``ti.sync()`` (latency).
 * ``solve_s``: BiCGSTAB (the package's, Jacobi right preconditioner, which is the
   identity here) from psi = 0 to ||b - A psi|| <= rtol ||b||, at most ``maxiter``
   iterations (warm-up: a 20-iteration solve, which compiles every kernel; a solve that
@@ -86,6 +87,10 @@ each timed as the median of ``repeats`` calls (no warm-up: nothing compiles), wi
 - psi_ours| and ``*_l2_error`` against the exact solution.  ``l2_error`` =
 sqrt(mean_i (psi_i - u(x_i))^2) over all particles, of our solution.
 
+The 1/5/15-minute load averages at the start and end are recorded in ``machine``
+(the benchmark itself adds about 1): a load well above that means other work shared the
+cores and the timings are pessimistic.
+
 Long measurements: once the timed runs of one measurement have used
 ``measure_budget_s`` seconds, no further repeat is started (at least one is always
 done); the number actually used is recorded (``solve_repeats``, ...).
@@ -107,7 +112,7 @@ from .domain import Box
 from .elliptic import DIRICHLET, INTERIOR, EllipticSolver
 from .neighbors import NeighborList
 from .operators import DerivativeOperators
-from .state import ParticleState, WALL, numpy_dtype
+from .state import WALL, ParticleState
 
 BOX = Box(0.0, 0.0, 1.0, 1.0)
 COPY_MIN = 4 * 1024 * 1024  # floats in the bandwidth reference copy, at least
@@ -200,7 +205,7 @@ def _timed_batch(fn, repeats: int):
             fn()
         ti.sync()
         samples.append((time.perf_counter() - t0) / batch)
-    return statistics.median(samples), single, batch
+    return statistics.median(samples), single, batch, min(samples)
 
 
 def _timed_plain(fn, repeats: int, budget_s: float):
@@ -339,10 +344,11 @@ def kernel_benchmark(sizes, precisions=("f32", "f64"), arch="cpu", h_factor=3.0,
             # -- matvec -----------------------------------------------------------------
             A_csr, nnz = _csr(es, nl, n, fdt)
             vin.from_numpy(pad(u, fdt))
-            t_mv, t_single, batch = _timed_batch(lambda: es.operator.matvec(vin, vout),
-                                                 repeats)
+            t_mv, t_single, batch, t_mv_min = _timed_batch(
+                lambda: es.operator.matvec(vin, vout), repeats)
             mv_bytes = n * (4 + 4 + 2 * fp) + nnz * (4 + 2 * fp)
-            row.update(nnz=nnz, matvec_ms=1e3 * t_mv, matvec_single_ms=1e3 * t_single,
+            row.update(nnz=nnz, matvec_ms=1e3 * t_mv, matvec_min_ms=1e3 * t_mv_min,
+                       matvec_single_ms=1e3 * t_single,
                        matvec_batch=batch, matvec_bytes=mv_bytes,
                        matvec_gbs=mv_bytes / t_mv / 1e9)
             ours_mv = vout.to_numpy()[:n].astype(np.float64)
@@ -468,6 +474,7 @@ COLUMNS = (
     ("stencil ms", "stencil_ms", "{:.2f}"),
     ("deriv ms", "derivative_stencil_ms", "{:.2f}"),
     ("matvec ms", "matvec_ms", "{:.4f}"),
+    ("mv min ms", "matvec_min_ms", "{:.4f}"),
     ("mv GB/s", "matvec_gbs", "{:.2f}"),
     ("copy GB/s", "copy_gbs", "{:.2f}"),
     ("mv/copy", "bandwidth_ratio", "{:.2f}"),

@@ -119,6 +119,36 @@ def _load(solver: EllipticSolver, problem: Problem, cloud: Cloud, capacity: int)
     return u
 
 
+class ManufacturedSolver:
+    """State, neighbour list and elliptic solver sized once, reused for many clouds."""
+
+    def __init__(self, capacity: int, finest_h: float, pde_weight: float = 1.0):
+        self.capacity = capacity
+        self.state = ParticleState(capacity)
+        self.neighbors = NeighborList(capacity, UNIT_SQUARE, finest_h)
+        self.solver = EllipticSolver(self.neighbors, pde_weight=pde_weight,
+                                     neumann_weight=pde_weight)
+
+    def solve(self, problem: Problem, cloud: Cloud, h_factor: float, method="bicgstab",
+              rtol=1e-12):
+        """Solve ``problem`` on ``cloud``; return (psi, exact u, SolveInfo, seconds).
+
+        For a pure Neumann problem both psi and u are returned with zero mean.
+        """
+        self.state.set_particles(cloud.x, kind=cloud.kind, normal=cloud.normal)
+        self.neighbors.set_radius(h_factor * cloud.dx)
+        self.neighbors.build(self.state.x, cloud.n)
+        u = _load(self.solver, problem, cloud, self.capacity)
+        start = time.perf_counter()
+        self.solver.assemble(self.state.x, self.state.normal)
+        info = self.solver.solve(method=method, rtol=rtol)
+        seconds = time.perf_counter() - start
+        psi = self.solver.psi.to_numpy()[: cloud.n].astype(np.float64)
+        if self.solver.constant_null_space:
+            u = u - u.mean()
+        return psi, u, info, seconds
+
+
 def run_poisson_verification(levels: int = 4, base: int = 16, h_factor: float = 3.0,
                              jitter: float = 0.3, seed: int = 0, pde_weight: float = 1.0,
                              method: str = "bicgstab", rtol: float = 1e-12,
@@ -140,12 +170,9 @@ def run_poisson_verification(levels: int = 4, base: int = 16, h_factor: float = 
         raise ValueError(f"h_factor (h / dx) must be in [2, 5]; got {h_factor!r}")
     sides = [base * 2**k for k in range(levels)]
     clouds = [jittered_box(UNIT_SQUARE, m, jitter=jitter, seed=seed) for m in sides]
-    capacity = clouds[-1].n
-    state = ParticleState(capacity)
-    neighbors = NeighborList(capacity, UNIT_SQUARE, h_factor * clouds[-1].dx)
-    solver = EllipticSolver(neighbors, pde_weight=pde_weight, neumann_weight=pde_weight)
+    runner = ManufacturedSolver(clouds[-1].n, h_factor * clouds[-1].dx, pde_weight)
     out = {"levels": levels, "base": base, "h_factor": h_factor, "jitter": jitter,
-           "seed": seed, "pde_weight": pde_weight, "alpha": solver.alpha,
+           "seed": seed, "pde_weight": pde_weight, "alpha": runner.solver.alpha,
            "method": method, "rtol": rtol, "problems": {}}
     for name in names:
         problem = PROBLEMS[name]
@@ -153,17 +180,7 @@ def run_poisson_verification(levels: int = 4, base: int = 16, h_factor: float = 
                 "dx": [], "l2_error": [], "max_error": [], "iterations": [],
                 "residual": [], "converged": [], "solve_seconds": []}
         for m, cloud in zip(sides, clouds):
-            state.set_particles(cloud.x, kind=cloud.kind, normal=cloud.normal)
-            neighbors.set_radius(h_factor * cloud.dx)
-            neighbors.build(state.x, cloud.n)
-            u = _load(solver, problem, cloud, capacity)
-            start = time.perf_counter()
-            solver.assemble(state.x, state.normal)
-            info = solver.solve(method=method, rtol=rtol)
-            seconds = time.perf_counter() - start
-            psi = solver.psi.to_numpy()[: cloud.n].astype(np.float64)
-            if solver.constant_null_space:
-                u = u - u.mean()
+            psi, u, info, seconds = runner.solve(problem, cloud, h_factor, method, rtol)
             err = psi - u
             for key, value in (("points_per_side", m), ("n", cloud.n), ("dx", cloud.dx),
                                ("l2_error", math.sqrt(float(np.mean(err**2)))),

@@ -9,10 +9,11 @@ sum_j c_ij (f_j - f_i) with |c_ij| ~ 1 / h^k over ~30 neighbours, and the c_ij c
 a 6 x 6 Cholesky solve of the scaled normal matrix, whose 1/cond estimate is ~1e-4 on
 these clouds (h = 3 dx).  Rounding of f (relative eps) and of the coefficients therefore
 gives errors of order  eps * max|f| / h^k  times a factor of tens to a few hundred
-(measured worst case ~150 for the Laplacian over the clouds used here).  The tolerance
-is EXACT_FACTOR = 1000 times that unit: with h = 0.1 that is ~2e-11 absolute for
-|f| <= 1 on Laplacians of size ~1, while any error in the method (a wrong Taylor factor,
-a dropped neighbour, a missing periodic image) gives errors of order one.
+(measured worst cases on the clouds used here: ~200 for the Laplacian, ~25 for the
+gradient).  The tolerance is EXACT_FACTOR = 1000 times that unit: with h = 0.1 that is
+~2e-11 absolute for |f| <= 1 on Laplacians of size ~1, while any error in the method (a
+wrong Taylor factor, a dropped neighbour, a missing periodic image) gives errors of
+order one.
 """
 
 import numpy as np

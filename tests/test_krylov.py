@@ -1,0 +1,358 @@
+"""KrylovSolver (CG, BiCGSTAB) and the deterministic reductions of fpm_taichi.vectors.
+
+The test operator is a tridiagonal matrix with a strongly varying diagonal,
+
+    (A x)_i = d_i x_i + lower x_{i-1} + upper x_{i+1},   d_i = 2.2 + 200 (i / n)^2,
+
+applied matrix-free by a Taichi kernel.  With lower = upper = -1 it is symmetric and
+strictly diagonally dominant, hence SPD; lower != upper adds an advection-like skew
+part.  The dense copy is solved with numpy.linalg.solve for reference, and NumPy
+re-implementations of Jacobi-preconditioned CG / right-preconditioned BiCGSTAB give
+the iteration counts that the package's iterations must reproduce.
+
+One solver and one set of fields are allocated per module (kernel instantiations are
+per field combination).
+"""
+
+import math
+
+import numpy as np
+import pytest
+import taichi as ti
+
+from fpm_taichi import vectors
+from fpm_taichi.krylov import KrylovSolver, SolveInfo
+
+CAP = 4096
+N = 300
+
+
+@ti.kernel
+def _tridiag_matvec(x: ti.template(), y: ti.template(), diag: ti.template(),
+                    lower: float, upper: float, n: ti.i32):
+    for i in range(n):
+        s = diag[i] * x[i]
+        if i > 0:
+            s += lower * x[i - 1]
+        if i < n - 1:
+            s += upper * x[i + 1]
+        y[i] = s
+
+
+class Tridiagonal:
+    """Matrix-free tridiagonal operator with the interface KrylovSolver expects."""
+
+    def __init__(self, diag_field, d, lower, upper):
+        self.n = len(d)
+        self.d = np.asarray(d, np.float64)
+        self.lower = float(lower)
+        self.upper = float(upper)
+        self.diag_field = diag_field
+        diag_field.from_numpy(pad(self.d))
+
+    def matvec(self, x, y):
+        _tridiag_matvec(x, y, self.diag_field, self.lower, self.upper, self.n)
+
+    def diagonal(self, out):
+        vectors.copy(self.diag_field, out, self.n)
+
+    def dense(self):
+        n = self.n
+        return (np.diag(self.d) + self.lower * np.eye(n, k=-1)
+                + self.upper * np.eye(n, k=1))
+
+
+def pad(values, cap=CAP):
+    out = np.zeros(cap)
+    out[: len(values)] = values
+    return out
+
+
+def diagonal_values(n=N):
+    return 2.2 + 200.0 * (np.arange(n) / n) ** 2
+
+
+@pytest.fixture(scope="module")
+def fields():
+    return {name: ti.field(float, CAP) for name in ("x", "b", "diag")}
+
+
+@pytest.fixture(scope="module")
+def solver():
+    return KrylovSolver(CAP)
+
+
+@pytest.fixture(scope="module")
+def spd(fields):
+    return Tridiagonal(fields["diag"], diagonal_values(), -1.0, -1.0)
+
+
+@pytest.fixture
+def nonsym(fields, spd):
+    op = Tridiagonal(fields["diag"], diagonal_values(), -1.6, -0.4)
+    yield op
+    fields["diag"].from_numpy(pad(spd.d))  # the diagonal field is shared
+
+
+def rhs(seed, n=N):
+    return np.random.default_rng(seed).normal(size=n)
+
+
+def run(solver, fields, op, b, x0, **kwargs):
+    fields["b"].from_numpy(pad(b))
+    fields["x"].from_numpy(pad(x0))
+    info = solver.solve(op, fields["b"], fields["x"], **kwargs)
+    return info, fields["x"].to_numpy()[: op.n]
+
+
+def assert_solved(info, x, op, b, method, rtol):
+    A = op.dense()
+    x_ref = np.linalg.solve(A, b)
+    residual = np.linalg.norm(b - A @ x) / np.linalg.norm(b)
+    assert isinstance(info, SolveInfo)
+    assert info.method == method
+    assert info.converged is True and info.reason == "converged"
+    assert 0 < info.iterations <= 10 * op.n + 100
+    assert info.restarts >= 0 and info.seconds > 0
+    assert residual <= rtol
+    assert info.residual <= rtol
+    # the reported value is the true residual (rounding of b - A x is ~ eps ||A|| ||x||)
+    assert abs(info.residual - residual) <= 1e-13
+    # forward error bound: ||x - x*|| / ||x*|| <= cond(A) * relative residual
+    err = np.linalg.norm(x - x_ref) / np.linalg.norm(x_ref)
+    assert err <= np.linalg.cond(A) * residual * (1 + 1e-6) + 1e-15
+
+
+# -- NumPy references (same stopping rule on the recurrence residual) ------------------
+def numpy_pcg_iterations(A, b, rtol):
+    inv = 1.0 / np.diag(A)
+    x = np.zeros_like(b)
+    r = b.copy()
+    z = inv * r
+    p = z.copy()
+    rz = r @ z
+    for it in range(1, 10 * len(b)):
+        q = A @ p
+        alpha = rz / (p @ q)
+        x += alpha * p
+        r -= alpha * q
+        if np.linalg.norm(r) <= rtol * np.linalg.norm(b):
+            return it
+        z = inv * r
+        rz, rz_old = r @ z, rz
+        p = z + (rz / rz_old) * p
+    raise AssertionError("reference PCG did not converge")
+
+
+def numpy_cg_iterations(A, b, rtol):
+    """Unpreconditioned CG, to show that the preconditioner matters here."""
+    x, r = np.zeros_like(b), b.copy()
+    p, rr = r.copy(), r @ r
+    for it in range(1, 10 * len(b)):
+        q = A @ p
+        alpha = rr / (p @ q)
+        x += alpha * p
+        r -= alpha * q
+        if np.linalg.norm(r) <= rtol * np.linalg.norm(b):
+            return it
+        rr, rr_old = r @ r, rr
+        p = r + (rr / rr_old) * p
+    raise AssertionError("reference CG did not converge")
+
+
+def numpy_bicgstab_iterations(A, b, rtol):
+    inv = 1.0 / np.diag(A)
+    x = np.zeros_like(b)
+    r = b.copy()
+    r0 = r.copy()
+    p, v = np.zeros_like(b), np.zeros_like(b)
+    rho_old = alpha = omega = 1.0
+    for it in range(1, 10 * len(b)):
+        rho = r0 @ r
+        beta = (rho / rho_old) * (alpha / omega)
+        p = r + beta * (p - omega * v)
+        phat = inv * p
+        v = A @ phat
+        alpha = rho / (r0 @ v)
+        s = r - alpha * v
+        shat = inv * s
+        t = A @ shat
+        omega = (t @ s) / (t @ t)
+        x += alpha * phat + omega * shat
+        r = s - omega * t
+        rho_old = rho
+        if np.linalg.norm(r) <= rtol * np.linalg.norm(b):
+            return it
+    raise AssertionError("reference BiCGSTAB did not converge")
+
+
+# -- convergence ------------------------------------------------------------------
+@pytest.mark.parametrize("method", ["cg", "bicgstab"])
+@pytest.mark.parametrize("rtol", [1e-6, 1e-10])
+def test_spd_converges_to_numpy_solution(solver, fields, spd, method, rtol):
+    b = rhs(1)
+    info, x = run(solver, fields, spd, b, np.zeros(N), method=method, rtol=rtol)
+    assert_solved(info, x, spd, b, method, rtol)
+
+
+def test_nonsymmetric_converges_with_bicgstab(solver, fields, nonsym):
+    A = nonsym.dense()
+    assert not np.allclose(A, A.T)
+    b = rhs(2)
+    info, x = run(solver, fields, nonsym, b, np.zeros(N), method="bicgstab", rtol=1e-10)
+    assert_solved(info, x, nonsym, b, "bicgstab", 1e-10)
+
+
+def test_default_method_is_bicgstab(solver, fields, nonsym):
+    b = rhs(3)
+    info, x = run(solver, fields, nonsym, b, np.zeros(N))
+    assert_solved(info, x, nonsym, b, "bicgstab", 1e-10)
+
+
+@pytest.mark.parametrize("method, reference", [("cg", numpy_pcg_iterations),
+                                               ("bicgstab", numpy_bicgstab_iterations)])
+def test_iterations_match_numpy_reference(solver, fields, spd, method, reference):
+    """With check_every=1 the iteration count is that of the textbook Jacobi-
+    preconditioned method (rounding may shift it by one); for CG it is far below the
+    unpreconditioned count, which shows the diagonal is really used."""
+    b = rhs(4)
+    rtol = 1e-8
+    info, x = run(solver, fields, spd, b, np.zeros(N), method=method, rtol=rtol,
+                  check_every=1)
+    assert_solved(info, x, spd, b, method, rtol)
+    want = reference(spd.dense(), b, rtol)
+    assert abs(info.iterations - want) <= 1, (info.iterations, want)
+    if method == "cg":
+        assert info.iterations < 0.5 * numpy_cg_iterations(spd.dense(), b, rtol)
+
+
+def test_check_every_rounds_iterations_up(solver, fields, spd):
+    b = rhs(4)
+    info1, x1 = run(solver, fields, spd, b, np.zeros(N), method="cg", rtol=1e-8,
+                    check_every=1)
+    info7, x7 = run(solver, fields, spd, b, np.zeros(N), method="cg", rtol=1e-8,
+                    check_every=7)
+    assert info7.converged and info7.iterations % 7 == 0
+    assert info1.iterations <= info7.iterations < info1.iterations + 7
+
+
+def test_solve_is_bitwise_reproducible(solver, fields, nonsym):
+    b = rhs(5)
+    x0 = rhs(6)
+    info1, x1 = run(solver, fields, nonsym, b, x0, rtol=1e-10)
+    info2, x2 = run(solver, fields, nonsym, b, x0, rtol=1e-10)
+    assert info1.iterations == info2.iterations
+    assert info1.residual == info2.residual
+    assert np.array_equal(x1, x2)
+
+
+# -- special starts and right-hand sides ----------------------------------------------
+@pytest.mark.parametrize("method", ["cg", "bicgstab"])
+def test_warm_start_from_exact_solution(solver, fields, spd, method):
+    b = rhs(7)
+    x_ref = np.linalg.solve(spd.dense(), b)
+    info, x = run(solver, fields, spd, b, x_ref, method=method, rtol=1e-10)
+    assert info.converged and info.reason == "converged"
+    assert info.iterations == 0 and info.restarts == 0
+    assert info.residual <= 1e-10
+    assert np.array_equal(x, x_ref)  # untouched
+
+
+@pytest.mark.parametrize("method", ["cg", "bicgstab"])
+def test_zero_rhs_gives_zero(solver, fields, spd, method):
+    info, x = run(solver, fields, spd, np.zeros(N), rhs(8), method=method)
+    assert info.converged and info.reason == "converged"
+    assert info.iterations == 0 and info.residual == 0.0
+    assert np.array_equal(x, np.zeros(N))
+
+
+@pytest.mark.parametrize("method", ["cg", "bicgstab"])
+def test_maxiter_one_reports_not_converged(solver, fields, spd, method):
+    b = rhs(9)
+    info, x = run(solver, fields, spd, b, np.zeros(N), method=method, rtol=1e-10,
+                  maxiter=1)
+    assert info.converged is False
+    assert info.reason == "max_iterations"
+    assert info.iterations == 1
+    A = spd.dense()
+    true = np.linalg.norm(b - A @ x) / np.linalg.norm(b)
+    assert info.residual > 1e-10
+    assert abs(info.residual - true) <= 1e-12 * max(1.0, true)
+
+
+# -- argument checking ----------------------------------------------------------------
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(method="foo"), "method"),
+    (dict(method="CG"), "method"),
+    (dict(rtol=2.0), "rtol"),
+    (dict(rtol=0.0), "rtol"),
+    (dict(rtol=1.0), "rtol"),
+    (dict(rtol=-1e-8), "rtol"),
+    (dict(check_every=0), "check_every"),
+])
+def test_bad_arguments(solver, fields, spd, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        solver.solve(spd, fields["b"], fields["x"], **kwargs)
+
+
+def test_operator_larger_than_capacity(fields, spd):
+    small = KrylovSolver(N - 1)  # no kernel runs: the check comes first
+    with pytest.raises(ValueError, match="capacity"):
+        small.solve(spd, fields["b"], fields["x"])
+
+
+def test_zero_diagonal_is_an_error(solver, fields, spd):
+    d = spd.d.copy()
+    d[7] = 0.0
+    try:
+        fields["diag"].from_numpy(pad(d))
+        with pytest.raises(ZeroDivisionError, match=r"row 7\b"):
+            solver.solve(spd, fields["b"], fields["x"])
+    finally:
+        fields["diag"].from_numpy(pad(spd.d))
+
+
+# -- deterministic reductions ---------------------------------------------------------
+@pytest.fixture(scope="module")
+def reduce_fields():
+    return ti.field(float, CAP), ti.field(float, CAP), ti.field(float, 4)
+
+
+@pytest.fixture(scope="module")
+def reducer():
+    return vectors.Reducer(CAP)
+
+
+@pytest.mark.parametrize("n", [1, 511, 512, 513, 3001, CAP])
+def test_reducer_dot_and_sum(reducer, reduce_fields, n):
+    fa, fb, out = reduce_fields
+    rng = np.random.default_rng(n)
+    a = rng.normal(size=n) * np.exp(rng.uniform(-5, 5, n))  # varied magnitudes
+    b = rng.normal(size=n)
+    fa.from_numpy(pad(a))
+    fb.from_numpy(pad(b))
+    reducer.dot(fa, fb, n, out, 1)
+    first = out[1]
+    reducer.dot(fa, fb, n, out, 2)
+    assert out[2] == first  # bitwise reproducible
+    exact = math.fsum((a * b).tolist())
+    # blocked summation: at most BLOCK + nblocks additions in any chain
+    chain = vectors.BLOCK + n // vectors.BLOCK + 2
+    bound = chain * np.finfo(np.float64).eps * np.abs(a * b).sum()
+    assert abs(first - exact) <= bound
+    assert abs(first - np.dot(a, b)) <= 2 * bound
+    reducer.sum(fa, n, out, 3)
+    assert abs(out[3] - math.fsum(a.tolist())) <= chain * np.finfo(np.float64).eps \
+        * np.abs(a).sum()
+    assert out[0] == 0.0  # other slots untouched
+
+
+def test_reducer_ignores_entries_past_n(reducer, reduce_fields):
+    fa, fb, out = reduce_fields
+    a = np.arange(1.0, CAP + 1.0)
+    fa.from_numpy(a)
+    fb.from_numpy(np.ones(CAP))
+    reducer.dot(fa, fb, 1000, out, 1)
+    assert out[1] == 1000 * 1001 / 2  # integers: exact
+    reducer.sum(fa, 513, out, 1)
+    assert out[1] == 513 * 514 / 2

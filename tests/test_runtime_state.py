@@ -1,0 +1,235 @@
+"""runtime.init argument checking and start-up behaviour; ParticleState I/O and checks.
+
+The session runtime (cpu, f64) is started by tests/conftest.py and must not be
+restarted in-process: that would invalidate every field of the session.  The in-process
+``init`` tests below all fail before Taichi is touched; as a safety net ``ti.init`` and
+``ti.reset`` are replaced by functions that fail the test, so a validation bug cannot
+silently restart the runtime.  Behaviour that needs a fresh runtime runs in a
+subprocess (two of them, ~3-5 s each).
+"""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+import taichi as ti
+
+from fpm_taichi import runtime
+from fpm_taichi.state import FLUID, WALL, ParticleState
+
+CAP = 64
+
+
+@pytest.fixture
+def no_restart(monkeypatch):
+    def forbidden(*args, **kwargs):
+        raise AssertionError("runtime.init reached Taichi: it must have refused first")
+
+    monkeypatch.setattr(ti, "init", forbidden)
+    monkeypatch.setattr(ti, "reset", forbidden)
+    before = runtime.current()
+    yield
+    assert runtime.current() is before  # the session runtime is still the current one
+
+
+# -- runtime: in-process -------------------------------------------------------------
+def test_session_runtime():
+    info = runtime.current()
+    assert info is not None
+    assert info.precision == "f64" and info.arch in ("cpu", "cuda")
+    assert runtime.ensure_initialized() is info  # does not restart
+    assert runtime.epsilon() == np.finfo(np.float64).eps
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    (dict(arch="tpu"), "arch"),
+    (dict(arch="CPU"), "arch"),
+    (dict(arch=None), "arch"),
+    (dict(precision="f16"), "precision"),
+    (dict(precision="float64"), "precision"),
+    (dict(threads=0), "threads"),
+    (dict(threads=-2), "threads"),
+    (dict(threads=2.0), "threads"),
+    (dict(threads="4"), "threads"),
+])
+def test_init_rejects_bad_arguments(no_restart, kwargs, name):
+    with pytest.raises(ValueError, match=rf"^{name} must be"):
+        runtime.init(**kwargs)
+
+
+def test_init_cuda_without_cuda_refuses(no_restart):
+    if runtime.cuda_available():
+        pytest.skip("a CUDA device is present")
+    with pytest.raises(runtime.RuntimeNotAvailable, match="cuda"):
+        runtime.init("cuda")
+    with pytest.raises(runtime.RuntimeNotAvailable):
+        runtime.init("cuda", "f32", threads=2)
+
+
+def test_default_cache_dir(monkeypatch, tmp_path):
+    monkeypatch.setenv("FPM_TAICHI_CACHE", str(tmp_path))
+    assert runtime.default_cache_dir() == str(tmp_path)
+    monkeypatch.delenv("FPM_TAICHI_CACHE")
+    assert runtime.default_cache_dir() == os.path.join(
+        os.path.expanduser("~"), ".cache", "fpm_taichi", "kernels")
+
+
+# -- runtime: subprocesses -----------------------------------------------------------
+def run_python(code, timeout=120):
+    env = dict(os.environ)
+    env.pop("FPM_TAICHI_TEST_ARCH", None)
+    proc = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], env=env,
+                          capture_output=True, text=True, timeout=timeout)
+    assert proc.returncode == 0, f"subprocess failed:\n{proc.stdout}\n{proc.stderr}"
+    last = [line for line in proc.stdout.splitlines() if line.startswith("{")][-1]
+    return json.loads(last), proc.stderr
+
+
+def test_import_does_not_start_taichi():
+    result, _ = run_python("""
+        import json
+        import fpm_taichi
+        from fpm_taichi import (runtime, state, domain, neighbors, lsq, operators,
+                                vectors, krylov, clouds, elliptic)
+        from fpm_taichi.domain import Box
+        import taichi as ti
+        before = ti.lang.impl.get_runtime().prog is None
+        cloud = clouds.jittered_box(Box(0.0, 0.0, 1.0, 1.0), 4)  # NumPy only
+        print(json.dumps({"prog_none": before, "current": runtime.current() is None,
+                          "still_none": ti.lang.impl.get_runtime().prog is None,
+                          "n": cloud.n}))
+    """)
+    assert result == {"prog_none": True, "current": True, "still_none": True, "n": 32}
+
+
+def test_auto_falls_back_to_cpu_and_f32_runtime():
+    if runtime.cuda_available():
+        pytest.skip("a CUDA device is present: auto would not fall back")
+    result, stderr = run_python("""
+        import json, sys
+        import numpy as np
+        from fpm_taichi import runtime
+        out = {}
+        info = runtime.init("auto")
+        out["auto"] = [info.arch, info.requested_arch, info.precision]
+        print("--quiet--", file=sys.stderr, flush=True)
+        info = runtime.init("gpu", "f32", quiet=True, threads=1)
+        out["gpu"] = [info.arch, info.requested_arch, info.precision, info.threads]
+        out["eps"] = runtime.epsilon()
+        from fpm_taichi.state import ParticleState
+        s = ParticleState(8)
+        x = np.array([[0.1, 0.2], [1.0 / 3.0, 2.0]])
+        s.set_particles(x)
+        got = s.to_numpy()["x"]
+        out["dtype"] = str(got.dtype)
+        out["x_f32"] = bool(np.array_equal(got, x.astype(np.float32)))
+        print(json.dumps(out))
+    """)
+    assert result["auto"] == ["cpu", "auto", "f64"]
+    assert result["gpu"] == ["cpu", "gpu", "f32", 1]
+    assert result["eps"] == float(np.finfo(np.float32).eps)
+    assert result["dtype"] == "float32" and result["x_f32"]
+    loud, quiet = stderr.split("--quiet--")
+    assert "fpm-taichi: arch='auto': no CUDA device found, running on the CPU" in loud
+    assert "no CUDA device found" not in quiet
+
+
+# -- ParticleState -----------------------------------------------------------------
+@pytest.fixture(scope="module")
+def state():
+    return ParticleState(CAP)
+
+
+def sample(n=10, seed=0):
+    rng = np.random.default_rng(seed)
+    kind = np.where(np.arange(n) % 3 == 0, WALL, FLUID).astype(np.int32)
+    angle = rng.uniform(0, 2 * np.pi, n)
+    normal = np.where((kind == WALL)[:, None],
+                      np.column_stack([np.cos(angle), np.sin(angle)]), 0.0)
+    return dict(x=rng.uniform(-1, 1, (n, 2)), kind=kind, normal=normal,
+                v=rng.normal(size=(n, 2)), p=rng.normal(size=n),
+                phase=rng.integers(-1, 3, n).astype(np.int32))
+
+
+def test_round_trip(state):
+    data = sample(17)
+    state.set_particles(data["x"], kind=data["kind"], normal=data["normal"],
+                        v=data["v"], p=data["p"], phase=data["phase"])
+    assert state.n == 17
+    got = state.to_numpy()
+    assert set(got) == {"x", "v", "p", "phase", "kind", "normal"}
+    for name, value in data.items():
+        assert got[name].shape == value.shape
+        assert np.array_equal(got[name], value), name  # float64: bit-exact
+    assert got["x"].dtype == np.float64 and got["phase"].dtype == np.int32
+    got["x"][0] = 99.0  # a copy: the state is not changed through it
+    assert state.to_numpy()["x"][0, 0] == data["x"][0, 0]
+
+
+def test_defaults_and_shrinking(state):
+    state.set_particles(sample(30)["x"])
+    x = np.array([[0.5, 0.25], [0.125, 1.0], [2.0, -3.0]])
+    kind = np.array([FLUID, WALL, FLUID])
+    normal = np.array([[0.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
+    state.set_particles(x, kind=kind, normal=normal)
+    got = state.to_numpy()
+    assert state.n == 3 and len(got["x"]) == 3
+    assert np.array_equal(got["x"], x)
+    assert np.array_equal(got["kind"], kind)
+    assert np.array_equal(got["phase"], [0, -1, 0])  # -1 on walls
+    assert np.array_equal(got["v"], np.zeros((3, 2)))
+    assert np.array_equal(got["p"], np.zeros(3))
+    # the slots past n are cleared, not left over from the 30 particles before
+    assert np.all(state.x.to_numpy()[3:] == 0.0)
+
+
+def test_full_capacity_and_empty(state):
+    x = np.random.default_rng(1).uniform(size=(CAP, 2))
+    state.set_particles(x)
+    assert state.n == CAP and np.array_equal(state.to_numpy()["x"], x)
+    state.set_particles(np.zeros((0, 2)))
+    assert state.n == 0 and state.to_numpy()["x"].shape == (0, 2)
+
+
+@pytest.mark.parametrize("capacity", [0, -3, 2.5, "8", None])
+def test_bad_capacity(capacity):
+    with pytest.raises(ValueError, match="capacity"):
+        ParticleState(capacity)
+
+
+def _bad(n=5):
+    d = sample(n, seed=2)
+    return d
+
+
+@pytest.mark.parametrize("change, match", [
+    (dict(x=np.zeros((5, 3))), r"^x must have shape"),
+    (dict(x=np.zeros(10)), r"^x must have shape"),
+    (dict(x=np.zeros((5, 2, 1))), r"^x must have shape"),
+    (dict(x=np.zeros((CAP + 1, 2))), r"capacity"),
+    (dict(x=np.array([[0.0, np.nan]] * 5)), r"^x holds non-finite"),
+    (dict(x=np.array([[np.inf, 0.0]] * 5)), r"^x holds non-finite"),
+    (dict(kind=np.zeros(4, np.int32)), r"^kind must have shape"),
+    (dict(kind=np.array([0, 1, 2, 0, 1])), r"^kind must hold"),
+    (dict(kind=np.array([0, -1, 0, 0, 1])), r"^kind must hold"),
+    (dict(normal=np.zeros((5, 3))), r"^normal must have shape"),
+    (dict(normal=np.full((5, 2), 0.5)), r"normal"),  # walls with |n| = 0.707
+    (dict(normal=np.zeros((5, 2))), r"normal"),  # walls with |n| = 0
+    (dict(v=np.zeros((5,))), r"^v must have shape"),
+    (dict(p=np.zeros((5, 1))), r"^p must have shape"),
+    (dict(phase=np.zeros(6, np.int32)), r"^phase must have shape"),
+])
+def test_validation_errors_name_the_parameter(state, change, match):
+    state.set_particles(np.full((2, 2), 0.5))  # known previous contents
+    data = _bad()
+    data.update(change)
+    with pytest.raises(ValueError, match=match):
+        state.set_particles(data["x"], kind=data["kind"], normal=data["normal"],
+                            v=data["v"], p=data["p"], phase=data["phase"])
+    # a rejected call changes nothing
+    assert state.n == 2
+    assert np.array_equal(state.to_numpy()["x"], np.full((2, 2), 0.5))
