@@ -25,11 +25,13 @@ so that no neighbour is seen through two images.
 
 
 import math
+import numbers
 
 import numpy as np
 import taichi as ti
 
 from .domain import Box, displacement
+from .runtime import epsilon
 
 
 class NonFinitePosition(RuntimeError):
@@ -161,15 +163,23 @@ class NeighborList:
     def set_radius(self, h: float):
         """Change the search radius (the cell grid follows; call :meth:`build` next)."""
         box = self.box
-        if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0):
+        if isinstance(h, bool) or not (isinstance(h, numbers.Real) and math.isfinite(h)
+                                       and h > 0):
             raise ValueError(f"h must be a positive finite number; got {h!r}")
         if box.periodic_x and box.width < 3 * h:
             raise ValueError(
                 f"a periodic box must be at least 3 h wide (width {box.width} < 3 h = "
                 f"{3 * h}): a neighbour would be seen through two periodic images")
         self.h = float(h)
-        self.ncx = max(1, int(box.width / h))
-        self.ncy = max(1, int(box.height / h))
+        # Cells must be wider than h by more than the rounding of the binning
+        # floor((x - x0) * inv_cx), or a pair at distance <= h can land two cells apart.
+        safety = 1.0 + 16.0 * epsilon() * (2.0 + (box.width + box.height) / h)
+        self.ncx = max(1, int(box.width / (h * safety)))
+        self.ncy = max(1, int(box.height / (h * safety)))
+        if box.periodic_x:
+            # 2 columns would be scanned twice (offsets -1 and +1 wrap to the same one);
+            # with 3, every column is adjacent to every other whatever the cell width
+            self.ncx = max(self.ncx, 3)
         self.ncell = self.ncx * self.ncy
         self._inv_cx = self.ncx / box.width
         self._inv_cy = self.ncy / box.height

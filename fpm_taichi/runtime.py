@@ -158,4 +158,4 @@ def cuda_available() -> bool:
 def epsilon() -> float:
     """Machine epsilon of the running precision."""
     info = ensure_initialized()
-    return 2.220446049250313e-16 if info.precision == "f64" else 1.1920929e-07
+    return 2.0**-52 if info.precision == "f64" else 2.0**-23

@@ -100,7 +100,8 @@ MONOMIALS["combination"] = np.random.default_rng(42).normal(size=6)
 def assert_rounding(got, want, scale, h, k, what):
     tol = EXACT_FACTOR * EPS * scale / h**k
     err = np.abs(got - want).max()
-    assert err <= tol, f"{what}: max error {err:.3g} > {tol:.3g} ({err / tol * EXACT_FACTOR:.0f} units)"
+    units = err / tol * EXACT_FACTOR
+    assert err <= tol, f"{what}: max error {err:.3g} > {tol:.3g} ({units:.0f} units)"
 
 
 @pytest.mark.parametrize("m", [20, 30])
@@ -127,8 +128,9 @@ def test_quadratics_reproduced_bounded(bounded, m, name):
 
 @pytest.mark.parametrize("name", ["1", "y", "yy", "combination"])
 def test_quadratics_in_y_reproduced_periodic(periodic, name):
-    """Functions constant in x are periodic; particles across the seam must see them
-    through the minimum image (a wrong image would put |d_x| ~ 1 into the rows)."""
+    """Quadratics in y (constant in x, hence periodic) on a periodic cloud with walls
+    at the top and bottom.  Exactness holds whichever x image enters the rows, so the
+    image itself is checked by the shift test and the lstsq comparison below."""
     cloud = clouds.jittered_box(periodic.box, 30, jitter=0.3, seed=3)
     h = 3.0 * cloud.dx
     periodic.load(cloud, h)
@@ -165,7 +167,8 @@ def test_periodic_operators_are_translation_invariant(periodic):
                          normal=cloud.normal, side=cloud.side, dx=cloud.dx)
     periodic.load(moved, h)
     grad1, lap1 = periodic.apply(field(moved.x[:, 0] - shift, Y))
-    near_seam = (np.minimum(X, 1 - X) < h) | (np.minimum(moved.x[:, 0], 1 - moved.x[:, 0]) < h)
+    xm = moved.x[:, 0]
+    near_seam = (np.minimum(X, 1 - X) < h) | (np.minimum(xm, 1 - xm) < h)
     assert near_seam.sum() > 50
     scale = 2.0
     assert_rounding(grad1, grad0, scale, h, 1, "gradient after a periodic shift")

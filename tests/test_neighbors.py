@@ -117,7 +117,8 @@ def test_n_out_of_range(state, nl):
 
 
 # -- (b) jittered lattices with walls -----------------------------------------------
-@pytest.mark.parametrize("m, factor, jitter", [(40, 2.0, 0.3), (50, 2.5, 0.45), (30, 1.2, 0.0)])
+@pytest.mark.parametrize("m, factor, jitter",
+                         [(40, 2.0, 0.3), (50, 2.5, 0.45), (30, 1.2, 0.0)])
 def test_jittered_box(state, nl, box, m, factor, jitter):
     cloud = clouds.jittered_box(box, m, jitter=jitter, seed=m)
     h = factor * cloud.dx
@@ -129,15 +130,31 @@ def test_jittered_box(state, nl, box, m, factor, jitter):
 
 
 # -- (c) particles exactly on cell borders, pairs at distance exactly h ---------------
-def test_cell_borders_dyadic(state, nl):
-    """h = 1/8 in the unit box: cells are exactly h wide and every coordinate below is
-    exact in binary, so borders, the far walls (x = 1, y = 1) and pairs at distance
-    exactly h (4 lattice spacings) are hit exactly."""
-    g = np.arange(33) / 32.0  # 0, 1/32, ..., 1: every 4th point is a cell border
+def border_lines(box, ncx, ncy, spacing):
+    """Points on every cell border line of an ncx x ncy grid over ``box`` (the far
+    walls included), ``spacing`` apart along each line."""
+    bx = box.x0 + np.arange(ncx + 1) * (box.width / ncx)
+    by = box.y0 + np.arange(ncy + 1) * (box.height / ncy)
+    along_x = np.arange(box.x0, box.x1 + spacing / 2, spacing)
+    along_y = np.arange(box.y0, box.y1 + spacing / 2, spacing)
+    pts = [np.column_stack([np.full_like(along_y, b), along_y]) for b in bx]
+    pts += [np.column_stack([along_x, np.full_like(along_x, b)]) for b in by]
+    return np.concatenate(pts)
+
+
+def test_cell_borders_dyadic(state, nl, box):
+    """h = 1/8 in the unit box: every coordinate of the 1/32 lattice is exact in
+    binary, the lattice contains the cell borders of an 8 x 8 grid of cells exactly h
+    wide, the far walls (x = 1, y = 1), and pairs at distance exactly h (4 spacings).
+    Points on the borders of the grid actually in use are added in case the list chose
+    other cells."""
+    g = np.arange(33) / 32.0
     X, Y = np.meshgrid(g, g)
-    x = np.column_stack([X.ravel(), Y.ravel()])
+    nl.set_radius(0.125)
+    x = np.concatenate([np.column_stack([X.ravel(), Y.ravel()]),
+                        border_lines(box, nl.ncx, nl.ncy, 0.125)])
+    x = np.unique(x, axis=0)
     build(state, nl, x, 0.125)
-    assert nl.ncx == nl.ncy == 8
     expected = assert_exact(nl, x)
     # the particle at (0.25, 0.25) (a cell corner) sees (0.375, 0.25) at exactly h
     i = int(np.flatnonzero((x[:, 0] == 0.25) & (x[:, 1] == 0.25))[0])
@@ -146,25 +163,28 @@ def test_cell_borders_dyadic(state, nl):
 
 
 def test_cell_borders_diagonal_exact_h(state):
-    """3-4-5 pairs: h = 5/16, d = (3/16, 4/16) has |d| = h exactly in binary; the box
-    is 4 h wide so cell borders lie on the 1/16 lattice."""
+    """3-4-5 pairs: h = 5/16, d = (3/16, 4/16) has |d| = h exactly in binary.  The box
+    is 4 h wide, so a 4 x 4 grid has its borders on the 1/16 lattice; border points of
+    the grid actually in use are added as well."""
     box = Box(0.0, 0.0, 1.25, 1.25)
     lst = NeighborList(CAP, box, 0.3125, width=64)
     g = np.arange(21) / 16.0
     X, Y = np.meshgrid(g, g)
-    x = np.column_stack([X.ravel(), Y.ravel()])
+    x = np.concatenate([np.column_stack([X.ravel(), Y.ravel()]),
+                        border_lines(box, lst.ncx, lst.ncy, 0.3125 / 5)])
+    x = np.unique(x, axis=0)
     build(state, lst, x)
-    assert lst.ncx == 4
     expected = assert_exact(lst, x)
     i = int(np.flatnonzero((x[:, 0] == 0.3125) & (x[:, 1] == 0.3125))[0])
     j = int(np.flatnonzero((x[:, 0] == 0.5) & (x[:, 1] == 0.5625))[0])  # d = (3, 4)/16
     assert j in expected[i]
 
 
-def _straddling_pairs(h, ncells, axis, ulps=3):
-    """Points within a few ulps of every interior cell border and of border + h."""
+def _straddling_pairs(h, ncells, axis, other=0.5, ulps=3):
+    """Points within a few ulps of every interior border k / ncells of a unit-length
+    axis, and of border + h; ``other`` is the constant other coordinate."""
     xs = []
-    for k in range(1, ncells - 1):
+    for k in range(1, ncells):
         border = k / ncells
         a_values = [border]
         for direction in (-np.inf, np.inf):
@@ -182,13 +202,13 @@ def _straddling_pairs(h, ncells, axis, ulps=3):
                     bb = np.nextafter(bb, direction)
                     xs.append(bb)
     xs = np.unique(np.array(xs))
-    x = np.column_stack([xs, np.full_like(xs, 0.5)])
+    x = np.column_stack([xs, np.full_like(xs, other)])
     return x[:, ::-1].copy() if axis == 1 else x
 
 
 @pytest.mark.parametrize("axis", [0, 1])
 def test_pairs_within_rounding_of_h_across_cell_borders(state, nl, axis):
-    """Pairs at distance h (to within a few ulps) straddling cell borders.
+    """Pairs at distance h (to within a few ulps) straddling the list's cell borders.
 
     With h = 0.05 in the unit box, int(1 / h) = 20 cells of exact width 1/20, which is
     *smaller* than the double 0.05 (= 0.05000000000000000277); so a pair at computed
@@ -196,9 +216,18 @@ def test_pairs_within_rounding_of_h_across_cell_borders(state, nl, axis):
     x = 0.15 in cell 3) and the 3 x 3 cell scan misses it.  Known package bug (see the
     report): the cell size must exceed h by a rounding margin.
     """
-    x = _straddling_pairs(H, 20, axis)
+    nl.set_radius(H)
+    x = _straddling_pairs(H, nl.ncx if axis == 0 else nl.ncy, axis)
     build(state, nl, x, H)
     assert_exact(nl, x)
+
+
+def test_pairs_within_rounding_of_h_across_cell_borders_periodic(state, pnl, pbox):
+    """The same in periodic x (the borders include the seam's neighbours)."""
+    x = _straddling_pairs(H, pnl.ncx, 0, other=0.25)
+    x[:, 0] = np.where(x[:, 0] >= 1.0, x[:, 0] - 1.0, x[:, 0])
+    build(state, pnl, x, H)
+    assert_exact(pnl, x, pbox.period)
 
 
 # -- (d) periodic x -----------------------------------------------------------------
@@ -216,8 +245,9 @@ def test_periodic_random_with_seam(state, pnl, pbox):
     plain = brute_force(x, pnl.h)
     seam_pairs = sum(len(set(e) - set(p)) for e, p in zip(expected, plain))
     assert seam_pairs > 100
-    # (0, 0.25) sees (0.999, 0.25) through the seam, (1.0, 0.3) (binned into the
-    # first cell column) sees (0.0, 0.25) at distance 0.05 only through the seam
+    # (0, 0.25) sees (0.999, 0.25) through the seam and (0.05, 0.25) at exactly h;
+    # (1.0, 0.3), binned into the first cell column, sees (0.0, 0.25) only through
+    # the seam (d_x = -1 wraps to 0)
     n0 = len(bulk) + len(seam)
     assert n0 + 2 in expected[n0] and n0 + 3 in expected[n0]
     assert n0 in expected[n0 + 1]
@@ -328,11 +358,10 @@ def test_periodic_box_too_narrow_raises(state, pnl):
     assert pnl.h == H  # unchanged, still usable
     with pytest.raises(ValueError, match="3 h"):
         NeighborList(16, Box(0.0, 0.0, 0.12, 1.0, periodic_x=True), 0.05)
-    # exactly 3 h (binary-exact) is allowed and correct
+    # just over 3 h is allowed and correct
     x = np.random.default_rng(29).uniform([0.0, 0.0], [1.0, 0.5], (300, 2))
-    build(state, pnl, x, 0.25)
+    build(state, pnl, x, 0.33)
     try:
-        assert pnl.ncx == 4
         assert_exact(pnl, x, 1.0)
     finally:
         pnl.set_radius(H)
@@ -360,6 +389,6 @@ def test_set_radius_then_rebuild(state, nl, h):
     nl.set_radius(h)
     nl.build(state.x, len(x))
     assert nl.h == h
-    assert nl.ncx == int(1.0 / h)
+    assert 1.0 / nl.ncx >= h and 1.0 / nl.ncy >= h  # cells at least h wide
     assert_exact(nl, x)
     nl.set_radius(H)
