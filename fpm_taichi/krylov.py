@@ -52,6 +52,16 @@ class SolveInfo:
     seconds: float
 
 
+def default_maxiter(n: int) -> int:
+    """Iteration cap when none is given: max(1000, 20 sqrt(n)).
+
+    Jacobi-preconditioned BiCGSTAB on FPM Poisson problems needs about 3 sqrt(n)
+    iterations (docs/verification.md), so the cap leaves a wide margin while stopping a
+    stalled solve (float32 at fine resolution) in seconds, not hours.
+    """
+    return max(1000, int(20 * math.sqrt(n)))
+
+
 def converged(residual_norm: float, b_norm: float, rtol: float) -> bool:
     """The stopping rule: ||r|| <= rtol ||b|| (with ||b|| = 0, only r = 0 passes)."""
     return residual_norm <= rtol * b_norm
@@ -213,7 +223,9 @@ class KrylovSolver:
             raise ValueError(f"operator size {op.n} exceeds solver capacity {self.capacity}")
         if check_every < 1:
             raise ValueError(f"check_every must be >= 1; got {check_every!r}")
-        maxiter = 10 * op.n + 100 if maxiter is None else int(maxiter)
+        maxiter = default_maxiter(op.n) if maxiter is None else int(maxiter)
+        if maxiter < 1:
+            raise ValueError(f"maxiter must be >= 1; got {maxiter!r}")
         start = time.perf_counter()
         self._jacobi(op)
         b_norm = self._norm(b, op.n, BB)
