@@ -2,7 +2,8 @@
 
 Problem
 -------
-The Poisson problem on the unit square with Dirichlet walls,
+The ``dirichlet`` problem of :mod:`fpm_taichi.verify` (same exact solution and loader):
+the Poisson problem on the unit square with Dirichlet walls,
 
     lap psi = f  in (0, 1)^2,        psi = u  on the boundary,
 
@@ -40,17 +41,20 @@ by ``ti.sync()``:
   machine), ``matvec_single_ms`` one call plus ``ti.sync()`` (latency).
 * ``solve_s``: BiCGSTAB (the package's, Jacobi right preconditioner, which is the
   identity here) from psi = 0 to ||b - A psi|| <= rtol ||b||, at most ``maxiter``
-  iterations (warm-up: a 20-iteration solve, which compiles every kernel; a solve that
-  does not converge is timed once, since it only measures the iteration cap); ``iterations``,
-  ``converged``, ``residual`` (true relative residual at exit) and ``reason`` are the
-  solver's own report, recorded whatever they are (float32 typically does not reach a
-  tight rtol: that is recorded, not hidden).  ``ms_per_iteration`` = solve / iterations;
-  ``matvecs_per_iteration_equiv`` = ms_per_iteration / matvec_ms (a BiCGSTAB iteration
-  does 2 matvecs and about 16 further kernel launches: 4 blocked dot products of 2
-  kernels each, 6 vector updates, 3 scalar kernels).
-* ``copy_gbs``: a plain copy kernel y_i = x_i over ``copy_length`` = max(4 Mi, N)
-  floats of the running precision (the matvec's vectors have length N; at least 4 Mi so
-  that caches do not flatter it); bandwidth = 2 * fp_bytes * copy_length / time.
+  iterations (warm-up: a 20-iteration solve, which compiles every kernel; a solve
+  that does not converge is timed once, since it only measures the iteration cap);
+  ``iterations``, ``converged``, ``residual`` (true relative residual at exit),
+  ``reason`` and ``restarts`` are the solver's own report, recorded whatever they are
+  (float32 typically does not reach a tight rtol: that is recorded, not hidden).
+  ``ms_per_iteration`` = solve / iterations; ``matvecs_per_iteration_equiv`` =
+  ms_per_iteration / matvec_ms (a BiCGSTAB iteration launches 5 kernels: 2 matvecs
+  and the 3 fused vector kernels of :mod:`fpm_taichi.krylov`, which hold 5 blocked
+  dot products, about 16 offloaded tasks in all; a value well above 2 means fixed
+  per-launch / per-task costs matter).
+* ``copy_gbs``: a plain copy kernel y_i = x_i over ``copy_length`` =
+  max(``copy_min``, N) floats of the running precision (the matvec's vectors have
+  length N; ``copy_min`` = 4 Mi by default so that small caches do not flatter it);
+  bandwidth = 2 * fp_bytes * copy_length / time.
 * ``launch_us``: a copy kernel over one element (per precision): the fixed cost of a
   kernel launch from Python.
 
@@ -83,8 +87,9 @@ max |A_csr psi - matvec(psi)| checks the copy.  Then
   identity.  Iterations are counted by the callback.
 
 each timed as the median of ``repeats`` calls (no warm-up: nothing compiles), with
-``*_ratio`` = scipy time / our time (above one: we are faster), ``*_diff`` = max |psi_scipy
-- psi_ours| and ``*_l2_error`` against the exact solution.  ``l2_error`` =
+OpenBLAS held to ``scipy_blas_threads`` threads (default 1; see :class:`_BlasThreads`),
+``*_ratio`` = scipy time / our time (above one: we are faster), ``*_diff`` =
+max |psi_scipy - psi_ours| and ``*_l2_error`` against the exact solution.  ``l2_error`` =
 sqrt(mean_i (psi_i - u(x_i))^2) over all particles, of our solution.
 
 The 1/5/15-minute load averages at the start and end are recorded in ``machine``
@@ -108,25 +113,15 @@ import taichi as ti
 
 from . import runtime
 from .clouds import jittered_box
-from .domain import Box
-from .elliptic import DIRICHLET, INTERIOR, EllipticSolver
+from .elliptic import DIRICHLET, EllipticSolver
 from .neighbors import NeighborList
 from .operators import DerivativeOperators
-from .state import WALL, ParticleState
+from .state import ParticleState
+from .verify import PROBLEMS, UNIT_SQUARE, load_problem, pad_to
 
-BOX = Box(0.0, 0.0, 1.0, 1.0)
+BOX = UNIT_SQUARE
 COPY_MIN = 4 * 1024 * 1024  # floats in the bandwidth reference copy, at least
 MATVEC_BATCH_S = 0.03  # a timed matvec / copy sample lasts about this long
-
-
-def exact(x, y):
-    """u = sin(2x + 1/2) cosh(y) + x y^2."""
-    return np.sin(2 * x + 0.5) * np.cosh(y) + x * y ** 2
-
-
-def exact_laplacian(x, y):
-    """lap u = -3 sin(2x + 1/2) cosh(y) + 2x."""
-    return -3.0 * np.sin(2 * x + 0.5) * np.cosh(y) + 2.0 * x
 
 
 def points_across(n: int) -> int:
@@ -220,6 +215,71 @@ def _timed_plain(fn, repeats: int, budget_s: float):
     return statistics.median(times), len(times), out
 
 
+_BLAS_SETTERS = ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
+                 "openblas_set_num_threads64_", "openblas_set_num_threads")
+_BLAS_GETTERS = ("scipy_openblas_get_num_threads64_", "scipy_openblas_get_num_threads",
+                 "openblas_get_num_threads64_", "openblas_get_num_threads")
+
+
+def _openblas_libs():
+    """(set, get) function pairs of every OpenBLAS loaded in this process (Linux)."""
+    import ctypes
+
+    paths = set()
+    try:
+        with open("/proc/self/maps") as fh:
+            for line in fh:
+                part = line.split()
+                if len(part) >= 6 and "openblas" in os.path.basename(part[-1]).lower():
+                    paths.add(part[-1])
+    except OSError:
+        return []
+    pairs = []
+    for path in sorted(paths):
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for set_name, get_name in zip(_BLAS_SETTERS, _BLAS_GETTERS):
+            setter = getattr(lib, set_name, None)
+            getter = getattr(lib, get_name, None)
+            if setter is not None and getter is not None:
+                setter.argtypes = [ctypes.c_int]
+                getter.restype = ctypes.c_int
+                pairs.append((setter, getter))
+                break
+    return pairs
+
+
+class _BlasThreads:
+    """Context manager limiting OpenBLAS (NumPy's and SciPy's) to ``k`` threads.
+
+    SciPy's bicgstab does its dot products with np.dot, which OpenBLAS threads above
+    10,000 entries; when other processes hold the cores, those spinning BLAS threads
+    made one solve 30x slower in our runs.  ``k=None`` changes nothing.
+    ``self.applied`` tells whether a limit could be set.
+    """
+
+    def __init__(self, k):
+        self.k = k
+        self.applied = False
+        self._saved = []
+
+    def __enter__(self):
+        if self.k is not None:
+            for setter, getter in _openblas_libs():
+                self._saved.append((setter, getter()))
+                setter(int(self.k))
+            self.applied = bool(self._saved)
+        return self
+
+    def __exit__(self, *exc):
+        for setter, old in self._saved:
+            setter(old)
+        self._saved = []
+        return False
+
+
 def _csr(solver, nl, n, dtype):
     """The assembled system (I - beta) as a SciPy CSR matrix of ``dtype``."""
     import scipy.sparse as sp
@@ -243,7 +303,8 @@ def _csr(solver, nl, n, dtype):
 
 def kernel_benchmark(sizes, precisions=("f32", "f64"), arch="cpu", h_factor=3.0,
                      repeats=5, rtol=1e-8, scipy_direct_max=None, threads=None,
-                     progress=None, maxiter=None, measure_budget_s=30.0) -> dict:
+                     progress=None, maxiter=None, measure_budget_s=30.0,
+                     scipy_blas_threads=1, copy_min=COPY_MIN) -> dict:
     """Time the FPM kernels and solve against SciPy (see the module docstring).
 
     Parameters
@@ -262,13 +323,18 @@ def kernel_benchmark(sizes, precisions=("f32", "f64"), arch="cpu", h_factor=3.0,
         solve that cannot reach ``rtol`` stops in reasonable time; it is then reported
         as not converged, with its residual, and timed once.
     measure_budget_s : stop repeating a measurement once its runs took this long.
+    scipy_blas_threads : OpenBLAS threads during the SciPy solves (default 1: SciPy's
+        sparse kernels are serial and BLAS threads on vectors of this length only add
+        synchronisation; None leaves OpenBLAS as it is).  Recorded as
+        ``scipy_blas_threads`` (None when no OpenBLAS limit could be applied).
+    copy_min : fewest floats the reference copy moves (default 4 Mi = 32 MiB of f64
+        per array); raise it above the last-level cache for a pure DRAM figure.
 
     Returns a dict ``{"machine", "arch", "threads", "h_factor", "rtol", "results"}``;
     ``results`` holds one dict per (precision, size), in the order of ``precisions``
     and, within one, ascending N.
     """
     import scipy
-    import scipy.sparse.linalg as spla
 
     say = progress if progress is not None else (lambda s: None)
     sizes = [int(s) for s in sizes]
@@ -305,25 +371,12 @@ def kernel_benchmark(sizes, precisions=("f32", "f64"), arch="cpu", h_factor=3.0,
         for m in ms:
             c = clouds[m]
             n = c.n
-            X, Y = c.x[:, 0], c.x[:, 1]
-            u = exact(X, Y)
             row = {"precision": precision, "n": n, "m": m, "requested": requested[m],
                    "dx": 1.0 / m, "h": h_factor / m}
             tag = f"[{precision} N={n}]"
 
-            def pad(a, dtype):
-                z = np.zeros(cap, dtype)
-                z[:n] = a
-                return z
-
             st.set_particles(c.x, kind=c.kind, normal=c.normal)
-            wall = c.kind == WALL
-            es.A.from_numpy(pad(0.0, fdt))
-            es.B.from_numpy(np.zeros((cap, 2), fdt))
-            es.C.from_numpy(pad(1.0, fdt))
-            es.f.from_numpy(pad(exact_laplacian(X, Y), fdt))
-            es.bc.from_numpy(pad(np.where(wall, DIRICHLET, INTERIOR), np.int32))
-            es.bval.from_numpy(pad(u, fdt))
+            u = load_problem(es, PROBLEMS["dirichlet"], c, cap)
             nl.set_radius(h_factor / m)
 
             row["neighbors_ms"] = 1e3 * _timed(lambda: nl.build(st.x, n), repeats,
@@ -343,7 +396,7 @@ def kernel_benchmark(sizes, precisions=("f32", "f64"), arch="cpu", h_factor=3.0,
 
             # -- matvec -----------------------------------------------------------------
             A_csr, nnz = _csr(es, nl, n, fdt)
-            vin.from_numpy(pad(u, fdt))
+            vin.from_numpy(pad_to(u.astype(fdt), cap))
             t_mv, t_single, batch, t_mv_min = _timed_batch(
                 lambda: es.operator.matvec(vin, vout), repeats)
             mv_bytes = n * (4 + 4 + 2 * fp) + nnz * (4 + 2 * fp)
@@ -359,13 +412,13 @@ def kernel_benchmark(sizes, precisions=("f32", "f64"), arch="cpu", h_factor=3.0,
 
             # -- reference copy ---------------------------------------------------------
             if copy_src is None:
-                copy_cap = max(COPY_MIN, cap)
+                copy_cap = max(int(copy_min), cap)
                 copy_src = ti.field(float, copy_cap)
                 copy_dst = ti.field(float, copy_cap)
                 copy_src.fill(1.0)
                 t_launch = _timed_batch(lambda: _copy(copy_src, copy_dst, 1), repeats)[0]
                 launch_us = 1e6 * t_launch
-            length = max(COPY_MIN, n)
+            length = max(int(copy_min), n)
             t_copy = _timed_batch(lambda: _copy(copy_src, copy_dst, length), repeats)[0]
             row.update(copy_length=length, copy_gbs=2 * fp * length / t_copy / 1e9,
                        launch_us=launch_us)
@@ -374,7 +427,7 @@ def kernel_benchmark(sizes, precisions=("f32", "f64"), arch="cpu", h_factor=3.0,
                 f"= {row['bandwidth_ratio']:.2f}; kernel launch {launch_us:.1f} us")
 
             # -- our BiCGSTAB -----------------------------------------------------------
-            cap_it = int(maxiter) if maxiter is not None else max(500, int(10 * math.sqrt(n)))
+            cap_it = max(500, int(10 * math.sqrt(n))) if maxiter is None else int(maxiter)
             es.psi.fill(0.0)
             es.solve(method="bicgstab", rtol=rtol, maxiter=20)  # warm-up: compiles all
             ti.sync()
@@ -405,49 +458,12 @@ def kernel_benchmark(sizes, precisions=("f32", "f64"), arch="cpu", h_factor=3.0,
 
             # -- SciPy ------------------------------------------------------------------
             b = es.rhs.to_numpy()[:n].astype(fdt)
-            if scipy_direct_max is not None and n > scipy_direct_max:
-                row.update(scipy_spsolve_s="skipped", spsolve_ratio="skipped",
-                           scipy_spsolve_skipped=f"N = {n} > scipy_direct_max = "
-                                                 f"{scipy_direct_max}")
-                say(f"{tag} spsolve skipped (N > {scipy_direct_max})")
-            else:
-                A_csc = A_csr.tocsc()
-                t_sp, runs_sp, x_sp = _timed_plain(
-                    lambda: spla.spsolve(A_csc, b), repeats, measure_budget_s)
-                x_sp = np.asarray(x_sp, np.float64)
-                row.update(scipy_spsolve_s=t_sp, scipy_spsolve_repeats=runs_sp,
-                           spsolve_ratio=t_sp / t_solve,
-                           scipy_spsolve_diff=float(np.abs(x_sp - psi).max()),
-                           scipy_spsolve_l2_error=float(np.sqrt(np.mean((x_sp - u) ** 2))))
-                say(f"{tag} spsolve {t_sp:.4f} s (ratio {row['spsolve_ratio']:.2f}), "
-                    f"max |diff| {row['scipy_spsolve_diff']:.2e}")
-            iters = [0]
-
-            def scipy_bicgstab():
-                iters[0] = 0
-
-                def cb(_xk):
-                    iters[0] += 1
-
-                return spla.bicgstab(A_csr, b, x0=np.zeros(n, fdt), rtol=rtol, atol=0.0,
-                                     maxiter=cap_it, callback=cb)
-
-            t_bi, runs_bi, (x_bi, code) = _timed_plain(scipy_bicgstab, repeats,
-                                                       measure_budget_s)
-            x_bi = np.asarray(x_bi, np.float64)
-            res_bi = float(np.linalg.norm(b.astype(np.float64)
-                                          - A_csr.astype(np.float64) @ x_bi)
-                           / np.linalg.norm(b.astype(np.float64)))
-            row.update(scipy_bicgstab_s=t_bi, scipy_bicgstab_repeats=runs_bi,
-                       scipy_bicgstab_iterations=iters[0],
-                       scipy_bicgstab_converged=code == 0, scipy_bicgstab_info=int(code),
-                       scipy_bicgstab_residual=res_bi, bicgstab_ratio=t_bi / t_solve,
-                       scipy_bicgstab_diff=float(np.abs(x_bi - psi).max()),
-                       scipy_bicgstab_l2_error=float(np.sqrt(np.mean((x_bi - u) ** 2))))
-            say(f"{tag} SciPy bicgstab {t_bi:.4f} s, {iters[0]} iterations, info {code} "
-                f"(ratio {row['bicgstab_ratio']:.2f}), max |diff| "
-                f"{row['scipy_bicgstab_diff']:.2e}")
+            with _BlasThreads(scipy_blas_threads) as blas:
+                _scipy_solves(row, A_csr, b, u, psi, t_solve, n, fdt, rtol, cap_it,
+                              repeats, measure_budget_s, scipy_direct_max, say, tag)
+            row["scipy_blas_threads"] = scipy_blas_threads if blas.applied else None
             rows.append(row)
+
         rows.sort(key=lambda r: r["n"])
         say(f"[{precision}] done in {time.perf_counter() - t_setup:.1f} s "
             f"(including compilation)")
@@ -464,6 +480,54 @@ def _loadavg():
         return [round(v, 2) for v in os.getloadavg()]
     except (AttributeError, OSError):
         return None
+
+
+def _scipy_solves(row, A_csr, b, u, psi, t_solve, n, fdt, rtol, cap_it, repeats,
+                  budget_s, scipy_direct_max, say, tag):
+    """spsolve and bicgstab on the CSR copy of the system; results go into ``row``."""
+    import scipy.sparse.linalg as spla
+
+    if scipy_direct_max is not None and n > scipy_direct_max:
+        row.update(scipy_spsolve_s="skipped", spsolve_ratio="skipped",
+                   scipy_spsolve_skipped=f"N = {n} > scipy_direct_max = "
+                                         f"{scipy_direct_max}")
+        say(f"{tag} spsolve skipped (N > {scipy_direct_max})")
+    else:
+        A_csc = A_csr.tocsc()
+        t_sp, runs_sp, x_sp = _timed_plain(
+            lambda: spla.spsolve(A_csc, b), repeats, budget_s)
+        x_sp = np.asarray(x_sp, np.float64)
+        row.update(scipy_spsolve_s=t_sp, scipy_spsolve_repeats=runs_sp,
+                   spsolve_ratio=t_sp / t_solve,
+                   scipy_spsolve_diff=float(np.abs(x_sp - psi).max()),
+                   scipy_spsolve_l2_error=float(np.sqrt(np.mean((x_sp - u) ** 2))))
+        say(f"{tag} spsolve {t_sp:.4f} s (ratio {row['spsolve_ratio']:.2f}), "
+            f"max |diff| {row['scipy_spsolve_diff']:.2e}")
+    iters = [0]
+
+    def scipy_bicgstab():
+        iters[0] = 0
+
+        def cb(_xk):
+            iters[0] += 1
+
+        return spla.bicgstab(A_csr, b, x0=np.zeros(n, fdt), rtol=rtol, atol=0.0,
+                             maxiter=cap_it, callback=cb)
+
+    t_bi, runs_bi, (x_bi, code) = _timed_plain(scipy_bicgstab, repeats, budget_s)
+    x_bi = np.asarray(x_bi, np.float64)
+    res_bi = float(np.linalg.norm(b.astype(np.float64)
+                                  - A_csr.astype(np.float64) @ x_bi)
+                   / np.linalg.norm(b.astype(np.float64)))
+    row.update(scipy_bicgstab_s=t_bi, scipy_bicgstab_repeats=runs_bi,
+               scipy_bicgstab_iterations=iters[0],
+               scipy_bicgstab_converged=code == 0, scipy_bicgstab_info=int(code),
+               scipy_bicgstab_residual=res_bi, bicgstab_ratio=t_bi / t_solve,
+               scipy_bicgstab_diff=float(np.abs(x_bi - psi).max()),
+               scipy_bicgstab_l2_error=float(np.sqrt(np.mean((x_bi - u) ** 2))))
+    say(f"{tag} SciPy bicgstab {t_bi:.4f} s, {iters[0]} iterations, info {code} "
+        f"(ratio {row['bicgstab_ratio']:.2f}), max |diff| "
+        f"{row['scipy_bicgstab_diff']:.2e}")
 
 
 COLUMNS = (

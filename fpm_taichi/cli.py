@@ -112,6 +112,8 @@ def build_parser() -> argparse.ArgumentParser:
                          help="h / dx (default 3)")
     kernels.add_argument("--rtol", type=_positive_float, default=1e-8,
                          help="Krylov tolerance (default 1e-8)")
+    kernels.add_argument("--maxiter", type=_positive_int, default=None,
+                         help="BiCGSTAB iteration cap (default max(500, 10 sqrt(N)))")
     kernels.add_argument("--scipy-direct-max", type=_positive_int, default=None,
                          help="skip scipy spsolve above this many particles")
     kernels.add_argument("--json", type=Path, default=None, metavar="FILE",
@@ -172,7 +174,7 @@ def _bench_kernels(args):
     result = kernel_benchmark(
         args.sizes, precisions=precisions, arch=args.arch, h_factor=args.h_factor,
         repeats=args.repeats, rtol=args.rtol, scipy_direct_max=args.scipy_direct_max,
-        threads=args.threads, progress=_progress)
+        threads=args.threads, progress=_progress, maxiter=args.maxiter)
     result["command"] = "fpm-taichi " + " ".join(sys.argv[1:])
     print(format_table(result))
     _write_json(args.json, result)

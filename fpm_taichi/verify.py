@@ -96,13 +96,14 @@ def fitted_order(dx, err) -> float:
     return float(np.polyfit(np.log(dx), np.log(err), 1)[0])
 
 
-def _pad(values, capacity):
+def pad_to(values, capacity):
+    """values followed by zeros up to ``capacity`` rows (the fields' length)."""
     out = np.zeros((capacity,) + values.shape[1:], dtype=values.dtype)
     out[: len(values)] = values
     return out
 
 
-def _load(solver: EllipticSolver, problem: Problem, cloud: Cloud, capacity: int):
+def load_problem(solver: EllipticSolver, problem: Problem, cloud: Cloud, capacity: int):
     """Fill the solver's coefficient and boundary fields; return the exact solution."""
     x, y = cloud.x[:, 0], cloud.x[:, 1]
     u, ux, uy, lap = exact(x, y)
@@ -113,8 +114,8 @@ def _load(solver: EllipticSolver, problem: Problem, cloud: Cloud, capacity: int)
     bval = np.where(bc == NEUMANN, flux, u)
     for field, values in ((solver.A, A), (solver.B, B), (solver.C, C), (solver.f, f),
                           (solver.bval, bval)):
-        field.from_numpy(_pad(values.astype(numpy_dtype(field.dtype)), capacity))
-    solver.bc.from_numpy(_pad(bc, capacity))
+        field.from_numpy(pad_to(values.astype(numpy_dtype(field.dtype)), capacity))
+    solver.bc.from_numpy(pad_to(bc, capacity))
     solver.psi.fill(0.0)
     return u
 
@@ -138,7 +139,7 @@ class ManufacturedSolver:
         self.state.set_particles(cloud.x, kind=cloud.kind, normal=cloud.normal)
         self.neighbors.set_radius(h_factor * cloud.dx)
         self.neighbors.build(self.state.x, cloud.n)
-        u = _load(self.solver, problem, cloud, self.capacity)
+        u = load_problem(self.solver, problem, cloud, self.capacity)
         start = time.perf_counter()
         self.solver.assemble(self.state.x, self.state.normal)
         info = self.solver.solve(method=method, rtol=rtol)

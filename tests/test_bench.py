@@ -41,6 +41,7 @@ def test_structure(bench_result):
     for key in ("platform", "cpu_model", "cores", "taichi", "numpy", "scipy"):
         assert machine[key]
     assert bench_result["arch"] == "cpu"
+    assert bench_result["rtol"] == 1e-10 and bench_result["h_factor"] == 3.0
     rows = bench_result["results"]
     assert [r["precision"] for r in rows] == ["f64", "f64"]
     ns = [r["n"] for r in rows]
@@ -74,6 +75,7 @@ def test_scipy_agrees(bench_result):
     for r in (small, large):
         assert r["scipy_bicgstab_converged"] is True
         assert r["scipy_bicgstab_diff"] < 1e-6
+        assert r["scipy_blas_threads"] in (1, None)  # None: no OpenBLAS found to limit
 
 
 def test_table_mentions_every_size(bench_result):

@@ -7,7 +7,7 @@ from fpm_taichi.clouds import jittered_box
 from fpm_taichi.elliptic import EllipticSolver
 from fpm_taichi.neighbors import NeighborList
 from fpm_taichi.state import ParticleState
-from fpm_taichi.verify import PROBLEMS, UNIT_SQUARE, _load, fitted_order, \
+from fpm_taichi.verify import PROBLEMS, UNIT_SQUARE, load_problem, fitted_order, \
     run_poisson_verification
 
 MIN_ORDER = 1.8  # issue 2: fitted L2 order of every problem
@@ -53,7 +53,7 @@ def setup_32():
 
 def _solve(setup, name, **kwargs):
     cloud, state, _, solver = setup
-    exact = _load(solver, PROBLEMS[name], cloud, cloud.n)
+    exact = load_problem(solver, PROBLEMS[name], cloud, cloud.n)
     solver.assemble(state.x, state.normal)
     info = solver.solve(**kwargs)
     return exact, solver.psi.to_numpy()[: cloud.n].copy(), info
@@ -72,7 +72,7 @@ def test_pure_neumann_without_null_space_treatment_fails(setup_32):
     """The rank-one fix is what makes the singular problem solvable."""
     cloud, state, neighbors, _ = setup_32
     plain = EllipticSolver(neighbors, null_space="none")
-    exact = _load(plain, PROBLEMS["neumann"], cloud, cloud.n)
+    load_problem(plain, PROBLEMS["neumann"], cloud, cloud.n)
     plain.assemble(state.x, state.normal)
     assert not plain.constant_null_space
     info = plain.solve(rtol=1e-10, maxiter=400)
