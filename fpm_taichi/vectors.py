@@ -20,6 +20,17 @@ BLOCK = 512
 
 
 @ti.func
+def _sum_blocks(partial: ti.template(), n, out: ti.template(), slot):
+    """out[slot] = sum of the block partials, serially in block order."""
+    ti.loop_config(serialize=True)
+    for _ in range(1):
+        total = 0.0
+        for blk in range((n + BLOCK - 1) // BLOCK):
+            total += partial[blk]
+        out[slot] = total
+
+
+@ti.func
 def blocked_dot(a: ti.template(), b: ti.template(), n, partial: ti.template(),
                 out: ti.template(), slot):
     """out[slot] = sum_{i<n} a_i b_i, blocked in a fixed order (call at kernel top level)."""
@@ -28,12 +39,7 @@ def blocked_dot(a: ti.template(), b: ti.template(), n, partial: ti.template(),
         for i in range(blk * BLOCK, ti.min(n, (blk + 1) * BLOCK)):
             s += a[i] * b[i]
         partial[blk] = s
-    ti.loop_config(serialize=True)
-    for _ in range(1):
-        total = 0.0
-        for blk in range((n + BLOCK - 1) // BLOCK):
-            total += partial[blk]
-        out[slot] = total
+    _sum_blocks(partial, n, out, slot)
 
 
 @ti.func
@@ -44,12 +50,7 @@ def blocked_sum(a: ti.template(), n, partial: ti.template(), out: ti.template(),
         for i in range(blk * BLOCK, ti.min(n, (blk + 1) * BLOCK)):
             s += a[i]
         partial[blk] = s
-    ti.loop_config(serialize=True)
-    for _ in range(1):
-        total = 0.0
-        for blk in range((n + BLOCK - 1) // BLOCK):
-            total += partial[blk]
-        out[slot] = total
+    _sum_blocks(partial, n, out, slot)
 
 
 @ti.kernel
