@@ -1,4 +1,6 @@
-"""Command line: ``fpm-taichi verify poisson`` and ``fpm-taichi bench kernels``.
+"""Command line: ``fpm-taichi verify poisson``, ``bench kernels``, and the flow
+commands of :mod:`fpm_taichi.cli_flow` (``run laplace``, ``run scene``, ``render``,
+``validate laplace-sweep``).
 
 Every command takes ``--arch cpu|cuda|gpu|auto`` and ``--precision f32|f64``.  Bad
 arguments and impossible requests (no CUDA device, a parameter out of range) end with a
@@ -11,7 +13,7 @@ import sys
 import time
 from pathlib import Path
 
-from . import __version__
+from . import __version__, cli_flow
 from .runtime import ARCHES, PRECISIONS, RuntimeNotAvailable
 
 
@@ -48,6 +50,16 @@ def _size_list(text):
     if not sizes or min(sizes) < 100:
         raise argparse.ArgumentTypeError(f"every size must be >= 100 particles; got {text!r}")
     return sizes
+
+
+def _number_list(text):
+    try:
+        values = [float(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers; got {text!r}")
+    if not values or min(values) <= 0:
+        raise argparse.ArgumentTypeError(f"expected positive numbers; got {text!r}")
+    return values
 
 
 def _runtime_options(parser, precision_default="f64", precision_help=None):
@@ -120,6 +132,18 @@ def build_parser() -> argparse.ArgumentParser:
                          help="write the results as JSON")
     _runtime_options(kernels, precision_default=None,
                      precision_help="run only this precision (default: f32 and f64)")
+    stages = bench_kinds.add_parser(
+        "stages", help="time per step of the composed stepper against the general path",
+        description="Step three scenes with the stages they need and with every stage, "
+                    "and report the time per step of each (docs/benchmarks.md).")
+    stages.add_argument("--dx", type=_positive_float, default=1 / 48,
+                        help="particle spacing in the unit box (default 1/48)")
+    stages.add_argument("--steps", type=_positive_int, default=20,
+                        help="timed steps per case (default 20)")
+    stages.add_argument("--json", type=Path, default=None, metavar="FILE")
+    _runtime_options(stages)
+    cli_flow.add_commands(commands, _runtime_options, _positive_int, _positive_float,
+                          _number_list)
     return parser
 
 
@@ -181,18 +205,34 @@ def _bench_kernels(args):
     return 0
 
 
-HANDLERS = {("verify", "poisson"): _verify_poisson, ("bench", "kernels"): _bench_kernels}
+def _bench_stages(args):
+    from . import runtime
+    from .stage_bench import format_stage_table, stage_benchmark
+
+    info = runtime.init(args.arch, args.precision, threads=args.threads)
+    result = stage_benchmark(dx=args.dx, steps=args.steps)
+    result.update(command="fpm-taichi " + " ".join(sys.argv[1:]), arch=info.arch,
+                  precision=info.precision)
+    print(format_stage_table(result))
+    _write_json(args.json, result)
+    return 0
+
+
+HANDLERS = {("verify", "poisson"): _verify_poisson, ("bench", "kernels"): _bench_kernels,
+            ("bench", "stages"): _bench_stages,
+            **cli_flow.HANDLERS}
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from .lsq import IllConditionedStencil
     from .neighbors import NonFinitePosition
+    from .simulation import SimulationUnstable
 
     try:
         return HANDLERS[(args.command, args.kind)](args)
     except (CommandError, RuntimeNotAvailable, ValueError, IllConditionedStencil,
-            NonFinitePosition) as exc:
+            NonFinitePosition, SimulationUnstable, FileNotFoundError) as exc:
         print(f"fpm-taichi: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -208,6 +208,12 @@ class EllipticSolver:
         else:
             self.constant_null_space = self.null_space == "constant"
 
+    def apply_stencil(self, psi, out):
+        """out = (I - beta) psi with the assembled stencils (no null-space term): the
+        discrete operator applied to any field, e.g. to build a source term."""
+        nl = self.neighbors
+        _matvec(psi, out, self.n, nl.index, nl.count, self.beta.field(), self.bc)
+
     def solve(self, method: str = "bicgstab", rtol: float = 1e-10,
               maxiter: int | None = None, check_every: int = 10) -> SolveInfo:
         """Solve the assembled system into ``psi`` (its current values are the guess)."""

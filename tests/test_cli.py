@@ -65,3 +65,27 @@ def test_verify_json_and_thread_independence(tmp_path):
     for name in data["problems"]:
         one, two = outputs["1"]["problems"][name], outputs["2"]["problems"][name]
         assert one["l2_error"] == two["l2_error"] and one["iterations"] == two["iterations"]
+
+
+def test_run_laplace_writes_summary(tmp_path):
+    import json
+
+    from fpm_taichi.cli import main
+
+    assert main(["run", "laplace", "--steps", "3", "--out", str(tmp_path), "--png",
+                 "none", "--quiet", "--set", "curvature_passes=4"]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["exact"] == 4.0 and summary["steps"] == 3
+    for key in ("jump", "relative_error", "max_speed", "capillary_number"):
+        assert key in summary
+
+
+def test_run_scene_from_toml_and_bad_set(tmp_path, capsys):
+    from fpm_taichi.cli import main
+
+    root = __import__("pathlib").Path(__file__).resolve().parents[1]
+    assert main(["run", "scene", str(root / "demos" / "two_drops.toml"), "--steps", "2",
+                 "--out", str(tmp_path), "--png", "phase", "--quiet"]) == 0
+    assert (tmp_path / "diagnostics.csv").exists() and list((tmp_path / "png").glob("*.png"))
+    assert main(["run", "laplace", "--set", "wobble=3", "--out", str(tmp_path)]) == 2
+    assert "--set takes NAME=VALUE" in capsys.readouterr().err

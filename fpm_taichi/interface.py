@@ -1,0 +1,194 @@
+"""Interface quantities (method.md section 4): smoothed colour, density and viscosity;
+normal; curvature; the CSF surface-tension force.
+
+With w_ij the least-squares weight (:func:`fpm_taichi.lsq.weight`, w_ii = 1) and the sums
+over the fluid particles j among the neighbours of i and i itself,
+
+    c~_i   = sum_j w_ij c_j / sum_j w_ij,      c_j = phase index (0 or 1),
+    rho_i  = sum_j w_ij rho_j / sum_j w_ij,    mu_i likewise.
+
+Wall particles get the averages of their fluid neighbours, so that the least-squares
+gradients near a wall see no false interface.  Away from the interface the averages
+equal the phase values.
+
+    n_i     = grad c~_i / |grad c~_i|           where |grad c~_i| > threshold / h,
+    kappa_i = -div n (x_i),
+
+the divergence from a least-squares fit over the neighbours that have a normal (at
+least six; otherwise kappa_i = 0).  With c = 1 inside a circular drop of radius R,
+grad c~ points inwards and kappa = +1/R.  Optionally kappa is then averaged over the
+band with weights w_ij |grad c~_j|; particles at the rim of the band, which have no
+normal of their own, always get that average (:func:`spread_curvature`).  The CSF force per unit volume is
+
+    F_s = sigma kappa grad c~ / [c],    [c] = 1.
+"""
+
+import taichi as ti
+
+from .domain import displacement
+from .lsq import MIN_ROWS, cholesky, cholesky_solve, pivot_ratio, taylor_row, unit, \
+    weight, zeros66
+from .state import FLUID
+
+
+@ti.kernel
+def smooth_phase_fields(x: ti.template(), n: ti.i32, index: ti.template(),
+                        count: ti.template(), kind: ti.template(), phase: ti.template(),
+                        density: ti.template(), viscosity: ti.template(),
+                        colour: ti.template(), rho: ti.template(), mu: ti.template(),
+                        h: float, alpha: float, period_x: float):
+    """Shepard averages c~, rho, mu over the fluid particles around each particle."""
+    for i in range(n):
+        sw = 0.0
+        sc = 0.0
+        sr = 0.0
+        sm = 0.0
+        if kind[i] == FLUID:
+            sw = 1.0
+            sc = ti.cast(phase[i], float)
+            sr = density[phase[i]]
+            sm = viscosity[phase[i]]
+        for k in range(count[i]):
+            j = index[i, k]
+            if kind[j] == FLUID:
+                w = weight(displacement(x[i], x[j], period_x), h, alpha)
+                sw += w
+                sc += w * ti.cast(phase[j], float)
+                sr += w * density[phase[j]]
+                sm += w * viscosity[phase[j]]
+        if sw > 0.0:
+            colour[i] = sc / sw
+            rho[i] = sr / sw
+            mu[i] = sm / sw
+        else:  # a wall particle with no fluid near it
+            colour[i] = 0.0
+            rho[i] = density[0]
+            mu[i] = viscosity[0]
+
+
+@ti.kernel
+def resmooth_colour(x: ti.template(), n: ti.i32, index: ti.template(),
+                    count: ti.template(), kind: ti.template(), src: ti.template(),
+                    dst: ti.template(), h: float, alpha: float, period_x: float):
+    """One more Shepard pass over the fluid particles: dst_i = sum_j w_ij src_j / sum_j w_ij."""
+    for i in range(n):
+        sw = 0.0
+        sc = 0.0
+        if kind[i] == FLUID:
+            sw = 1.0
+            sc = src[i]
+        for k in range(count[i]):
+            j = index[i, k]
+            if kind[j] == FLUID:
+                w = weight(displacement(x[i], x[j], period_x), h, alpha)
+                sw += w
+                sc += w * src[j]
+        value = 0.0
+        if sw > 0.0:
+            value = sc / sw
+        dst[i] = value
+
+
+@ti.kernel
+def normals(grad_c: ti.template(), n: ti.i32, threshold: float, normal: ti.template(),
+            has_normal: ti.template()):
+    """n = grad c~ / |grad c~| where |grad c~| > threshold (zero elsewhere)."""
+    for i in range(n):
+        g = grad_c[i]
+        mag = g.norm()
+        if mag > threshold:
+            normal[i] = g / mag
+            has_normal[i] = 1
+        else:
+            normal[i] = ti.Vector([0.0, 0.0])
+            has_normal[i] = 0
+
+
+@ti.kernel
+def curvature(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.template(),
+              normal: ti.template(), has_normal: ti.template(), kappa: ti.template(),
+              h: float, alpha: float, period_x: float, rcond_min: float):
+    """kappa = -div n by a least-squares fit over the neighbours that have a normal."""
+    for i in range(n):
+        value = 0.0
+        if has_normal[i]:
+            M = zeros66()
+            rows = 0
+            for k in range(count[i]):
+                j = index[i, k]
+                if has_normal[j]:
+                    d = displacement(x[i], x[j], period_x)
+                    m = taylor_row(d, h)
+                    M += weight(d, h, alpha) * m.outer_product(m)
+                    rows += 1
+            if rows >= MIN_ROWS:
+                L = cholesky(M)
+                if pivot_ratio(L) >= rcond_min:
+                    sx = cholesky_solve(L, unit(1))
+                    sy = cholesky_solve(L, unit(2))
+                    div = 0.0
+                    for k in range(count[i]):
+                        j = index[i, k]
+                        if has_normal[j]:
+                            d = displacement(x[i], x[j], period_x)
+                            m = taylor_row(d, h)
+                            w = weight(d, h, alpha)
+                            dn = normal[j] - normal[i]
+                            div += w * (m.dot(sx) * dn[0] + m.dot(sy) * dn[1])
+                    value = -div / h
+        kappa[i] = value
+
+
+@ti.kernel
+def spread_curvature(x: ti.template(), n: ti.i32, index: ti.template(),
+                     count: ti.template(), kind: ti.template(), has_normal: ti.template(),
+                     grad_c: ti.template(), kappa: ti.template(), out: ti.template(),
+                     smooth: ti.i32, h: float, alpha: float, period_x: float):
+    """kappa^_i = sum_j w_ij |grad c~_j| kappa_j / sum_j w_ij |grad c~_j| over the
+    neighbours j (and i) that have a normal.
+
+    With ``smooth`` this replaces kappa everywhere; without, only at fluid particles
+    that have no normal of their own (the rim of the band), so that every particle
+    whose stencil sees the interface has a curvature.  Wall particles get zero.
+    """
+    for i in range(n):
+        value = 0.0
+        if kind[i] == FLUID:
+            if has_normal[i] and not smooth:
+                value = kappa[i]
+            else:
+                sw = 0.0
+                sk = 0.0
+                if has_normal[i]:
+                    sw = grad_c[i].norm()
+                    sk = sw * kappa[i]
+                for k in range(count[i]):
+                    j = index[i, k]
+                    if has_normal[j]:
+                        w = weight(displacement(x[i], x[j], period_x), h, alpha) \
+                            * grad_c[j].norm()
+                        sw += w
+                        sk += w * kappa[j]
+                if sw > 0.0:
+                    value = sk / sw
+        out[i] = value
+
+
+@ti.kernel
+def add_csf_source(n: ti.i32, sigma: float, kappa: ti.template(),
+                   stencil_of_colour: ti.template(), rhs: ti.template()):
+    """rhs_i += sigma kappa_i [(I - beta) c~]_i: the balanced-force source (see
+    :mod:`fpm_taichi.projection`)."""
+    for i in range(n):
+        rhs[i] += sigma * kappa[i] * stencil_of_colour[i]
+
+
+@ti.kernel
+def csf_force(n: ti.i32, kind: ti.template(), sigma: float, kappa: ti.template(),
+              grad_c: ti.template(), force: ti.template()):
+    """F_s = sigma kappa grad c~ at fluid particles (zero on walls)."""
+    for i in range(n):
+        f = ti.Vector([0.0, 0.0])
+        if kind[i] == FLUID:
+            f = sigma * kappa[i] * grad_c[i]
+        force[i] = f

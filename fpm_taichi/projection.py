@@ -1,0 +1,489 @@
+"""The time step (method.md section 5): Chorin projection, implicit in velocity and
+pressure, assembled at set-up from only the stages a scene needs.
+
+From step n to n+1, with F = dt (g + F_s / rho) the body-force increment:
+
+1. **move**: x^{n+1} = x^n + dt v^n for fluid particles; put back those that left
+   the domain; rebuild the neighbour lists; manage particles (:mod:`.management`).
+2. **stencils**: least-squares gradient, divergence and Laplacian at the new positions.
+3. **interface** (:mod:`.interface`): rho, mu, c~, normal, curvature, F_s.
+4. **viscous** (implicit, per velocity component k, in increment form):
+
+       v*_k = v^n_k + delta_k + F_k,
+       delta_k - (dt/rho) (mu lap delta_k + grad mu . grad delta_k)
+           = (dt/rho) (mu lap v^n_k + grad mu . grad v^n_k + ((grad v^n)^T grad mu)_k),
+
+   an FPM elliptic problem with A = 1, B = -(dt/rho) grad mu, C = -(dt/rho) mu.
+   Subtracting v^n + F is exact algebra for the viscous operator applied to v^n and a
+   first-order splitting for F (F is not diffused within the step), and it makes the
+   step with mu = 0 *exactly* v* = v^n + F (the right-hand side vanishes), which is
+   what the skipped stage computes.  delta = 0 where a component is Dirichlet (no-slip
+   walls; the normal component on every wall) and d delta / dn = 0 for the tangential
+   component on a free-slip wall.
+5. **pressure** (A = 0, B = -grad rho / rho, C = 1):
+
+       lap p - (grad rho / rho) . grad p = (rho / dt) div v*,
+
+   with dp/dn = rho g . n on every wall.  This Neumann value is the consistent one:
+   wall particles carry v* . n = dt g . n, so after the correction v^{n+1} . n = 0
+   there, and a fluid at rest under gravity keeps p = p_hydrostatic exactly.  The
+   problem is pure Neumann: p is fixed to zero mean (:mod:`.elliptic`).
+6. **correct**: v^{n+1} = v* - (dt / rho) grad p at fluid particles; wall particles get
+   their boundary values (zero for Dirichlet components, the Shepard average of the
+   fluid neighbours for a free-slip tangential component).
+
+Skipped when the scene does not need them (decided once, in :class:`Features`): the
+whole interface stage when one phase has the same density and viscosity everywhere;
+normal, curvature and CSF when sigma = 0; the grad rho term when the densities are
+equal; the viscous solve when every viscosity is zero; the grad mu terms when the
+viscosities are equal.  ``all_stages=True`` runs the general path with the
+coefficients as they are (zero where a feature is off), for testing that skipping
+changes nothing.
+"""
+
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import taichi as ti
+
+from . import interface
+from .diagnostics import Diagnostics
+from .domain import displacement
+from .lsq import weight
+from .elliptic import DIRICHLET, INTERIOR, NEUMANN, EllipticSolver
+from .management import ParticleManager, keep_inside, move_fluid
+from .neighbors import NeighborList
+from .operators import DerivativeOperators
+from .runtime import epsilon
+from .scene import InitialParticles, Scene, wall_components
+from .state import FLUID, ParticleState, numpy_dtype
+from .timestep import TimeStepLimits
+from .vectors import fill
+
+FREE = 0  # velocity component of a wall particle: free-slip tangential (Neumann)
+FIXED = 1  # Dirichlet
+
+
+@dataclass(frozen=True)
+class Features:
+    """Which stages a scene needs (all True for the general path)."""
+
+    interface: bool  # smoothed rho, mu, c~ (two phases that differ)
+    surface_tension: bool  # normal, curvature, CSF
+    variable_density: bool  # the grad rho term of the pressure equation
+    viscous: bool  # the implicit viscous solve
+    variable_viscosity: bool  # the grad mu terms
+    gravity: bool
+    management: bool
+
+    @classmethod
+    def of(cls, scene: Scene, all_stages: bool = False) -> "Features":
+        if all_stages:
+            return cls(True, True, True, True, True, True, scene.numerics.manage_every > 0)
+        rho, mu = scene.densities, scene.viscosities
+        variable_density = bool(np.ptp(rho) > 0)
+        variable_viscosity = bool(np.ptp(mu) > 0)
+        tension = scene.sigma > 0
+        return cls(interface=variable_density or variable_viscosity or tension,
+                   surface_tension=tension, variable_density=variable_density,
+                   viscous=bool(mu.max() > 0), variable_viscosity=variable_viscosity,
+                   gravity=any(g != 0 for g in scene.gravity),
+                   management=scene.numerics.manage_every > 0)
+
+    def stage_names(self) -> list[str]:
+        names = ["move", "neighbours"]
+        names += ["management"] if self.management else []
+        names += ["stencils"]
+        names += ["interface"] if self.interface else ["properties"]
+        names += ["curvature_csf"] if self.surface_tension else []
+        names += ["body_force"]
+        names += ["viscous"] if self.viscous else []
+        names += ["pressure", "correct"]
+        return names
+
+
+# ------------------------------------------------------------------------ kernels
+@ti.kernel
+def _uniform_properties(n: ti.i32, kind: ti.template(), phase: ti.template(),
+                        density: ti.template(), viscosity: ti.template(),
+                        rho: ti.template(), mu: ti.template()):
+    for i in range(n):
+        k = 0
+        if kind[i] == FLUID:
+            k = phase[i]
+        rho[i] = density[k]
+        mu[i] = viscosity[k]
+
+
+@ti.kernel
+def _wall_velocity(x: ti.template(), v: ti.template(), n_walls: ti.i32,
+                   index: ti.template(), count: ti.template(), kind: ti.template(),
+                   fixed: ti.template(), h: float, alpha: float, period_x: float):
+    """Boundary values of the wall particles' velocity (see module doc, step 6)."""
+    for i in range(n_walls):
+        sw = 0.0
+        s = ti.Vector([0.0, 0.0])
+        for k in range(count[i]):
+            j = index[i, k]
+            if kind[j] == FLUID:
+                w = weight(displacement(x[i], x[j], period_x), h, alpha)
+                sw += w
+                s += w * v[j]
+        avg = ti.Vector([0.0, 0.0])
+        if sw > 0.0:
+            avg = s / sw
+        out = ti.Vector([0.0, 0.0])
+        for c in ti.static(range(2)):
+            if fixed[i][c] == FREE:
+                out[c] = avg[c]
+        v[i] = out
+
+
+@ti.kernel
+def _body_force(n: ti.i32, n_walls: ti.i32, dt: float, gx: float, gy: float,
+                fixed: ti.template(), wall_normal_axis: ti.template(),
+                force: ti.template()):
+    """F = dt g at fluid particles; at walls dt g on the wall-normal and free
+    components, zero on no-slip tangential ones."""
+    for i in range(n):
+        g = ti.Vector([gx, gy])
+        f = dt * g
+        if i < n_walls:
+            for c in ti.static(range(2)):
+                if fixed[i][c] == FIXED and wall_normal_axis[i][c] == 0:
+                    f[c] = 0.0
+        force[i] = f
+
+
+@ti.kernel
+def _split(v: ti.template(), n: ti.i32, vx: ti.template(), vy: ti.template()):
+    for i in range(n):
+        vx[i] = v[i][0]
+        vy[i] = v[i][1]
+
+
+@ti.kernel
+def _viscous_problem(n: ti.i32, n_walls: ti.i32, dt: float, rho: ti.template(),
+                     mu: ti.template(), grad_mu: ti.template(), v_comp: ti.template(),
+                     grad_vx: ti.template(), grad_vy: ti.template(), ex: float,
+                     ey: float, fixed: ti.template(), A: ti.template(), B: ti.template(),
+                     C: ti.template(), f: ti.template(), bc: ti.template(),
+                     bval: ti.template(), guess: ti.template()):
+    """Coefficients and data of the implicit viscous equation for one component."""
+    for i in range(n):
+        s = dt / rho[i]
+        A[i] = 1.0
+        B[i] = -s * grad_mu[i]
+        C[i] = -s * mu[i]
+        e = ti.Vector([ex, ey])
+        transpose = grad_mu[i][0] * grad_vx[i].dot(e) + grad_mu[i][1] * grad_vy[i].dot(e)
+        f[i] = v_comp[i] + s * transpose
+        guess[i] = v_comp[i]
+        bval[i] = 0.0
+        bc[i] = INTERIOR
+        if i < n_walls:
+            bc[i] = DIRICHLET
+            bval[i] = v_comp[i]
+            if fixed[i] == FREE:
+                bc[i] = NEUMANN
+                bval[i] = 0.0
+
+
+@ti.kernel
+def _vstar(n: ti.i32, n_walls: ti.i32, v: ti.template(), force: ti.template(),
+           vx: ti.template(), vy: ti.template(), use_viscous: ti.i32,
+           vstar: ti.template()):
+    """v* = (viscous solution, or v^n) + F at fluid particles; v^n + F at walls."""
+    for i in range(n):
+        u = v[i]
+        if use_viscous and i >= n_walls:
+            u = ti.Vector([vx[i], vy[i]])
+        vstar[i] = u + force[i]
+
+
+@ti.kernel
+def _pressure_problem(n: ti.i32, n_walls: ti.i32, dt: float, gx: float, gy: float,
+                      rho: ti.template(), grad_rho: ti.template(), use_grad_rho: ti.i32,
+                      div_vstar: ti.template(), wall_normal: ti.template(),
+                      A: ti.template(), B: ti.template(), C: ti.template(),
+                      f: ti.template(), bc: ti.template(), bval: ti.template()):
+    for i in range(n):
+        A[i] = 0.0
+        b = ti.Vector([0.0, 0.0])
+        if use_grad_rho:
+            b = -grad_rho[i] / rho[i]
+        B[i] = b
+        C[i] = 1.0
+        f[i] = rho[i] / dt * div_vstar[i]
+        bc[i] = INTERIOR
+        bval[i] = 0.0
+        if i < n_walls:
+            bc[i] = NEUMANN
+            bval[i] = rho[i] * (gx * wall_normal[i][0] + gy * wall_normal[i][1])
+
+
+@ti.kernel
+def _correct(n: ti.i32, n_walls: ti.i32, dt: float, vstar: ti.template(),
+             rho: ti.template(), grad_p: ti.template(), fs: ti.template(),
+             use_fs: ti.i32, psi: ti.template(), v: ti.template(), p: ti.template()):
+    for i in range(n):
+        p[i] = psi[i]
+        if i >= n_walls:
+            u = vstar[i] - dt / rho[i] * grad_p[i]
+            if use_fs:
+                u += dt / rho[i] * fs[i]
+            v[i] = u
+
+
+# ------------------------------------------------------------------------ stepper
+@dataclass
+class StepReport:
+    """What one step did (the solver part of the diagnostics)."""
+
+    step: int
+    t: float
+    dt: float
+    limit: str  # which time-step limit was active
+    solves: dict  # name -> SolveInfo
+    inserted: int
+    merged: int
+    put_back: int
+    measured: dict  # Diagnostics.measure() after the step
+
+
+class Stepper:
+    """Advance a scene's particles in time.
+
+    ``stepper.step()`` advances one adaptive step and returns a :class:`StepReport`;
+    ``stepper.state`` holds the particles (wall particles first, then fluid),
+    ``stepper.fields`` the derived per-particle fields (rho, mu, colour, kappa, ...).
+    ``stage_seconds`` accumulates the wall-clock time of each stage.
+    """
+
+    def __init__(self, scene: Scene, particles: InitialParticles | None = None,
+                 capacity: int | None = None, all_stages: bool = False):
+        self.scene = scene
+        num = scene.numerics
+        particles = scene.initial_particles() if particles is None else particles
+        self.features = Features.of(scene, all_stages)
+        self.n_walls = particles.n_walls
+        cap = int(capacity or max(2 * particles.n, particles.n + 1000))
+        self.capacity = cap
+        self.state = ParticleState(cap)
+        self.state.set_particles(particles.x, kind=particles.kind,
+                                 normal=particles.normal, v=particles.v,
+                                 phase=particles.phase)
+        box = scene.box
+        self.h = scene.h
+        self.alpha = num.alpha
+        self.period = box.period
+        self.neighbors = NeighborList(cap, box, self.h)
+        self.ops = DerivativeOperators(self.neighbors, num.alpha)
+        self.rcond_min = 100.0 * epsilon()
+
+        nw = max(self.n_walls, 1)
+        comp = wall_components(particles.side[: self.n_walls], scene.walls)
+        normal_axis = np.column_stack([
+            (particles.side[: self.n_walls] & 3) != 0,  # LEFT | RIGHT
+            (particles.side[: self.n_walls] & 12) != 0])  # BOTTOM | TOP
+        self.fixed = ti.Vector.field(2, ti.i32, nw)
+        self.fixed_component = [ti.field(ti.i32, nw) for _ in range(2)]
+        self.wall_normal_axis = ti.Vector.field(2, ti.i32, nw)
+        if self.n_walls:
+            fixed = np.where(comp, FIXED, FREE).astype(np.int32)
+            self.fixed.from_numpy(fixed)
+            for k in range(2):
+                self.fixed_component[k].from_numpy(np.ascontiguousarray(fixed[:, k]))
+            self.wall_normal_axis.from_numpy(normal_axis.astype(np.int32))
+        nph = len(scene.phases)
+        self.density = ti.field(float, nph)
+        self.viscosity = ti.field(float, nph)
+        self.density.from_numpy(scene.densities.astype(numpy_dtype(self.density.dtype)))
+        self.viscosity.from_numpy(scene.viscosities.astype(numpy_dtype(self.density.dtype)))
+
+        f = self.fields = _Fields(cap)
+        self.pressure = EllipticSolver(self.neighbors, num.alpha)
+        self.viscous = [EllipticSolver(self.neighbors, num.alpha,
+                                       pde_weight=num.viscous_pde_weight)
+                        for _ in range(2)] \
+            if self.features.viscous else []
+        self.manager = ParticleManager(cap, self.neighbors, num, self.h, scene.dx,
+                                       self.n_walls, len(scene.phases)) \
+            if self.features.management else None
+        self.limits = TimeStepLimits(scene)
+        self._counter = ti.field(ti.i32, ())
+        self.t = 0.0
+        self.step_index = 0
+        self.max_speed = float(np.abs(particles.v).max(initial=0.0))
+        self.stage_seconds = {name: 0.0 for name in self.features.stage_names()}
+        self._stages = self._compose()
+        # boundary values and derived fields at t = 0 (for the first frame)
+        self.neighbors.build(self.state.x, self.state.n)
+        self._wall_velocity()
+        self._properties()
+        self.diagnostics = Diagnostics(self)
+        self.last = self.diagnostics.measure()
+        self.initial = dict(self.last)
+
+    # ---------------------------------------------------------------- composition
+    def _compose(self):
+        table = {"move": self._move, "neighbours": self._neighbours,
+                 "management": self._manage, "stencils": self._stencils,
+                 "interface": self._properties, "properties": self._properties,
+                 "curvature_csf": self._curvature_csf,
+                 "body_force": self._body_force, "viscous": self._viscous,
+                 "pressure": self._pressure, "correct": self._correct}
+        return [(name, table[name]) for name in self.features.stage_names()]
+
+    @property
+    def n(self) -> int:
+        return self.state.n
+
+    def step(self, remaining: float = float("inf")) -> StepReport:
+        """Advance one step with the adaptive dt (at most ``remaining``)."""
+        dt, limit = self.limits.dt(self.max_speed, remaining)
+        self._dt = dt
+        self._solves = {}
+        self._inserted = self._merged = self._put_back = 0
+        for name, stage in self._stages:
+            start = time.perf_counter()
+            stage()
+            ti.sync()
+            self.stage_seconds[name] += time.perf_counter() - start
+        self.t += dt
+        self.step_index += 1
+        self.last = self.diagnostics.measure()
+        self.max_speed = self.last["max_speed"]
+        return StepReport(self.step_index, self.t, dt, limit, self._solves,
+                          self._inserted, self._merged, self._put_back, self.last)
+
+    # ---------------------------------------------------------------- stages
+    def _move(self):
+        s = self.state
+        move_fluid(s.x, s.v, self.n_walls, s.n, self._dt)
+        self._put_back = keep_inside(s.x, s.v, self.n_walls, s.n, self.scene.box,
+                                     self.scene.dx, self._counter)
+
+    def _neighbours(self):
+        self.neighbors.build(self.state.x, self.state.n)
+
+    def _manage(self):
+        if self.step_index % self.scene.numerics.manage_every:
+            return
+        inserted, merged = self.manager.manage(self.state)
+        self._inserted, self._merged = inserted, merged
+        if inserted or merged:
+            self.neighbors.build(self.state.x, self.state.n)
+            fill(self.pressure.psi, 0.0, self.capacity)
+            self.pressure.psi.copy_from(self.state.p)
+            for solver in self.viscous:
+                fill(solver.psi, 0.0, self.capacity)
+
+    def _stencils(self):
+        self.ops.build(self.state.x)
+
+    def _properties(self):
+        """rho, mu (and c~) at the current positions."""
+        s, f, nl = self.state, self.fields, self.neighbors
+        if self.features.interface:
+            interface.smooth_phase_fields(s.x, s.n, nl.index, nl.count, s.kind, s.phase,
+                                          self.density, self.viscosity, f.colour, f.rho,
+                                          f.mu, self.h, self.alpha, self.period)
+        else:
+            _uniform_properties(s.n, s.kind, s.phase, self.density, self.viscosity,
+                                f.rho, f.mu)
+
+    def _curvature_csf(self):
+        s, f, nl = self.state, self.fields, self.neighbors
+        num = self.scene.numerics
+        for _ in range(num.colour_passes - 1):
+            interface.resmooth_colour(s.x, s.n, nl.index, nl.count, s.kind, f.colour,
+                                      f.scratch, self.h, self.alpha, self.period)
+            f.colour.copy_from(f.scratch)
+        self.ops.gradient(f.colour, f.grad_c)
+        interface.normals(f.grad_c, s.n, self.scene.numerics.normal_threshold / self.h,
+                          f.normal, f.has_normal)
+        interface.curvature(s.x, s.n, nl.index, nl.count, f.normal, f.has_normal,
+                            f.kappa_raw, self.h, self.alpha, self.period, self.rcond_min)
+        smooth = int(num.smooth_curvature)
+        for k in range(num.curvature_passes if smooth else 1):
+            interface.spread_curvature(s.x, s.n, nl.index, nl.count, s.kind,
+                                       f.has_normal, f.grad_c,
+                                       f.kappa_raw if k == 0 else f.scratch, f.kappa,
+                                       smooth, self.h, self.alpha, self.period)
+            f.scratch.copy_from(f.kappa)
+        interface.csf_force(s.n, s.kind, self.scene.sigma, f.kappa, f.grad_c, f.fs)
+
+    def _body_force(self):
+        s, f = self.state, self.fields
+        _split(s.v, s.n, f.vx, f.vy)
+        gx, gy = self.scene.gravity
+        _body_force(s.n, self.n_walls, self._dt, gx, gy, self.fixed,
+                    self.wall_normal_axis, f.force)
+
+    def _viscous(self):
+        s, f, ops = self.state, self.fields, self.ops
+        if self.features.variable_viscosity:
+            ops.gradient(f.mu, f.grad_mu)
+            ops.gradient(f.vx, f.grad_vx)
+            ops.gradient(f.vy, f.grad_vy)
+        else:
+            f.grad_mu.fill(0.0)
+        for k, (solver, comp) in enumerate(zip(self.viscous, (f.vx, f.vy))):
+            _viscous_problem(s.n, self.n_walls, self._dt, f.rho, f.mu, f.grad_mu, comp,
+                             f.grad_vx, f.grad_vy, float(k == 0), float(k == 1),
+                             self.fixed_component[k], solver.A, solver.B, solver.C,
+                             solver.f, solver.bc, solver.bval, solver.psi)
+            solver.assemble(s.x, s.normal)
+            self._solves["viscous_" + "xy"[k]] = solver.solve(rtol=self.scene.numerics.rtol)
+
+    def _pressure(self):
+        s, f, ops, solver = self.state, self.fields, self.ops, self.pressure
+        vx, vy = (self.viscous[0].psi, self.viscous[1].psi) if self.viscous \
+            else (f.vx, f.vy)
+        _vstar(s.n, self.n_walls, s.v, f.force, vx, vy, int(bool(self.viscous)),
+               f.vstar)
+        ops.divergence(f.vstar, f.scratch)
+        if self.features.variable_density:
+            ops.gradient(f.rho, f.grad_rho)
+        gx, gy = self.scene.gravity
+        _pressure_problem(s.n, self.n_walls, self._dt, gx, gy, f.rho, f.grad_rho,
+                          int(self.features.variable_density), f.scratch, s.normal,
+                          solver.A, solver.B, solver.C, solver.f, solver.bc, solver.bval)
+        solver.assemble(s.x, s.normal)
+        if self.features.surface_tension:
+            solver.apply_stencil(f.colour, f.scratch)
+            interface.add_csf_source(s.n, self.scene.sigma, f.kappa, f.scratch,
+                                     solver.rhs)
+        self._solves["pressure"] = solver.solve(rtol=self.scene.numerics.rtol)
+
+    def _correct(self):
+        s, f = self.state, self.fields
+        self.ops.gradient(self.pressure.psi, f.grad_p)
+        _correct(s.n, self.n_walls, self._dt, f.vstar, f.rho, f.grad_p, f.fs,
+                 int(self.features.surface_tension), self.pressure.psi, s.v, s.p)
+        self._wall_velocity()
+
+    def _wall_velocity(self):
+        s, nl = self.state, self.neighbors
+        if self.n_walls:
+            _wall_velocity(s.x, s.v, self.n_walls, nl.index, nl.count, s.kind,
+                           self.fixed, self.h, self.alpha, self.period)
+
+
+class _Fields:
+    """Per-particle work and derived fields of the stepper."""
+
+    def __init__(self, cap: int):
+        scalar = lambda: ti.field(float, cap)  # noqa: E731
+        vector = lambda: ti.Vector.field(2, float, cap)  # noqa: E731
+        self.rho, self.mu, self.colour = scalar(), scalar(), scalar()
+        self.kappa_raw, self.kappa = scalar(), scalar()
+        self.vx, self.vy, self.scratch = scalar(), scalar(), scalar()
+        self.grad_c, self.normal, self.fs, self.force = vector(), vector(), vector(), \
+            vector()
+        self.grad_mu, self.grad_rho, self.grad_p = vector(), vector(), vector()
+        self.grad_vx, self.grad_vy, self.vstar = vector(), vector(), vector()
+        self.has_normal = ti.field(ti.i32, cap)

@@ -1,0 +1,424 @@
+"""Scenes as data: the domain, its walls, the phases, the physics and the numerics.
+
+A :class:`Scene` is a frozen dataclass.  Every parameter is checked when it is built,
+so a bad value fails at once with a message naming it, never as a NaN later:
+
+>>> from fpm_taichi.scene import Scene, Phase
+>>> from fpm_taichi.shapes import Circle
+>>> drop = Scene(name="drop", domain=(0, 0, 1, 1), dx=0.02,
+...              phases=(Phase("gas", density=1.0, viscosity=0.05),
+...                      Phase("liquid", density=10.0, viscosity=0.05,
+...                            region=Circle(0.5, 0.5, 0.25))),
+...              sigma=1.0, t_end=0.5)
+
+Phases: ``phases[0]`` fills everything not claimed by a later phase; each later phase
+claims the points of its ``region`` (a shape, a list of shapes, or a function of
+(x, y)), later phases over earlier ones.  A phase's index is its colour c (0 or 1 when
+there are two phases), so the surface tension acts between phases 0 and 1.
+
+Walls: each side is ``"no-slip"``, ``"free-slip"`` or ``"periodic"`` (left and right
+together).  The initial particles are a lattice of spacing ``dx`` (optionally jittered)
+with wall particles at spacing ``dx`` on every wall side; see :mod:`fpm_taichi.clouds`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from typing import Callable
+
+import numpy as np
+
+from .clouds import BOTTOM, LEFT, RIGHT, TOP, jittered_box
+from .domain import Box
+from .shapes import as_shape, shape_from_table
+from .state import WALL
+
+SIDES = ("left", "right", "bottom", "top")
+WALL_KINDS = ("no-slip", "free-slip", "periodic")
+SIDE_BITS = {"left": LEFT, "right": RIGHT, "bottom": BOTTOM, "top": TOP}
+H_FACTOR_RANGE = (2.0, 5.0)
+
+
+def _number(owner, name, value, *, low=None, low_open=False, high=None):
+    """Check that ``value`` is a finite real number in the given range."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer,
+                                                         np.floating)) \
+            or not math.isfinite(value):
+        raise ValueError(f"{owner}.{name} must be a finite number; got {value!r}")
+    if low is not None and (value <= low if low_open else value < low):
+        rel = ">" if low_open else ">="
+        raise ValueError(f"{owner}.{name} must be {rel} {low}; got {value!r}")
+    if high is not None and value > high:
+        raise ValueError(f"{owner}.{name} must be <= {high}; got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class Phase:
+    """One fluid: its name, density (> 0), dynamic viscosity (>= 0) and region.
+
+    ``region`` is None only for the first (background) phase.
+    """
+
+    name: str
+    density: float
+    viscosity: float = 0.0
+    region: object = None
+
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"Phase.name must be a non-empty string; got {self.name!r}")
+        owner = f"Phase {self.name!r}"
+        _number(owner, "density", self.density, low=0.0, low_open=True)
+        _number(owner, "viscosity", self.viscosity, low=0.0)
+        if self.region is not None:
+            object.__setattr__(self, "region", as_shape(self.region))
+
+
+@dataclass(frozen=True)
+class Numerics:
+    """Choices of the method (method.md marks them **(choice)**), with measured defaults.
+
+    alpha : exponent of the least-squares weight exp(-alpha r^2 / h^2).
+    cfl : advection safety, dt <= cfl h / max|v|.
+    capillary_safety : dt <= capillary_safety sqrt((rho_1 + rho_2) h^3 / (4 pi sigma)).
+    gravity_safety : dt <= gravity_safety sqrt(h / |g|).
+    dt_max : upper bound on dt (None: t_end / 20).
+    normal_threshold : a normal exists where |grad c~| > normal_threshold / h.
+    smooth_curvature : average kappa over the interface band, weighted by |grad c~|.
+    colour_passes : Shepard passes that make c~ (more passes: a smoother interface).
+    curvature_passes : passes of the band average of kappa (with smooth_curvature);
+        n passes smooth over about sqrt(n) h / sqrt(2 alpha) (20 passes: 1.3 h).
+    rtol : relative residual of the pressure and viscous solves.
+    viscous_pde_weight : weight of the PDE row in the viscous solve (method.md sec. 3).
+    manage_every : particle management (holes, merging) every this many steps; 0 = off.
+    hole_radius : a hole is a disc of this radius (in units of h) with no particle.
+    merge_radius : same-phase particles closer than this (in units of h) are merged.
+    """
+
+    alpha: float = 6.25
+    cfl: float = 0.2
+    capillary_safety: float = 0.5
+    gravity_safety: float = 0.25
+    dt_max: float | None = None
+    normal_threshold: float = 0.01
+    smooth_curvature: bool = True
+    colour_passes: int = 1
+    curvature_passes: int = 20
+    rtol: float = 1e-8
+    viscous_pde_weight: float = 1e6
+    manage_every: int = 1
+    hole_radius: float = 0.4
+    merge_radius: float = 0.15
+
+    def __post_init__(self):
+        o = "Numerics"
+        _number(o, "alpha", self.alpha, low=0.0, low_open=True, high=20.0)
+        for name in ("cfl", "capillary_safety", "gravity_safety"):
+            _number(o, name, getattr(self, name), low=0.0, low_open=True, high=1.0)
+        if self.dt_max is not None:
+            _number(o, "dt_max", self.dt_max, low=0.0, low_open=True)
+        _number(o, "normal_threshold", self.normal_threshold, low=0.0, low_open=True,
+                high=1.0)
+        if not isinstance(self.smooth_curvature, bool):
+            raise ValueError(f"Numerics.smooth_curvature must be true or false; got "
+                             f"{self.smooth_curvature!r}")
+        for name in ("colour_passes", "curvature_passes"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 50:
+                raise ValueError(f"Numerics.{name} must be an integer in [1, 50]; got "
+                                 f"{value!r}")
+        _number(o, "rtol", self.rtol, low=1e-14, high=1e-2)
+        _number(o, "viscous_pde_weight", self.viscous_pde_weight, low=1e-3, high=1e8)
+        if isinstance(self.manage_every, bool) or not isinstance(self.manage_every, int) \
+                or self.manage_every < 0:
+            raise ValueError(f"Numerics.manage_every must be an integer >= 0; got "
+                             f"{self.manage_every!r}")
+        _number(o, "hole_radius", self.hole_radius, low=0.2, high=0.5)
+        _number(o, "merge_radius", self.merge_radius, low=0.02, high=0.3)
+
+
+@dataclass
+class InitialParticles:
+    """The particles of a scene at t = 0 (NumPy arrays, wall particles first)."""
+
+    x: np.ndarray
+    v: np.ndarray
+    kind: np.ndarray
+    phase: np.ndarray
+    normal: np.ndarray
+    side: np.ndarray  # wall-side bit mask (clouds.LEFT, ...), 0 for fluid
+
+    @property
+    def n(self) -> int:
+        return len(self.x)
+
+    @property
+    def n_walls(self) -> int:
+        return int(np.count_nonzero(self.kind == WALL))
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A two-phase flow problem.  See the module docstring for the meaning of each part.
+
+    domain : (x0, y0, x1, y1); width and height must be whole multiples of ``dx``.
+    walls : {side: kind} for sides left/right/bottom/top (missing sides are no-slip).
+    phases : one or more :class:`Phase`; at most two when ``sigma > 0``.
+    sigma : surface tension between phases 0 and 1 (>= 0).
+    gravity : (g_x, g_y).
+    velocity : initial velocity, a constant (u, v) or a function (x, y) -> (u, v).
+    dx : initial particle spacing; h = h_factor dx is the smoothing length.
+    jitter : random offset of the initial lattice, in spacings (0 = regular).
+    t_end : end time of a run.
+    """
+
+    name: str
+    domain: tuple
+    phases: tuple
+    dx: float
+    t_end: float
+    walls: dict = field(default_factory=dict)
+    sigma: float = 0.0
+    gravity: tuple = (0.0, 0.0)
+    velocity: object = (0.0, 0.0)
+    h_factor: float = 3.0
+    jitter: float = 0.0
+    seed: int = 0
+    numerics: Numerics = field(default_factory=Numerics)
+
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"Scene.name must be a non-empty string; got {self.name!r}")
+        if not isinstance(self.domain, (tuple, list)) or len(self.domain) != 4:
+            raise ValueError(f"Scene.domain must be (x0, y0, x1, y1); got {self.domain!r}")
+        domain = tuple(_number("Scene", f"domain[{k}]", v) for k, v in
+                       enumerate(self.domain))
+        object.__setattr__(self, "domain", domain)
+        walls = dict(self.walls)
+        for side in walls:
+            if side not in SIDES:
+                raise ValueError(f"Scene.walls: unknown side {side!r}; sides are "
+                                 f"{', '.join(SIDES)}")
+            if walls[side] not in WALL_KINDS:
+                raise ValueError(f"Scene.walls[{side!r}] must be one of "
+                                 f"{', '.join(WALL_KINDS)}; got {walls[side]!r}")
+        walls = {side: walls.get(side, "no-slip") for side in SIDES}
+        if walls["bottom"] == "periodic" or walls["top"] == "periodic":
+            raise ValueError("Scene.walls: only left/right can be periodic")
+        if (walls["left"] == "periodic") != (walls["right"] == "periodic"):
+            raise ValueError("Scene.walls: left and right must both be periodic or "
+                             "neither")
+        object.__setattr__(self, "walls", walls)
+        box = Box(*domain, periodic_x=walls["left"] == "periodic")  # checks x1>x0, y1>y0
+
+        dx = _number("Scene", "dx", self.dx, low=0.0, low_open=True)
+        for what, length in (("width", box.width), ("height", box.height)):
+            m = length / dx
+            if abs(m - round(m)) > 1e-6 * max(1.0, m) or round(m) < 4:
+                raise ValueError(f"Scene.dx = {dx} must divide the domain {what} "
+                                 f"{length} into a whole number (>= 4) of spacings; "
+                                 f"got {m:.6g}")
+        lo, hi = H_FACTOR_RANGE
+        _number("Scene", "h_factor", self.h_factor, low=lo, high=hi)
+        h = self.h_factor * dx
+        if box.periodic_x and box.width < 3 * h:
+            raise ValueError(f"Scene: a periodic domain must be at least 3 h = "
+                             f"{3 * h:.4g} wide; got {box.width}")
+        _number("Scene", "jitter", self.jitter, low=0.0, high=0.45)
+        _number("Scene", "t_end", self.t_end, low=0.0, low_open=True)
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int):
+            raise ValueError(f"Scene.seed must be an integer; got {self.seed!r}")
+
+        if not isinstance(self.phases, (tuple, list)) or not self.phases:
+            raise ValueError("Scene.phases must hold at least one Phase")
+        phases = tuple(self.phases)
+        for k, ph in enumerate(phases):
+            if not isinstance(ph, Phase):
+                raise ValueError(f"Scene.phases[{k}] must be a Phase; got {ph!r}")
+            if k > 0 and ph.region is None:
+                raise ValueError(f"Phase {ph.name!r} needs a region (only the first "
+                                 f"phase fills the rest of the domain)")
+            if ph.region is not None:
+                bx0, by0, bx1, by1 = ph.region.bounds()
+                if bx1 < box.x0 or bx0 > box.x1 or by1 < box.y0 or by0 > box.y1:
+                    raise ValueError(f"Phase {ph.name!r}: its region "
+                                     f"{ph.region} lies outside the domain {domain}")
+        names = [ph.name for ph in phases]
+        if len(set(names)) != len(names):
+            raise ValueError(f"Scene.phases: names must be unique; got {names}")
+        object.__setattr__(self, "phases", phases)
+
+        sigma = _number("Scene", "sigma", self.sigma, low=0.0)
+        if sigma > 0 and len(phases) != 2:
+            raise ValueError(f"Scene.sigma > 0 needs exactly two phases; got "
+                             f"{len(phases)}")
+        if not isinstance(self.gravity, (tuple, list)) or len(self.gravity) != 2:
+            raise ValueError(f"Scene.gravity must be (g_x, g_y); got {self.gravity!r}")
+        object.__setattr__(self, "gravity", tuple(
+            _number("Scene", f"gravity[{k}]", g) for k, g in enumerate(self.gravity)))
+        v = self.velocity
+        if not callable(v):
+            if not isinstance(v, (tuple, list)) or len(v) != 2:
+                raise ValueError(f"Scene.velocity must be (u, v) or a function (x, y) "
+                                 f"-> (u, v); got {v!r}")
+            object.__setattr__(self, "velocity", tuple(
+                _number("Scene", f"velocity[{k}]", c) for k, c in enumerate(v)))
+        if not isinstance(self.numerics, Numerics):
+            raise ValueError(f"Scene.numerics must be a Numerics; got {self.numerics!r}")
+
+    # ---------------------------------------------------------------- derived values
+    @property
+    def box(self) -> Box:
+        return Box(*self.domain, periodic_x=self.walls["left"] == "periodic")
+
+    @property
+    def h(self) -> float:
+        return self.h_factor * self.dx
+
+    @property
+    def densities(self) -> np.ndarray:
+        return np.array([ph.density for ph in self.phases])
+
+    @property
+    def viscosities(self) -> np.ndarray:
+        return np.array([ph.viscosity for ph in self.phases])
+
+    def replace(self, **changes) -> "Scene":
+        """A copy with some parameters changed (validated again)."""
+        return replace(self, **changes)
+
+    # ---------------------------------------------------------------- particles
+    def initial_particles(self) -> InitialParticles:
+        """The lattice, its wall particles, the phases and the initial velocity."""
+        box = self.box
+        m = int(round(box.width / self.dx))
+        cloud = jittered_box(box, m, jitter=self.jitter, seed=self.seed)
+        order = np.argsort(cloud.kind != WALL, kind="stable")  # wall particles first
+        x, kind = cloud.x[order], cloud.kind[order]
+        normal, side = cloud.normal[order], cloud.side[order]
+        fluid = kind != WALL
+        phase = np.where(fluid, 0, -1).astype(np.int32)
+        for k, ph in enumerate(self.phases[1:], start=1):
+            inside = ph.region.contains(x[:, 0], x[:, 1]) & fluid
+            phase[inside] = k
+        for k, ph in enumerate(self.phases):
+            if not np.any(phase == k):
+                raise ValueError(f"Phase {ph.name!r} holds no particle: its region is "
+                                 f"outside the domain or thinner than dx = {self.dx}")
+        v = np.zeros_like(x)
+        if callable(self.velocity):
+            u = self.velocity(x[fluid, 0], x[fluid, 1])
+            try:
+                u = np.column_stack([np.broadcast_to(np.asarray(c, float), (fluid.sum(),))
+                                     for c in u])
+            except (TypeError, ValueError) as err:
+                raise ValueError(f"Scene.velocity(x, y) must return (u, v) arrays, one "
+                                 f"value per point: {err}") from None
+            if u.shape != (fluid.sum(), 2) or not np.all(np.isfinite(u)):
+                raise ValueError("Scene.velocity(x, y) must return finite (u, v), one "
+                                 "pair per point")
+            v[fluid] = u
+        else:
+            v[fluid] = self.velocity
+        return InitialParticles(x=x, v=v, kind=kind, phase=phase, normal=normal, side=side)
+
+    def describe(self) -> dict:
+        """The scene's parameters as plain data (for frame metadata and summaries)."""
+        out = {"name": self.name, "domain": list(self.domain), "walls": self.walls,
+               "phases": [{"name": p.name, "density": p.density,
+                           "viscosity": p.viscosity, "region": repr(p.region)}
+                          for p in self.phases],
+               "sigma": self.sigma, "gravity": list(self.gravity),
+               "velocity": repr(self.velocity) if callable(self.velocity)
+               else list(self.velocity),
+               "dx": self.dx, "h_factor": self.h_factor, "jitter": self.jitter,
+               "seed": self.seed, "t_end": self.t_end,
+               "numerics": {f.name: getattr(self.numerics, f.name)
+                            for f in fields(self.numerics)}}
+        return out
+
+
+# -------------------------------------------------------------------- TOML
+def scene_from_toml(path) -> Scene:
+    """Read a scene from a TOML file (see docs/scenes.md for the format)."""
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+    with open(path, "rb") as fh:
+        data = tomllib.load(fh)
+    return scene_from_dict(data, source=str(path))
+
+
+def scene_from_dict(data: dict, source: str = "scene") -> Scene:
+    """Build a scene from nested plain data (the TOML layout)."""
+    known = {"name", "domain", "walls", "phases", "physics", "particles", "numerics",
+             "run"}
+    unknown = set(data) - known
+    if unknown:
+        raise ValueError(f"{source}: unknown table(s) {sorted(unknown)}; allowed: "
+                         f"{sorted(known)}")
+
+    def table(name):
+        value = data.get(name, {})
+        if not isinstance(value, dict):
+            raise ValueError(f"{source}: [{name}] must be a table")
+        return value
+
+    def take(tab, name, keys):
+        extra = set(tab) - set(keys)
+        if extra:
+            raise ValueError(f"{source}: unknown key(s) {sorted(extra)} in [{name}]; "
+                             f"allowed: {sorted(keys)}")
+        return tab
+
+    domain = take(table("domain"), "domain", {"x", "y"})
+    if "x" not in domain or "y" not in domain:
+        raise ValueError(f"{source}: [domain] needs x = [x0, x1] and y = [y0, y1]")
+    particles = take(table("particles"), "particles", {"dx", "h_factor", "jitter", "seed"})
+    if "dx" not in particles:
+        raise ValueError(f"{source}: [particles] needs dx")
+    physics = take(table("physics"), "physics", {"sigma", "gravity", "velocity"})
+    run = take(table("run"), "run", {"t_end"})
+    if "t_end" not in run:
+        raise ValueError(f"{source}: [run] needs t_end")
+    numerics = Numerics(**take(table("numerics"), "numerics",
+                               {f.name for f in fields(Numerics)}))
+    phase_list = data.get("phases")
+    if not isinstance(phase_list, list) or not phase_list:
+        raise ValueError(f"{source}: needs at least one [[phases]] entry")
+    phases = []
+    for entry in phase_list:
+        entry = take(entry, "phases", {"name", "density", "viscosity", "region"})
+        region = entry.get("region")
+        phases.append(Phase(name=entry.get("name", ""), density=entry.get("density"),
+                            viscosity=entry.get("viscosity", 0.0),
+                            region=None if region is None else shape_from_table(region)))
+    (x0, x1), (y0, y1) = domain["x"], domain["y"]
+    return Scene(name=data.get("name", "scene"), domain=(x0, y0, x1, y1),
+                 walls=table("walls"), phases=tuple(phases), dx=particles["dx"],
+                 h_factor=particles.get("h_factor", 3.0),
+                 jitter=particles.get("jitter", 0.0), seed=particles.get("seed", 0),
+                 sigma=physics.get("sigma", 0.0),
+                 gravity=tuple(physics.get("gravity", (0.0, 0.0))),
+                 velocity=tuple(physics.get("velocity", (0.0, 0.0))),
+                 t_end=run["t_end"], numerics=numerics)
+
+
+def wall_components(side: np.ndarray, walls: dict) -> np.ndarray:
+    """Boundary type of each velocity component at wall particles, shape (n, 2).
+
+    Component k is Dirichlet (True) on a wall normal to axis k (v.n = 0) and, on a
+    no-slip wall, for both components; it is Neumann (False: zero normal derivative,
+    no tangential stress) for the tangential component on a free-slip wall.
+    """
+    side = np.asarray(side)
+    normal_axis = np.column_stack([(side & (LEFT | RIGHT)) != 0,
+                                   (side & (BOTTOM | TOP)) != 0])
+    no_slip = np.zeros(len(side), dtype=bool)
+    for name, bit in SIDE_BITS.items():
+        if walls[name] == "no-slip":
+            no_slip |= (side & bit) != 0
+    return normal_axis | no_slip[:, None]

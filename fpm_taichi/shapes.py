@@ -1,0 +1,173 @@
+"""Regions of the plane that say where a phase starts: circle, rectangle, half-plane,
+union, or any function of (x, y).
+
+Every shape is a frozen dataclass with
+
+* ``contains(x, y)``: a boolean NumPy array, True inside (points on the boundary count
+  as inside),
+* ``bounds()``: (x0, y0, x1, y1) of a box holding the shape (infinite for a half-plane),
+
+so a scene can check that a shape meets its domain before any particle is made.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+
+def _finite(owner: str, **values):
+    for name, value in values.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) \
+                or not math.isfinite(value):
+            raise ValueError(f"{owner}.{name} must be a finite number; got {value!r}")
+
+
+@dataclass(frozen=True)
+class Circle:
+    """The disc |(x, y) - (cx, cy)| <= radius."""
+
+    cx: float
+    cy: float
+    radius: float
+
+    def __post_init__(self):
+        _finite("Circle", cx=self.cx, cy=self.cy, radius=self.radius)
+        if not self.radius > 0:
+            raise ValueError(f"Circle.radius must be positive; got {self.radius!r}")
+
+    def contains(self, x, y):
+        return (x - self.cx) ** 2 + (y - self.cy) ** 2 <= self.radius ** 2
+
+    def bounds(self):
+        r = self.radius
+        return (self.cx - r, self.cy - r, self.cx + r, self.cy + r)
+
+
+@dataclass(frozen=True)
+class Rectangle:
+    """The box [x0, x1] x [y0, y1]."""
+
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+
+    def __post_init__(self):
+        _finite("Rectangle", x0=self.x0, y0=self.y0, x1=self.x1, y1=self.y1)
+        if not (self.x1 > self.x0 and self.y1 > self.y0):
+            raise ValueError(f"Rectangle needs x1 > x0 and y1 > y0; got {self}")
+
+    def contains(self, x, y):
+        return (x >= self.x0) & (x <= self.x1) & (y >= self.y0) & (y <= self.y1)
+
+    def bounds(self):
+        return (self.x0, self.y0, self.x1, self.y1)
+
+
+@dataclass(frozen=True)
+class HalfPlane:
+    """The points with nx x + ny y <= offset (the normal (nx, ny) points out of it).
+
+    ``HalfPlane(0, 1, 0.5)`` is everything below y = 0.5.
+    """
+
+    nx: float
+    ny: float
+    offset: float
+
+    def __post_init__(self):
+        _finite("HalfPlane", nx=self.nx, ny=self.ny, offset=self.offset)
+        if self.nx == 0 and self.ny == 0:
+            raise ValueError("HalfPlane needs a non-zero normal (nx, ny)")
+
+    def contains(self, x, y):
+        return self.nx * x + self.ny * y <= self.offset
+
+    def bounds(self):
+        inf = math.inf
+        return (-inf, -inf, inf, inf)
+
+
+@dataclass(frozen=True)
+class Union:
+    """Points inside any of ``shapes``."""
+
+    shapes: tuple
+
+    def __init__(self, *shapes):
+        if len(shapes) == 1 and isinstance(shapes[0], (list, tuple)):
+            shapes = tuple(shapes[0])
+        if not shapes:
+            raise ValueError("Union needs at least one shape")
+        for s in shapes:
+            as_shape(s)
+        object.__setattr__(self, "shapes", tuple(as_shape(s) for s in shapes))
+
+    def contains(self, x, y):
+        inside = np.zeros(np.broadcast(x, y).shape, dtype=bool)
+        for s in self.shapes:
+            inside |= s.contains(x, y)
+        return inside
+
+    def bounds(self):
+        boxes = np.array([s.bounds() for s in self.shapes], dtype=float)
+        return (boxes[:, 0].min(), boxes[:, 1].min(), boxes[:, 2].max(), boxes[:, 3].max())
+
+
+@dataclass(frozen=True)
+class Function:
+    """Points where ``fn(x, y)`` is true; ``fn`` takes and returns NumPy arrays."""
+
+    fn: Callable
+
+    def __post_init__(self):
+        if not callable(self.fn):
+            raise ValueError(f"Function needs a callable fn(x, y); got {self.fn!r}")
+
+    def contains(self, x, y):
+        inside = np.asarray(self.fn(x, y))
+        if inside.shape != np.broadcast(x, y).shape:
+            raise ValueError(f"a region function must return one value per point; got "
+                             f"shape {inside.shape} for {np.shape(x)} points")
+        return inside.astype(bool)
+
+    def bounds(self):
+        inf = math.inf
+        return (-inf, -inf, inf, inf)
+
+
+SHAPES = (Circle, Rectangle, HalfPlane, Union, Function)
+
+
+def as_shape(region):
+    """A shape from a shape, a plain callable, or a list of shapes (their union)."""
+    if isinstance(region, SHAPES):
+        return region
+    if isinstance(region, (list, tuple)):
+        return Union(*region)
+    if callable(region):
+        return Function(region)
+    raise ValueError(f"a region must be a shape (Circle, Rectangle, HalfPlane, Union), "
+                     f"a function of (x, y) or a list of shapes; got {region!r}")
+
+
+def shape_from_table(table) -> object:
+    """A shape from its TOML form: ``{circle = [cx, cy, r]}``,
+    ``{rectangle = [x0, y0, x1, y1]}``, ``{half_plane = [nx, ny, offset]}``, or a list
+    of these (their union)."""
+    if isinstance(table, list):
+        return Union(*[shape_from_table(t) for t in table])
+    kinds = {"circle": (Circle, 3), "rectangle": (Rectangle, 4), "half_plane": (HalfPlane, 3)}
+    if not isinstance(table, dict) or len(table) != 1 or next(iter(table)) not in kinds:
+        raise ValueError(f"a region must be one of {{circle = [cx, cy, r]}}, "
+                         f"{{rectangle = [x0, y0, x1, y1]}}, {{half_plane = [nx, ny, "
+                         f"offset]}} or a list of them; got {table!r}")
+    key, values = next(iter(table.items()))
+    cls, count = kinds[key]
+    if not isinstance(values, list) or len(values) != count:
+        raise ValueError(f"{key} takes {count} numbers; got {values!r}")
+    return cls(*[float(v) for v in values])

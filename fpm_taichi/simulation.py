@@ -1,0 +1,163 @@
+"""Run a scene: step to the end time, write frames and diagnostics, watch stability.
+
+:func:`run_scene` writes into ``out_dir``
+
+* ``frames/frame_NNNNNN.npz`` every ``frame_every`` steps, and the first and last,
+* ``diagnostics.csv``: one row per step (t, dt and the limit that set it, iterations,
+  residual and convergence of every solve, max |u|, kinetic energy, each phase's area
+  and centroid, particle and neighbour counts, particles inserted, merged, put back).
+
+A run that goes unstable (a non-finite velocity, position or solve, a degenerate
+least-squares cloud, or a particle moving more than h in one step) stops with :class:`SimulationUnstable`, which names the step, the
+time and the particle where it happened, after writing the last frame; everything
+written so far stays.  A progress line goes to stderr every few seconds.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .lsq import IllConditionedStencil
+from .neighbors import NonFinitePosition
+from .output import DiagnosticsWriter, write_frame
+from .projection import Stepper
+from .runtime import current
+from .scene import Scene
+
+
+class SimulationUnstable(RuntimeError):
+    """The run blew up; the message says where and when."""
+
+
+@dataclass
+class RunResult:
+    stepper: Stepper
+    steps: int
+    seconds: float
+    out_dir: Path | None
+    rows: list = field(default_factory=list)
+    frames: list = field(default_factory=list)
+
+
+def frame_meta(scene: Scene) -> dict:
+    info = current()
+    return {"scene": scene.describe(), "version": __version__,
+            "arch": info.arch if info else None,
+            "precision": info.precision if info else None}
+
+
+def run_scene(scene: Scene, out_dir=None, *, frame_every: int = 50,
+              max_steps: int | None = None, progress: bool = True,
+              stepper: Stepper | None = None, on_step=None) -> RunResult:
+    """Run ``scene`` to ``scene.t_end`` (or ``max_steps``); see the module doc.
+
+    ``out_dir=None`` writes nothing (diagnostics rows are still returned).
+    ``on_step(stepper, row)`` is called after every step.
+    """
+    if isinstance(frame_every, bool) or not isinstance(frame_every, int) or frame_every < 1:
+        raise ValueError(f"frame_every must be a positive integer; got {frame_every!r}")
+    if max_steps is not None and (not isinstance(max_steps, int) or max_steps < 1):
+        raise ValueError(f"max_steps must be a positive integer; got {max_steps!r}")
+    start = time.perf_counter()
+    stepper = stepper or Stepper(scene)
+    out = Path(out_dir) if out_dir is not None else None
+    meta = frame_meta(scene)
+    writer = DiagnosticsWriter(out / "diagnostics.csv") if out else None
+    result = RunResult(stepper, 0, 0.0, out)
+
+    def frame():
+        if out is not None:
+            result.frames.append(write_frame(out, stepper.step_index, stepper.t,
+                                             stepper.state.to_numpy(), meta))
+
+    frame()
+    last_print = time.perf_counter()
+    try:
+        while stepper.t < scene.t_end * (1 - 1e-12):
+            if max_steps is not None and stepper.step_index >= max_steps:
+                break
+            try:
+                report = stepper.step(remaining=scene.t_end - stepper.t)
+            except (NonFinitePosition, IllConditionedStencil) as exc:
+                frame()
+                raise SimulationUnstable(
+                    f"unstable at step {stepper.step_index + 1}, t = {stepper.t:.6g}: "
+                    f"{exc}") from exc
+            row = _row(report)
+            result.rows.append(row)
+            if writer:
+                writer.write(row)
+            _check_stable(stepper, report, frame)
+            if on_step is not None:
+                on_step(stepper, row)
+            if stepper.step_index % frame_every == 0:
+                frame()
+            now = time.perf_counter()
+            if progress and now - last_print > 5.0:
+                last_print = now
+                _progress(scene, stepper, row, now - start)
+        if not result.frames or result.frames[-1].name != f"frame_{stepper.step_index:06d}.npz":
+            frame()
+    finally:
+        if writer:
+            writer.close()
+    result.steps = stepper.step_index
+    result.seconds = time.perf_counter() - start
+    if progress:
+        print(f"[{scene.name}] done: {result.steps} steps to t = {stepper.t:.6g} in "
+              f"{result.seconds:.1f} s", file=sys.stderr)
+    return result
+
+
+def _row(report) -> dict:
+    row = {"step": report.step, "t": report.t, "dt": report.dt, "dt_limit": report.limit}
+    for name, info in report.solves.items():
+        row[f"{name}_iterations"] = info.iterations
+        row[f"{name}_residual"] = info.residual
+        row[f"{name}_converged"] = int(info.converged)
+    row.update(report.measured)
+    row.update({"inserted": report.inserted, "merged": report.merged,
+                "put_back": report.put_back})
+    return row
+
+
+def _check_stable(stepper: Stepper, report, write_last_frame):
+    m = report.measured
+    bad = None
+    if not (math.isfinite(m["max_speed"]) and math.isfinite(m["kinetic_energy"])):
+        bad = "a non-finite velocity"
+    elif m["max_speed"] * report.dt > stepper.h:
+        bad = (f"a particle moving {m['max_speed'] * report.dt:.3g} > h = "
+               f"{stepper.h:.3g} in one step")
+    else:
+        for name, info in report.solves.items():
+            if not math.isfinite(info.residual):
+                bad = f"a non-finite residual in the {name} solve"
+    if bad is None:
+        return
+    v = stepper.state.v.to_numpy()[: stepper.n]
+    x = stepper.state.x.to_numpy()[: stepper.n]
+    speed = np.where(np.isfinite(v).all(axis=1), np.linalg.norm(v, axis=1), np.inf)
+    i = int(np.argmax(speed))
+    write_last_frame()
+    raise SimulationUnstable(
+        f"unstable at step {report.step}, t = {report.t:.6g} (dt = {report.dt:.3g}): "
+        f"{bad}; fastest particle {i} at ({x[i, 0]:.4g}, {x[i, 1]:.4g}) with |v| = "
+        f"{speed[i]:.3g}")
+
+
+def _progress(scene, stepper, row, elapsed):
+    frac = stepper.t / scene.t_end
+    eta = elapsed * (1 - frac) / frac if frac > 0 else math.nan
+    iters = row.get("pressure_iterations", 0)
+    print(f"[{scene.name}] step {stepper.step_index}  t = {stepper.t:.4g}/{scene.t_end:.4g}"
+          f"  dt = {row['dt']:.3g} ({row['dt_limit']})  max|u| = {row['max_speed']:.3g}"
+          f"  p-iters = {iters}  elapsed {elapsed:.0f} s, ETA {eta:.0f} s",
+          file=sys.stderr)

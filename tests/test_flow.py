@@ -1,0 +1,199 @@
+"""The two-phase stepper: composed stages, boundary conditions, balance, management,
+output and stability stops.  Small clouds (at most a few thousand particles)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from fpm_taichi.output import list_frames, read_diagnostics, read_frame
+from fpm_taichi.projection import Features, Stepper
+from fpm_taichi.scene import Numerics, Phase, Scene
+from fpm_taichi.shapes import Circle, Rectangle
+from fpm_taichi.simulation import SimulationUnstable, run_scene
+
+CAP = 4096  # one capacity for every stepper here: kernels compile once
+FREE = {s: "free-slip" for s in ("left", "right", "bottom", "top")}
+
+
+def vortex(x, y):
+    return -np.sin(np.pi * x) * np.cos(np.pi * y), np.cos(np.pi * x) * np.sin(np.pi * y)
+
+
+def two_phase(sigma=1.0, rho=(1.0, 2.0), mu=(0.1, 0.2), **changes):
+    base = dict(name="t", domain=(0, 0, 1, 1), dx=1 / 24, t_end=1.0, sigma=sigma,
+                phases=(Phase("a", rho[0], mu[0]),
+                        Phase("b", rho[1], mu[1], region=Circle(0.5, 0.5, 0.25))),
+                velocity=lambda x, y: (0.1 * np.sin(np.pi * y), 0.05 * np.cos(np.pi * x)),
+                numerics=Numerics(manage_every=0))
+    base.update(changes)
+    return Scene(**base)
+
+
+def advance(scene, steps, **kwargs):
+    st = Stepper(scene, capacity=CAP, **kwargs)
+    for _ in range(steps):
+        st.step()
+    return st.state.to_numpy(), st
+
+
+def test_features_follow_the_scene():
+    f = Features.of(two_phase(sigma=0.0, rho=(1.0, 1.0), mu=(0.0, 0.0)))
+    assert not (f.surface_tension or f.variable_density or f.viscous or f.interface)
+    assert f.stage_names() == ["move", "neighbours", "stencils", "properties",
+                               "body_force", "pressure", "correct"]
+    g = Features.of(two_phase())
+    assert g.surface_tension and g.variable_density and g.viscous and g.variable_viscosity
+    assert Features.of(two_phase(sigma=0.0), all_stages=True).surface_tension
+
+
+def test_skipping_surface_tension_changes_nothing():
+    scene = two_phase(sigma=0.0)
+    skipped, st = advance(scene, 4)
+    general, gt = advance(scene, 4, all_stages=True)
+    assert "curvature_csf" not in st.stage_seconds and "curvature_csf" in gt.stage_seconds
+    for key in ("x", "v", "p"):
+        np.testing.assert_array_equal(skipped[key], general[key])
+
+
+def test_skipping_density_and_viscosity_gradients_changes_nothing():
+    """The general path computes grad rho and grad mu of constant fields, which are
+    zero up to rounding; the solves (rtol 1e-8) then differ by rounding, so the two
+    paths agree to the solver tolerance, not bitwise."""
+    scene = two_phase(rho=(1.5, 1.5), mu=(0.1, 0.1))
+    skipped, _ = advance(scene, 4)
+    general, _ = advance(scene, 4, all_stages=True)
+    tol = 100 * scene.numerics.rtol
+    for key in ("x", "v", "p"):
+        scale = np.abs(general[key]).max()
+        np.testing.assert_allclose(skipped[key], general[key], rtol=0, atol=tol * scale)
+
+
+def test_skipping_the_viscous_solve_matches_the_zero_viscosity_solve():
+    """With mu = 0 the FPM viscous row is v*_i = v_i up to the least-squares fit of the
+    neighbours, weighted 1 / viscous_pde_weight: the general path approaches the
+    skipped one as that weight grows (by the factor of the weight)."""
+    diffs = []
+    for weight in (1e4, 1e6):
+        scene = two_phase(sigma=0.0, rho=(1.0, 1.0), mu=(0.0, 0.0),
+                          numerics=Numerics(manage_every=0, viscous_pde_weight=weight))
+        skipped, _ = advance(scene, 3)
+        general, _ = advance(scene, 3, all_stages=True)
+        diffs.append(np.abs(skipped["v"] - general["v"]).max() / np.abs(skipped["v"]).max())
+    assert diffs[1] < 1e-5
+    assert diffs[0] / diffs[1] > 10
+
+
+def test_fluid_at_rest_under_gravity_stays_at_rest_with_hydrostatic_pressure():
+    """The wall condition dp/dn = rho g.n is consistent with v*.n = dt g.n on the walls:
+    a single fluid at rest keeps v = 0 and p = rho g y exactly (p is linear, which the
+    least-squares fit reproduces)."""
+    scene = Scene(name="tank", domain=(0, 0, 1, 1), dx=1 / 24, t_end=1.0,
+                  gravity=(0.0, -9.81), walls=FREE, phases=(Phase("water", 3.0, 0.1),))
+    state, st = advance(scene, 5)
+    fluid = state["kind"] == 0
+    assert np.abs(state["v"][fluid]).max() < 1e-7
+    slope = np.polyfit(state["x"][fluid, 1], state["p"][fluid], 1)[0]
+    assert slope == pytest.approx(-9.81 * 3.0, rel=1e-6)
+
+
+def test_laplace_small_drop_jump_within_two_percent():
+    from fpm_taichi.scenes.laplace import laplace_scene, measure_jump
+
+    scene = laplace_scene(radius=0.25, dx=0.25 / 12)
+    st = Stepper(scene, capacity=CAP)
+    result = run_scene(scene, None, max_steps=60, progress=False, stepper=st)
+    jump = measure_jump(scene, st.state.to_numpy(), 0.25)
+    assert abs(jump["relative_error"]) <= 0.02, jump
+    area = [r["area_drop"] for r in result.rows]
+    assert max(abs(a / st.initial["area_drop"] - 1) for a in area) < 0.01
+    speeds = [r["max_speed"] for r in result.rows]
+    assert speeds[-1] < speeds[5]  # the initial spurious currents decay
+
+
+def test_particle_management_keeps_each_phase_area_within_one_percent():
+    scene = Scene(name="vortex", domain=(0, 0, 1, 1), dx=1 / 32, t_end=1.0,
+                  velocity=vortex, walls=FREE,
+                  phases=(Phase("a", 1.0, 0.01),
+                          Phase("b", 1.0, 0.01, region=Rectangle(0, 0.5, 1, 1))))
+    st = Stepper(scene, capacity=CAP)
+    result = run_scene(scene, None, progress=False, stepper=st)
+    inserted = sum(r["inserted"] for r in result.rows)
+    merged = sum(r["merged"] for r in result.rows)
+    assert inserted > 0 and merged > 0  # the run needs management
+    for name in ("a", "b"):
+        change = result.rows[-1][f"area_{name}"] / st.initial[f"area_{name}"] - 1
+        assert abs(change) < 0.01, (name, change)
+    assert min(r["min_neighbours"] for r in result.rows) >= 6
+
+
+def test_run_writes_frames_and_diagnostics_and_renders(tmp_path):
+    from fpm_taichi.render import render_run
+
+    scene = two_phase(t_end=1.0)
+    run_scene(scene, tmp_path, frame_every=2, max_steps=4, progress=False,
+              stepper=Stepper(scene, capacity=CAP))
+    frames = list_frames(tmp_path)
+    assert [read_frame(f)["step"] for f in frames] == [0, 2, 4]
+    frame = read_frame(frames[-1])
+    assert set(frame["meta"]) == {"scene", "version", "arch", "precision"}
+    assert frame["meta"]["precision"] == "f64" and frame["x"].shape[1] == 2
+    diag = read_diagnostics(tmp_path / "diagnostics.csv")
+    for column in ("t", "dt", "pressure_iterations", "pressure_residual",
+                   "viscous_x_iterations", "max_speed", "kinetic_energy", "area_b",
+                   "cx_b", "cy_b"):
+        assert len(diag[column]) == 4, column
+    assert np.all(diag["pressure_converged"] == 1)
+    import matplotlib.image
+
+    pngs = render_run(tmp_path, "pressure", width=64)
+    assert len(pngs) == 3 and matplotlib.image.imread(pngs[0]).shape[:2] == (64, 64)
+
+
+def test_unstable_run_stops_with_step_time_and_place(tmp_path):
+    scene = two_phase()
+    st = Stepper(scene, capacity=CAP)
+
+    def poison(stepper, row):
+        if stepper.step_index == 2:
+            v = stepper.state.v.to_numpy()
+            v[stepper.n_walls + 7] = np.nan
+            stepper.state.v.from_numpy(v)
+
+    with pytest.raises(SimulationUnstable, match=r"step 3, t = .*particle"):
+        run_scene(scene, tmp_path, frame_every=100, progress=False, stepper=st,
+                  on_step=poison)
+    assert len(read_diagnostics(tmp_path / "diagnostics.csv")["t"]) == 2
+    assert list_frames(tmp_path)  # the frames written so far are kept
+
+
+def test_adaptive_dt_reports_its_limit():
+    scene = two_phase(gravity=(0.0, -1.0))
+    st = Stepper(scene, capacity=CAP)
+    report = st.step()
+    limits = st.limits.limits(st.max_speed)
+    assert report.dt == pytest.approx(min(st.limits.limits(0.1 * 1.0 + 0.05)
+                                          .values()), rel=1) and report.limit in limits
+    assert set(limits) >= {"capillary", "gravity", "dt_max", "advection"}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("ratio", [1.0, 10.0])
+def test_laplace_fine_drop_jump_within_one_percent(ratio):
+    from fpm_taichi.laplace_study import run_laplace
+
+    s = run_laplace(0.25, 1.0, ratio, 0.01, None, max_steps=400, progress=False)
+    assert abs(s["relative_error"]) <= 0.01, s
+    assert s["area_change"] < 0.01
+
+
+@pytest.mark.slow
+def test_laplace_drop_stable_for_2000_steps_with_small_spurious_currents(tmp_path):
+    from fpm_taichi.laplace_study import run_laplace
+
+    s = run_laplace(0.25, 1.0, 1.0, 0.25 / 12, tmp_path, t_end=100.0, max_steps=2000,
+                    progress=False)
+    assert s["steps"] == 2000
+    assert s["capillary_number"] < 1e-4 and s["speed_trend"] <= 1.05, s
+    assert s["area_change"] < 0.01 and abs(s["relative_error"]) <= 0.02
+    assert json.loads((tmp_path / "summary.json").read_text())["steps"] == 2000

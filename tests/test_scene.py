@@ -1,0 +1,128 @@
+"""Scenes as data: validation at build time, shapes, TOML files, initial particles."""
+
+import numpy as np
+import pytest
+
+from fpm_taichi.scene import Numerics, Phase, Scene, scene_from_dict, scene_from_toml, \
+    wall_components
+from fpm_taichi.shapes import Circle, Function, HalfPlane, Rectangle, Union
+from fpm_taichi.state import WALL
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+
+
+def drop(**changes):
+    base = dict(name="drop", domain=(0, 0, 1, 1), dx=0.05, t_end=1.0, sigma=1.0,
+                phases=(Phase("gas", 1.0, 0.1),
+                        Phase("liquid", 2.0, 0.1, region=Circle(0.5, 0.5, 0.25))))
+    base.update(changes)
+    return Scene(**base)
+
+
+@pytest.mark.parametrize("changes, message", [
+    (dict(phases=(Phase("gas", 1.0), Phase("liquid", 1.0, region=Circle(0.5, 0.5, 0.2)),
+                  Phase("oil", 1.0, region=Circle(0.2, 0.2, 0.1)))), "exactly two phases"),
+    (dict(dx=0.03), "whole number"),
+    (dict(h_factor=1.5), "h_factor"),
+    (dict(phases=(Phase("gas", 1.0), Phase("liquid", 1.0, region=Circle(3, 3, 0.2)))),
+     "outside the domain"),
+    (dict(walls={"left": "periodic"}), "both be periodic"),
+    (dict(walls={"top": "periodic"}), "only left/right"),
+    (dict(walls={"front": "no-slip"}), "unknown side"),
+    (dict(walls={"left": "sticky"}), "must be one of"),
+    (dict(gravity=(0, float("nan"))), "gravity"),
+    (dict(sigma=-1.0), "sigma"),
+    (dict(t_end=0.0), "t_end"),
+    (dict(phases=(Phase("gas", 1.0), Phase("gas", 1.0, region=Circle(0.5, 0.5, 0.2)))),
+     "unique"),
+    (dict(phases=(Phase("gas", 1.0), Phase("liquid", 1.0))), "needs a region"),
+])
+def test_bad_scene_parameters_are_named(changes, message):
+    with pytest.raises(ValueError, match=message):
+        drop(**changes)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(name="w", density=-1.0), "density"),
+    (dict(name="w", density=1.0, viscosity=-0.1), "viscosity"),
+    (dict(name="", density=1.0), "name"),
+])
+def test_bad_phase_parameters(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        Phase(**kwargs)
+
+
+def test_bad_numerics_are_named():
+    with pytest.raises(ValueError, match="cfl"):
+        Numerics(cfl=2.0)
+    with pytest.raises(ValueError, match="manage_every"):
+        Numerics(manage_every=-1)
+    with pytest.raises(ValueError, match="curvature_passes"):
+        Numerics(curvature_passes=0)
+
+
+def test_shapes_contain_the_right_points():
+    x = np.array([0.5, 0.9, 0.1])
+    y = np.array([0.5, 0.9, 0.9])
+    assert Circle(0.5, 0.5, 0.1).contains(x, y).tolist() == [True, False, False]
+    assert Rectangle(0.8, 0.8, 1.0, 1.0).contains(x, y).tolist() == [False, True, False]
+    assert HalfPlane(0, 1, 0.6).contains(x, y).tolist() == [True, False, False]
+    both = Union(Circle(0.5, 0.5, 0.1), Rectangle(0, 0.8, 0.2, 1))
+    assert both.contains(x, y).tolist() == [True, False, True]
+    assert Function(lambda a, b: a > 0.6).contains(x, y).tolist() == [False, True, False]
+    with pytest.raises(ValueError, match="radius"):
+        Circle(0, 0, -1)
+
+
+def test_initial_particles_walls_first_and_phases_assigned():
+    scene = drop()
+    p = scene.initial_particles()
+    n_walls = p.n_walls
+    assert np.all(p.kind[:n_walls] == WALL) and not np.any(p.kind[n_walls:] == WALL)
+    inside = np.hypot(p.x[:, 0] - 0.5, p.x[:, 1] - 0.5) <= 0.25
+    fluid = p.kind != WALL
+    assert np.all(p.phase[fluid & inside] == 1) and np.all(p.phase[fluid & ~inside] == 0)
+    assert np.all(p.phase[~fluid] == -1)
+
+
+def test_initial_velocity_function_and_its_errors():
+    scene = drop(velocity=lambda x, y: (y, -x))
+    p = scene.initial_particles()
+    fluid = p.kind != WALL
+    assert np.allclose(p.v[fluid, 0], p.x[fluid, 1])
+    assert np.all(p.v[~fluid] == 0)
+    with pytest.raises(ValueError, match="velocity"):
+        drop(velocity=lambda x, y: (x,)).initial_particles()
+
+
+def test_wall_components_free_slip_and_no_slip():
+    from fpm_taichi.clouds import BOTTOM, LEFT
+    side = np.array([BOTTOM, LEFT, BOTTOM | LEFT])
+    free = wall_components(side, {"left": "free-slip", "right": "free-slip",
+                                  "bottom": "free-slip", "top": "free-slip"})
+    # bottom wall: v_y fixed, v_x free; left wall: v_x fixed; a corner: both fixed
+    assert free.tolist() == [[False, True], [True, False], [True, True]]
+    noslip = wall_components(side, {s: "no-slip" for s in ("left", "right", "bottom", "top")})
+    assert noslip.all()
+
+
+def test_toml_scene_file_of_the_demo():
+    scene = scene_from_toml(ROOT / "demos" / "two_drops.toml")
+    assert scene.name == "two-drops" and scene.sigma == 1.0
+    assert scene.walls["left"] == "free-slip" and scene.walls["bottom"] == "no-slip"
+    p = scene.initial_particles()
+    assert (p.phase == 1).sum() > 100
+
+
+def test_toml_errors_name_the_key():
+    good = {"domain": {"x": [0, 1], "y": [0, 1]}, "particles": {"dx": 0.1},
+            "run": {"t_end": 1.0}, "phases": [{"name": "a", "density": 1.0}]}
+    scene_from_dict(good)
+    with pytest.raises(ValueError, match="unknown key"):
+        scene_from_dict({**good, "particles": {"dx": 0.1, "spacing": 2}})
+    with pytest.raises(ValueError, match="unknown table"):
+        scene_from_dict({**good, "solver": {}})
+    with pytest.raises(ValueError, match="circle"):
+        scene_from_dict({**good, "phases": [{"name": "a", "density": 1.0},
+                                            {"name": "b", "density": 1.0,
+                                             "region": {"circle": [0.5, 0.5]}}]})
