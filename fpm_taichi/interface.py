@@ -18,9 +18,13 @@ the divergence from a least-squares fit over the neighbours that have a normal (
 least six; otherwise kappa_i = 0).  With c = 1 inside a circular drop of radius R,
 grad c~ points inwards and kappa = +1/R.  Optionally kappa is then averaged over the
 band with weights w_ij |grad c~_j|; particles at the rim of the band, which have no
-normal of their own, always get that average (:func:`spread_curvature`).  The CSF force per unit volume is
+normal of their own, always get that average (:func:`band_average`).  The CSF force per unit volume is
 
     F_s = sigma kappa grad c~ / [c],    [c] = 1.
+
+With gravity and two densities the buoyancy is an interface force too (see
+:mod:`fpm_taichi.projection`): F = s grad c~ with s = sigma kappa^ - [rho] Phi^, Phi the
+gravity potential g . x averaged over the band like kappa.
 """
 
 import taichi as ti
@@ -140,16 +144,16 @@ def curvature(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.templ
 
 
 @ti.kernel
-def spread_curvature(x: ti.template(), n: ti.i32, index: ti.template(),
+def band_average(x: ti.template(), n: ti.i32, index: ti.template(),
                      count: ti.template(), kind: ti.template(), has_normal: ti.template(),
                      grad_c: ti.template(), kappa: ti.template(), out: ti.template(),
                      smooth: ti.i32, h: float, alpha: float, period_x: float):
-    """kappa^_i = sum_j w_ij |grad c~_j| kappa_j / sum_j w_ij |grad c~_j| over the
-    neighbours j (and i) that have a normal.
+    """a^_i = sum_j w_ij |grad c~_j| a_j / sum_j w_ij |grad c~_j| over the neighbours j
+    (and i) that have a normal; ``kappa`` is the band field a (curvature, potential).
 
-    With ``smooth`` this replaces kappa everywhere; without, only at fluid particles
-    that have no normal of their own (the rim of the band), so that every particle
-    whose stencil sees the interface has a curvature.  Wall particles get zero.
+    With ``smooth`` this replaces a everywhere; without, only at fluid particles that
+    have no normal of their own (the rim of the band), so that every particle whose
+    stencil sees the interface has a value.  Wall particles get zero.
     """
     for i in range(n):
         value = 0.0
@@ -175,20 +179,39 @@ def spread_curvature(x: ti.template(), n: ti.i32, index: ti.template(),
 
 
 @ti.kernel
-def add_csf_source(n: ti.i32, sigma: float, kappa: ti.template(),
-                   stencil_of_colour: ti.template(), rhs: ti.template()):
-    """rhs_i += sigma kappa_i [(I - beta) c~]_i: the balanced-force source (see
-    :mod:`fpm_taichi.projection`)."""
+def potential(x: ti.template(), n: ti.i32, has_normal: ti.template(), gx: float,
+              gy: float, x_ref: float, y_ref: float, out: ti.template()):
+    """Phi = g . (x - x_ref) at the particles of the band (zero elsewhere)."""
     for i in range(n):
-        rhs[i] += sigma * kappa[i] * stencil_of_colour[i]
+        value = 0.0
+        if has_normal[i]:
+            value = gx * (x[i][0] - x_ref) + gy * (x[i][1] - y_ref)
+        out[i] = value
 
 
 @ti.kernel
-def csf_force(n: ti.i32, kind: ti.template(), sigma: float, kappa: ti.template(),
-              grad_c: ti.template(), force: ti.template()):
-    """F_s = sigma kappa grad c~ at fluid particles (zero on walls)."""
+def interface_coefficient(n: ti.i32, sigma: float, kappa: ti.template(), drho: float,
+                          phi: ti.template(), out: ti.template()):
+    """s = sigma kappa^ - [rho] Phi^: the strength of the interface force s grad c~."""
+    for i in range(n):
+        out[i] = sigma * kappa[i] - drho * phi[i]
+
+
+@ti.kernel
+def add_interface_source(n: ti.i32, coef: ti.template(),
+                         stencil_of_colour: ti.template(), rhs: ti.template()):
+    """rhs_i += s_i [(I - beta) c~]_i: the balanced-force source (see
+    :mod:`fpm_taichi.projection`)."""
+    for i in range(n):
+        rhs[i] += coef[i] * stencil_of_colour[i]
+
+
+@ti.kernel
+def interface_force(n: ti.i32, kind: ti.template(), coef: ti.template(),
+                    grad_c: ti.template(), force: ti.template()):
+    """F = s grad c~ at fluid particles (zero on walls); s = sigma kappa for CSF."""
     for i in range(n):
         f = ti.Vector([0.0, 0.0])
         if kind[i] == FLUID:
-            f = sigma * kappa[i] * grad_c[i]
+            f = coef[i] * grad_c[i]
         force[i] = f

@@ -13,7 +13,8 @@ to its end time and writes ``summary.json``:
 * steps, run time, particles, and the parameters.
 
 The sweep runs a grid of radius x sigma x density ratio x resolution and writes JSON,
-a Markdown table and a figure of the jump error against particles per radius.
+a Markdown table and a figure of the jump error against particles per radius.  A run
+that goes unstable is recorded with its diagnostic, and the sweep goes on.
 """
 
 import itertools
@@ -26,7 +27,7 @@ import numpy as np
 from .output import read_diagnostics
 from .scene import Numerics
 from .scenes.laplace import laplace_scene, measure_jump
-from .simulation import run_scene
+from .simulation import SimulationUnstable, run_scene
 
 
 def run_laplace(radius: float = 0.25, sigma: float = 1.0, density_ratio: float = 1.0,
@@ -79,9 +80,17 @@ def sweep(radii, sigmas, density_ratios, resolutions, out_dir, *, viscosity=0.1,
         tag = f"R{radius:g}_s{sigma:g}_q{ratio:g}_n{ppr:g}"
         if progress:
             print(f"[sweep {k}/{len(grid)}] {tag}", flush=True)
-        rows.append(run_laplace(radius, sigma, ratio, radius / ppr, Path(out_dir) / tag,
-                                viscosity=viscosity, max_steps=max_steps,
-                                frame_every=10 ** 9, progress=progress))
+        try:
+            row = run_laplace(radius, sigma, ratio, radius / ppr, Path(out_dir) / tag,
+                              viscosity=viscosity, max_steps=max_steps,
+                              frame_every=10 ** 9, progress=progress)
+            row["status"] = "ok"
+        except SimulationUnstable as exc:  # recorded, and the sweep goes on
+            row = {"radius": radius, "sigma": sigma, "density_ratio": ratio,
+                   "particles_per_radius": ppr, "status": str(exc)}
+            if progress:
+                print(f"[sweep {k}/{len(grid)}] {tag}: {exc}", flush=True)
+        rows.append(row)
     return rows
 
 
@@ -91,6 +100,11 @@ def table(rows) -> str:
             "Ca = mu max|u|/sigma (end) | speed trend | area change | run time |")
     lines = [head, "|" + "---|" * 11]
     for r in rows:
+        if r.get("status", "ok") != "ok":
+            lines.append(f"| {r['radius']:g} | {r['sigma']:g} | {r['density_ratio']:g} | "
+                         f"{r['particles_per_radius']:.0f} | | | **{r['status']}** "
+                         f"| | | | |")
+            continue
         lines.append(
             f"| {r['radius']:g} | {r['sigma']:g} | {r['density_ratio']:g} | "
             f"{r['particles_per_radius']:.0f} | {r['particles']} | {r['steps']} | "
@@ -108,6 +122,7 @@ def figure(rows, path):
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(5.5, 4))
+    rows = [r for r in rows if r.get("status", "ok") == "ok"]
     keys = sorted({(r["radius"], r["sigma"], r["density_ratio"]) for r in rows})
     for key in keys:
         sel = sorted((r for r in rows if (r["radius"], r["sigma"], r["density_ratio"])

@@ -1,36 +1,52 @@
 """The time step (method.md section 5): Chorin projection, implicit in velocity and
 pressure, assembled at set-up from only the stages a scene needs.
 
-From step n to n+1, with F = dt (g + F_s / rho) the body-force increment:
+From step n to n+1, with F_s the interface force (below) and F = 0 (F = dt g only
+with three or more phases, see *Gravity*):
 
 1. **move**: x^{n+1} = x^n + dt v^n for fluid particles; put back those that left
    the domain; rebuild the neighbour lists; manage particles (:mod:`.management`).
 2. **stencils**: least-squares gradient, divergence and Laplacian at the new positions.
 3. **interface** (:mod:`.interface`): rho, mu, c~, normal, curvature, F_s.
-4. **viscous** (implicit, per velocity component k, in increment form):
+4. **viscous** (implicit, per velocity component k):
 
-       v*_k = v^n_k + delta_k + F_k,
-       delta_k - (dt/rho) (mu lap delta_k + grad mu . grad delta_k)
-           = (dt/rho) (mu lap v^n_k + grad mu . grad v^n_k + ((grad v^n)^T grad mu)_k),
+       v~_k - (dt/rho) (mu lap v~_k + grad mu . grad v~_k)
+           = v^n_k + (dt/rho) ((grad v^n)^T grad mu)_k,
 
-   an FPM elliptic problem with A = 1, B = -(dt/rho) grad mu, C = -(dt/rho) mu.
-   Subtracting v^n + F is exact algebra for the viscous operator applied to v^n and a
-   first-order splitting for F (F is not diffused within the step), and it makes the
-   step with mu = 0 *exactly* v* = v^n + F (the right-hand side vanishes), which is
-   what the skipped stage computes.  delta = 0 where a component is Dirichlet (no-slip
-   walls; the normal component on every wall) and d delta / dn = 0 for the tangential
-   component on a free-slip wall.
-5. **pressure** (A = 0, B = -grad rho / rho, C = 1):
+   an FPM elliptic problem with A = 1, B = -(dt/rho) grad mu, C = -(dt/rho) mu, whose
+   PDE row carries the weight ``Numerics.viscous_pde_weight`` (1e6: a near-constraint,
+   so that mu = 0 gives v~ = v^n to about 1e-6 instead of a least-squares filter of
+   v^n).  v~ = 0 where a component is Dirichlet (no-slip walls; the normal component on
+   every wall) and dv~/dn = 0 for the tangential component on a free-slip wall.
+   Then v* = v~ + F: the force is added after the viscous solve (first-order splitting).
+5. **pressure** (A = 0, B = -grad rho / rho, C = 1), *balanced force*:
 
-       lap p - (grad rho / rho) . grad p = (rho / dt) div v*,
+       lap p - (grad rho / rho) . grad p = (rho / dt) div v*  +  [CSF source],
 
-   with dp/dn = rho g . n on every wall.  This Neumann value is the consistent one:
-   wall particles carry v* . n = dt g . n, so after the correction v^{n+1} . n = 0
-   there, and a fluid at rest under gravity keeps p = p_hydrostatic exactly.  The
-   problem is pure Neumann: p is fixed to zero mean (:mod:`.elliptic`).
-6. **correct**: v^{n+1} = v* - (dt / rho) grad p at fluid particles; wall particles get
-   their boundary values (zero for Dirichlet components, the Shepard average of the
-   fluid neighbours for a free-slip tangential component).
+   with dp/dn = rho F . n / dt on every wall (consistent with v* . n = F . n there, so
+   v^{n+1} . n = 0 after the correction).  The interface force F_s = s grad c~ is *not*
+   put into v*; its pressure is built into the discrete system instead: the source at
+   particle i is s_i [(I - beta) c~]_i, the assembled FPM operator applied to the field
+   s_i c~ as particle i sees it.  Where s is constant, p = q + s c~ solves the discrete
+   system exactly, so the least-squares gradient of p cancels F_s exactly (measured:
+   1e-10 velocities; docs/validation.md).  The problem is pure Neumann: p is fixed to
+   zero mean (:mod:`.elliptic`).
+6. **correct**: v^{n+1} = v* + (dt / rho) (F_s - grad q) at fluid particles, and the
+   reported pressure p = q + rho g . (x - x_ref); wall particles get their boundary
+   values (zero for Dirichlet components, the Shepard average of the fluid neighbours
+   for a free-slip tangential component).
+
+*Interface force.*  s = sigma kappa^ - [rho] Phi^ ([rho] = rho_1 - rho_0).  *Gravity*
+(one or two phases) is written in reduced form: with Phi = g . (x - x_ref) and
+rho = rho_0 + [rho] c~,
+
+    rho g = grad(rho Phi) - [rho] Phi grad c~,
+
+and the gradient is absorbed into the pressure, p = q + rho Phi.  What remains is an
+interface force, with the potential averaged over the band like the curvature
+(Phi^), so a flat interface at rest is balanced exactly like a drop of constant
+curvature, and a single fluid at rest stays at rest with the hydrostatic pressure.
+With three or more phases gravity is a body force in v* (F = dt g, not balanced).
 
 Skipped when the scene does not need them (decided once, in :class:`Features`): the
 whole interface stage when one phase has the same density and viscosity everywhere;
@@ -75,13 +91,18 @@ class Features:
     variable_density: bool  # the grad rho term of the pressure equation
     viscous: bool  # the implicit viscous solve
     variable_viscosity: bool  # the grad mu terms
-    gravity: bool
+    reduced_gravity: bool  # gravity absorbed into the pressure (one or two phases)
+    buoyancy: bool  # ... and its remainder as an interface force (two densities)
+    body_gravity: bool  # gravity as a body force in v* (three or more phases)
     management: bool
 
     @classmethod
     def of(cls, scene: Scene, all_stages: bool = False) -> "Features":
+        gravity = any(g != 0 for g in scene.gravity)
+        nph = len(scene.phases)
+        manage = scene.numerics.manage_every > 0
         if all_stages:
-            return cls(True, True, True, True, True, True, scene.numerics.manage_every > 0)
+            return cls(True, True, True, True, True, nph <= 2, nph == 2, nph > 2, manage)
         rho, mu = scene.densities, scene.viscosities
         variable_density = bool(np.ptp(rho) > 0)
         variable_viscosity = bool(np.ptp(mu) > 0)
@@ -89,15 +110,20 @@ class Features:
         return cls(interface=variable_density or variable_viscosity or tension,
                    surface_tension=tension, variable_density=variable_density,
                    viscous=bool(mu.max() > 0), variable_viscosity=variable_viscosity,
-                   gravity=any(g != 0 for g in scene.gravity),
-                   management=scene.numerics.manage_every > 0)
+                   reduced_gravity=gravity and nph <= 2,
+                   buoyancy=gravity and nph == 2 and variable_density,
+                   body_gravity=gravity and nph > 2, management=manage)
+
+    @property
+    def interface_force(self) -> bool:
+        return self.surface_tension or self.buoyancy
 
     def stage_names(self) -> list[str]:
         names = ["move", "neighbours"]
         names += ["management"] if self.management else []
         names += ["stencils"]
         names += ["interface"] if self.interface else ["properties"]
-        names += ["curvature_csf"] if self.surface_tension else []
+        names += ["interface_force"] if self.interface_force else []
         names += ["body_force"]
         names += ["viscous"] if self.viscous else []
         names += ["pressure", "correct"]
@@ -225,11 +251,13 @@ def _pressure_problem(n: ti.i32, n_walls: ti.i32, dt: float, gx: float, gy: floa
 
 
 @ti.kernel
-def _correct(n: ti.i32, n_walls: ti.i32, dt: float, vstar: ti.template(),
-             rho: ti.template(), grad_p: ti.template(), fs: ti.template(),
-             use_fs: ti.i32, psi: ti.template(), v: ti.template(), p: ti.template()):
+def _correct(x: ti.template(), n: ti.i32, n_walls: ti.i32, dt: float,
+             vstar: ti.template(), rho: ti.template(), grad_p: ti.template(),
+             fs: ti.template(), use_fs: ti.i32, psi: ti.template(), gx: float,
+             gy: float, x_ref: float, y_ref: float, v: ti.template(), p: ti.template()):
+    """v^{n+1} = v* + (dt/rho)(F - grad q); p = q + rho g.(x - x_ref)."""
     for i in range(n):
-        p[i] = psi[i]
+        p[i] = psi[i] + rho[i] * (gx * (x[i][0] - x_ref) + gy * (x[i][1] - y_ref))
         if i >= n_walls:
             u = vstar[i] - dt / rho[i] * grad_p[i]
             if use_fs:
@@ -313,6 +341,10 @@ class Stepper:
                                        self.n_walls, len(scene.phases)) \
             if self.features.management else None
         self.limits = TimeStepLimits(scene)
+        x0, y0, x1, y1 = scene.domain
+        self._x_ref = (0.5 * (x0 + x1), 0.5 * (y0 + y1))
+        self._drho = float(scene.densities[1] - scene.densities[0]) \
+            if len(scene.phases) == 2 else 0.0
         self._counter = ti.field(ti.i32, ())
         self.t = 0.0
         self.step_index = 0
@@ -332,7 +364,7 @@ class Stepper:
         table = {"move": self._move, "neighbours": self._neighbours,
                  "management": self._manage, "stencils": self._stencils,
                  "interface": self._properties, "properties": self._properties,
-                 "curvature_csf": self._curvature_csf,
+                 "interface_force": self._interface_force,
                  "body_force": self._body_force, "viscous": self._viscous,
                  "pressure": self._pressure, "correct": self._correct}
         return [(name, table[name]) for name in self.features.stage_names()]
@@ -395,31 +427,42 @@ class Stepper:
             _uniform_properties(s.n, s.kind, s.phase, self.density, self.viscosity,
                                 f.rho, f.mu)
 
-    def _curvature_csf(self):
-        s, f, nl = self.state, self.fields, self.neighbors
+    def _interface_force(self):
+        s, f, nl, feat = self.state, self.fields, self.neighbors, self.features
         num = self.scene.numerics
         for _ in range(num.colour_passes - 1):
             interface.resmooth_colour(s.x, s.n, nl.index, nl.count, s.kind, f.colour,
                                       f.scratch, self.h, self.alpha, self.period)
             f.colour.copy_from(f.scratch)
         self.ops.gradient(f.colour, f.grad_c)
-        interface.normals(f.grad_c, s.n, self.scene.numerics.normal_threshold / self.h,
-                          f.normal, f.has_normal)
-        interface.curvature(s.x, s.n, nl.index, nl.count, f.normal, f.has_normal,
-                            f.kappa_raw, self.h, self.alpha, self.period, self.rcond_min)
-        smooth = int(num.smooth_curvature)
-        for k in range(num.curvature_passes if smooth else 1):
-            interface.spread_curvature(s.x, s.n, nl.index, nl.count, s.kind,
-                                       f.has_normal, f.grad_c,
-                                       f.kappa_raw if k == 0 else f.scratch, f.kappa,
-                                       smooth, self.h, self.alpha, self.period)
-            f.scratch.copy_from(f.kappa)
-        interface.csf_force(s.n, s.kind, self.scene.sigma, f.kappa, f.grad_c, f.fs)
+        interface.normals(f.grad_c, s.n, num.normal_threshold / self.h, f.normal,
+                          f.has_normal)
+        if feat.surface_tension:
+            interface.curvature(s.x, s.n, nl.index, nl.count, f.normal, f.has_normal,
+                                f.kappa_raw, self.h, self.alpha, self.period,
+                                self.rcond_min)
+            self._band_average(f.kappa_raw, f.kappa, num.curvature_passes,
+                               num.smooth_curvature)
+        if feat.buoyancy:
+            gx, gy = self.scene.gravity
+            interface.potential(s.x, s.n, f.has_normal, gx, gy, *self._x_ref, f.phi_raw)
+            self._band_average(f.phi_raw, f.phi, num.curvature_passes, True)
+        interface.interface_coefficient(s.n, self.scene.sigma, f.kappa, self._drho,
+                                        f.phi, f.coef)
+        interface.interface_force(s.n, s.kind, f.coef, f.grad_c, f.fs)
+
+    def _band_average(self, raw, out, passes, smooth):
+        s, f, nl = self.state, self.fields, self.neighbors
+        for k in range(passes if smooth else 1):
+            interface.band_average(s.x, s.n, nl.index, nl.count, s.kind, f.has_normal,
+                                   f.grad_c, raw if k == 0 else f.scratch, out,
+                                   int(smooth), self.h, self.alpha, self.period)
+            f.scratch.copy_from(out)
 
     def _body_force(self):
         s, f = self.state, self.fields
         _split(s.v, s.n, f.vx, f.vy)
-        gx, gy = self.scene.gravity
+        gx, gy = self.scene.gravity if self.features.body_gravity else (0.0, 0.0)
         _body_force(s.n, self.n_walls, self._dt, gx, gy, self.fixed,
                     self.wall_normal_axis, f.force)
 
@@ -448,22 +491,23 @@ class Stepper:
         ops.divergence(f.vstar, f.scratch)
         if self.features.variable_density:
             ops.gradient(f.rho, f.grad_rho)
-        gx, gy = self.scene.gravity
+        gx, gy = self.scene.gravity if self.features.body_gravity else (0.0, 0.0)
         _pressure_problem(s.n, self.n_walls, self._dt, gx, gy, f.rho, f.grad_rho,
                           int(self.features.variable_density), f.scratch, s.normal,
                           solver.A, solver.B, solver.C, solver.f, solver.bc, solver.bval)
         solver.assemble(s.x, s.normal)
-        if self.features.surface_tension:
+        if self.features.interface_force:
             solver.apply_stencil(f.colour, f.scratch)
-            interface.add_csf_source(s.n, self.scene.sigma, f.kappa, f.scratch,
-                                     solver.rhs)
+            interface.add_interface_source(s.n, f.coef, f.scratch, solver.rhs)
         self._solves["pressure"] = solver.solve(rtol=self.scene.numerics.rtol)
 
     def _correct(self):
         s, f = self.state, self.fields
         self.ops.gradient(self.pressure.psi, f.grad_p)
-        _correct(s.n, self.n_walls, self._dt, f.vstar, f.rho, f.grad_p, f.fs,
-                 int(self.features.surface_tension), self.pressure.psi, s.v, s.p)
+        gx, gy = self.scene.gravity if self.features.reduced_gravity else (0.0, 0.0)
+        _correct(s.x, s.n, self.n_walls, self._dt, f.vstar, f.rho, f.grad_p, f.fs,
+                 int(self.features.interface_force), self.pressure.psi, gx, gy,
+                 *self._x_ref, s.v, s.p)
         self._wall_velocity()
 
     def _wall_velocity(self):
@@ -481,6 +525,7 @@ class _Fields:
         vector = lambda: ti.Vector.field(2, float, cap)  # noqa: E731
         self.rho, self.mu, self.colour = scalar(), scalar(), scalar()
         self.kappa_raw, self.kappa = scalar(), scalar()
+        self.phi_raw, self.phi, self.coef = scalar(), scalar(), scalar()
         self.vx, self.vy, self.scratch = scalar(), scalar(), scalar()
         self.grad_c, self.normal, self.fs, self.force = vector(), vector(), vector(), \
             vector()

@@ -42,6 +42,7 @@ def test_features_follow_the_scene():
     assert not (f.surface_tension or f.variable_density or f.viscous or f.interface)
     assert f.stage_names() == ["move", "neighbours", "stencils", "properties",
                                "body_force", "pressure", "correct"]
+    assert Features.of(two_phase(gravity=(0, -1))).buoyancy
     g = Features.of(two_phase())
     assert g.surface_tension and g.variable_density and g.viscous and g.variable_viscosity
     assert Features.of(two_phase(sigma=0.0), all_stages=True).surface_tension
@@ -51,7 +52,8 @@ def test_skipping_surface_tension_changes_nothing():
     scene = two_phase(sigma=0.0)
     skipped, st = advance(scene, 4)
     general, gt = advance(scene, 4, all_stages=True)
-    assert "curvature_csf" not in st.stage_seconds and "curvature_csf" in gt.stage_seconds
+    assert "interface_force" not in st.stage_seconds
+    assert "interface_force" in gt.stage_seconds
     for key in ("x", "v", "p"):
         np.testing.assert_array_equal(skipped[key], general[key])
 
@@ -95,6 +97,25 @@ def test_fluid_at_rest_under_gravity_stays_at_rest_with_hydrostatic_pressure():
     assert np.abs(state["v"][fluid]).max() < 1e-7
     slope = np.polyfit(state["x"][fluid, 1], state["p"][fluid], 1)[0]
     assert slope == pytest.approx(-9.81 * 3.0, rel=1e-6)
+
+
+def test_stratified_fluids_at_rest_stay_at_rest():
+    """Heavy below light under gravity: the buoyancy is an interface force with the
+    potential averaged over the band, balanced by the pressure like a drop.  What is
+    left comes from the potential still varying across the band (the source treats it
+    as constant per particle): 4e-5 of the gravity-wave speed sqrt(g h) after five
+    steps, where the same scene with gravity as a body force reached 0.07."""
+    scene = Scene(name="layers", domain=(0, 0, 1, 1), dx=1 / 24, t_end=1.0,
+                  gravity=(0.0, -9.81), walls=FREE,
+                  phases=(Phase("light", 1.0, 0.1),
+                          Phase("heavy", 3.0, 0.1, region=Rectangle(0, 0, 1, 0.5))))
+    state, _ = advance(scene, 5)
+    fluid = state["kind"] == 0
+    assert np.abs(state["v"][fluid]).max() < 1e-4 * np.sqrt(9.81 * scene.h)
+    for lo, hi, rho in ((0.5 + 2 * scene.h, 1.0, 1.0), (0.0, 0.5 - 2 * scene.h, 3.0)):
+        sel = fluid & (state["x"][:, 1] > lo) & (state["x"][:, 1] < hi)
+        slope = np.polyfit(state["x"][sel, 1], state["p"][sel], 1)[0]
+        assert slope == pytest.approx(-9.81 * rho, rel=1e-3)
 
 
 def test_laplace_small_drop_jump_within_two_percent():
