@@ -166,7 +166,7 @@ class ParticleManager:
     """Hole filling and merging for a :class:`ParticleState` (see module doc)."""
 
     def __init__(self, capacity: int, neighbors, numerics, h: float, dx: float,
-                 n_walls: int, n_phases: int):
+                 n_phases: int):
         if n_phases > MAX_PHASES:
             raise ValueError(f"at most {MAX_PHASES} phases are supported; got {n_phases}")
         self.neighbors = neighbors
@@ -175,9 +175,7 @@ class ParticleManager:
         self.hole_r = numerics.hole_radius * h
         self.merge_r = numerics.merge_radius * h
         self.margin = 0.25 * dx
-        self.n_walls = n_walls
-        self.capacity = capacity
-        self.cap = max(256, capacity // 20)
+        self.cap = max(256, capacity // 20)  # candidates per step (the rest: next step)
         cap = self.cap
         self.found = ti.field(ti.i32, ())
         self.key = ti.field(ti.i32, cap)

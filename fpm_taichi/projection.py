@@ -65,6 +65,7 @@ import numpy as np
 import taichi as ti
 
 from . import interface
+from .clouds import BOTTOM, LEFT, RIGHT, TOP
 from .diagnostics import Diagnostics
 from .domain import displacement
 from .lsq import weight
@@ -313,9 +314,9 @@ class Stepper:
 
         nw = max(self.n_walls, 1)
         comp = wall_components(particles.side[: self.n_walls], scene.walls)
-        normal_axis = np.column_stack([
-            (particles.side[: self.n_walls] & 3) != 0,  # LEFT | RIGHT
-            (particles.side[: self.n_walls] & 12) != 0])  # BOTTOM | TOP
+        side = particles.side[: self.n_walls]
+        normal_axis = np.column_stack([(side & (LEFT | RIGHT)) != 0,
+                                       (side & (BOTTOM | TOP)) != 0])
         self.fixed = ti.Vector.field(2, ti.i32, nw)
         self.fixed_component = [ti.field(ti.i32, nw) for _ in range(2)]
         self.wall_normal_axis = ti.Vector.field(2, ti.i32, nw)
@@ -331,14 +332,14 @@ class Stepper:
         self.density.from_numpy(scene.densities.astype(numpy_dtype(self.density.dtype)))
         self.viscosity.from_numpy(scene.viscosities.astype(numpy_dtype(self.density.dtype)))
 
-        f = self.fields = _Fields(cap)
+        self.fields = _Fields(cap)
         self.pressure = EllipticSolver(self.neighbors, num.alpha)
         self.viscous = [EllipticSolver(self.neighbors, num.alpha,
                                        pde_weight=num.viscous_pde_weight)
                         for _ in range(2)] \
             if self.features.viscous else []
         self.manager = ParticleManager(cap, self.neighbors, num, self.h, scene.dx,
-                                       self.n_walls, len(scene.phases)) \
+                                       len(scene.phases)) \
             if self.features.management else None
         self.limits = TimeStepLimits(scene)
         x0, y0, x1, y1 = scene.domain

@@ -67,7 +67,7 @@ def render_frame(frame: dict, path, color_by: str = "phase", width: int = 512,
     gui = ti.GUI(f"t = {frame['t']:.4g}", res=(width, height), background_color=BACKGROUND,
                  show_gui=False)
     gui.circles(pos, radius=radius, color=colours(frame, color_by, value_range))
-    gui.text(f"t = {frame['t']:.4g}", pos=(0.01, 0.99), color=0x000000, font_size=14)
+    gui.text(f"t = {frame['t']:.4g}", pos=(0.01, 0.99), color=0xD62728, font_size=16)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     gui.show(str(path))

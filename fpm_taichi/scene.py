@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields, replace
-from typing import Callable
 
 import numpy as np
 
@@ -221,7 +220,13 @@ class Scene:
                                  f"{length} into a whole number (>= 4) of spacings; "
                                  f"got {m:.6g}")
         lo, hi = H_FACTOR_RANGE
-        _number("Scene", "h_factor", self.h_factor, low=lo, high=hi)
+        hf = _number("Scene", "h_factor", self.h_factor)
+        if not lo <= hf <= hi:
+            raise ValueError(
+                f"Scene.h_factor = {hf} is outside [{lo}, {hi}]: below {lo} a particle "
+                f"of the initial lattice has too few neighbours for the six-unknown "
+                f"least-squares fit once the cloud moves (h = 2 dx gives 12); above {hi} "
+                f"the stencils get costly and smear the interface (default 3)")
         h = self.h_factor * dx
         if box.periodic_x and box.width < 3 * h:
             raise ValueError(f"Scene: a periodic domain must be at least 3 h = "
