@@ -1,4 +1,6 @@
-"""Exact and theoretical results the scenes are checked against (validation.md)."""
+"""Exact and theoretical results the scenes are checked against (validation.md):
+Laplace's law, and the Rayleigh-Taylor growth rate (inviscid and exact viscous, with
+surface tension; Chandrasekhar 1961, ch. X)."""
 
 
 def laplace_jump(sigma: float, radius: float) -> float:
@@ -6,3 +8,64 @@ def laplace_jump(sigma: float, radius: float) -> float:
     if not radius > 0:
         raise ValueError(f"radius must be positive; got {radius!r}")
     return sigma / radius
+
+
+def rt_critical_sigma(rho_heavy: float, rho_light: float, g: float, k: float) -> float:
+    """Surface tension that stops the Rayleigh-Taylor mode k: (rho_h - rho_l) g / k^2."""
+    return (rho_heavy - rho_light) * g / k ** 2
+
+
+def rt_inviscid_n2(rho_heavy, rho_light, g, k, sigma=0.0) -> float:
+    """n^2 = A g k - sigma k^3 / (rho_h + rho_l) (Chandrasekhar 1961, ch. X)."""
+    total = rho_heavy + rho_light
+    return (rho_heavy - rho_light) / total * g * k - sigma * k ** 3 / total
+
+
+def _rt_viscous_residual(n, rho_heavy, rho_light, nu_heavy, nu_light, g, k, sigma):
+    """Left side of the exact viscous dispersion relation (validation.md); fluid 1 is
+    the lower (light) one, fluid 2 the upper (heavy) one."""
+    import math
+
+    total = rho_heavy + rho_light
+    a1, a2 = rho_light / total, rho_heavy / total
+    nu1, nu2 = nu_light, nu_heavy
+    q1, q2 = math.sqrt(k * k + n / nu1), math.sqrt(k * k + n / nu2)
+    d = a1 * nu1 - a2 * nu2
+    return (-((g * k / n ** 2) * (a1 - a2 + k * k * sigma / (g * total)) + 1)
+            * (a2 * q1 + a1 * q2 - k)
+            - 4 * k * a1 * a2
+            + (4 * k * k / n) * d * (a2 * q1 - a1 * q2 + k * (a1 - a2))
+            + (4 * k ** 3 / n ** 2) * d * d * (q1 - k) * (q2 - k))
+
+
+def rt_growth_rate(rho_heavy: float, rho_light: float, nu_heavy: float, nu_light: float,
+                   g: float, k: float, sigma: float = 0.0) -> float:
+    """Growth rate n (1/s) of the Rayleigh-Taylor mode of wavenumber k, heavy fluid over
+    light, from the exact viscous dispersion relation with surface tension (two
+    semi-infinite fluids; validation.md).  Returns 0 for a stable mode (n^2 <= 0 in the
+    inviscid relation: viscosity does not destabilise).  With both viscosities zero it
+    is the inviscid sqrt(A g k - sigma k^3 / (rho_h + rho_l))."""
+    import math
+
+    from scipy.optimize import brentq
+
+    for name, value in (("rho_heavy", rho_heavy), ("rho_light", rho_light), ("g", g),
+                        ("k", k)):
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be positive; got {value!r}")
+    if not rho_heavy > rho_light:
+        raise ValueError("rho_heavy must exceed rho_light for a Rayleigh-Taylor mode")
+    if nu_heavy < 0 or nu_light < 0 or sigma < 0:
+        raise ValueError("viscosities and sigma must be >= 0")
+    n2 = rt_inviscid_n2(rho_heavy, rho_light, g, k, sigma)
+    if n2 <= 0:
+        return 0.0
+    upper = math.sqrt(n2)
+    if nu_heavy == 0 and nu_light == 0:
+        return upper
+    if nu_heavy == 0 or nu_light == 0:
+        raise ValueError("give both viscosities, or both zero (inviscid)")
+    args = (rho_heavy, rho_light, nu_heavy, nu_light, g, k, sigma)
+    lo = upper * 1e-9
+    return brentq(_rt_viscous_residual, lo, upper, args=args, xtol=1e-14 * upper,
+                  rtol=1e-13)
