@@ -1,5 +1,6 @@
-"""Command line for flows: ``run laplace``, ``run scene FILE.toml``, ``render DIR`` and
-``validate laplace-sweep`` (registered by :mod:`fpm_taichi.cli`)."""
+"""Command line for flows: ``run laplace``, ``run rayleigh-taylor``, ``run scene
+FILE.toml``, ``render DIR`` and ``validate laplace-sweep`` (registered by
+:mod:`fpm_taichi.cli`)."""
 
 import json
 import sys
@@ -34,6 +35,27 @@ def add_commands(commands, runtime_options, positive_int, positive_float, number
                               "(repeatable; see docs/scenes.md)")
     _output_options(laplace, positive_int, default_out="out/laplace")
     runtime_options(laplace)
+
+    rt = kinds.add_parser(
+        "rayleigh-taylor", help="heavy fluid over light: the Rayleigh-Taylor instability",
+        description="Heavy over light with a cosine interface, no-slip top and bottom, "
+                    "free-slip or periodic sides; frames, diagnostics and PNGs in DIR.")
+    rt.add_argument("--wavelength", type=positive_float, default=0.2)
+    rt.add_argument("--rho-heavy", type=positive_float, default=3.0)
+    rt.add_argument("--rho-light", type=positive_float, default=1.0)
+    rt.add_argument("--reynolds", type=positive_float, default=76.0,
+                    help="wavelength sqrt(wavelength g) / nu (default 76)")
+    rt.add_argument("--gravity", type=positive_float, default=9.81)
+    rt.add_argument("--sigma", type=float, default=0.0, help="surface tension (default 0)")
+    rt.add_argument("--amplitude", type=positive_float, default=0.05,
+                    help="initial amplitude in wavelengths (default 0.05)")
+    rt.add_argument("--sides", choices=("free-slip", "periodic"), default="free-slip")
+    rt.add_argument("--dx", type=positive_float, default=None,
+                    help="particle spacing (default wavelength / 32)")
+    rt.add_argument("--t-end", type=positive_float, default=1.0)
+    rt.add_argument("--steps", type=positive_int, default=None)
+    _output_options(rt, positive_int, default_out="out/rayleigh_taylor")
+    runtime_options(rt)
 
     scene = kinds.add_parser("scene", help="a scene from a TOML file",
                              description="Run the scene described by a TOML file "
@@ -163,6 +185,24 @@ def run_scene_command(args):
     return 0
 
 
+def run_rayleigh_taylor_command(args):
+    from .scenes.rayleigh_taylor import linear_growth_rate, rayleigh_taylor_scene
+    from .simulation import run_scene
+
+    scene = rayleigh_taylor_scene(
+        wavelength=args.wavelength, rho_heavy=args.rho_heavy, rho_light=args.rho_light,
+        reynolds=args.reynolds, gravity=args.gravity, sigma=args.sigma,
+        amplitude=args.amplitude, sides=args.sides, dx=args.dx, t_end=args.t_end)
+    _init(args)
+    result = run_scene(scene, args.out, frame_every=args.frame_every,
+                       max_steps=args.steps, progress=not args.quiet)
+    _render_if_asked(args)
+    print(f"{result.steps} steps to t = {result.stepper.t:.6g} in {result.seconds:.1f} s "
+          f"(linear theory: growth rate {linear_growth_rate(scene, args.wavelength):.4g} "
+          f"1/s); frames and diagnostics.csv in {args.out}")
+    return 0
+
+
 def render_command(args):
     from .render import render_run
 
@@ -194,5 +234,6 @@ def laplace_sweep_command(args):
 
 
 HANDLERS = {("run", "laplace"): run_laplace_command, ("run", "scene"): run_scene_command,
+            ("run", "rayleigh-taylor"): run_rayleigh_taylor_command,
             ("render", None): render_command,
             ("validate", "laplace-sweep"): laplace_sweep_command}

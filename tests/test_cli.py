@@ -89,3 +89,14 @@ def test_run_scene_from_toml_and_bad_set(tmp_path, capsys):
     assert (tmp_path / "diagnostics.csv").exists() and list((tmp_path / "png").glob("*.png"))
     assert main(["run", "laplace", "--set", "wobble=3", "--out", str(tmp_path)]) == 2
     assert "--set takes NAME=VALUE" in capsys.readouterr().err
+
+
+def test_run_rayleigh_taylor_short(tmp_path, capsys):
+    from fpm_taichi.cli import main
+
+    assert main(["run", "rayleigh-taylor", "--steps", "2", "--dx", "0.0125", "--out",
+                 str(tmp_path), "--png", "none", "--quiet"]) == 0
+    assert "growth rate 8.372" in capsys.readouterr().out
+    assert (tmp_path / "diagnostics.csv").exists()
+    assert main(["run", "rayleigh-taylor", "--rho-heavy", "0.5", "--out",
+                 str(tmp_path)]) == 2

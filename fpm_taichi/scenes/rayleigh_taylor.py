@@ -1,0 +1,67 @@
+"""Rayleigh-Taylor instability: heavy fluid over light under gravity (method.md sec. 7).
+
+The interface starts at y = H/2 + eta0 cos(k x), k = 2 pi / wavelength, in a box of
+height H = 2 * wavelength (one wavelength of fluid on each side, validation.md), with
+no-slip top and bottom.  With free-slip side walls the box is half a wavelength wide
+(cos(k x) has zero slope at both walls: lambda = 2L); with periodic sides it is one
+wavelength wide.  Both fluids have the kinematic viscosity nu = wavelength
+sqrt(wavelength g) / reynolds.  The linear growth rate is
+:func:`fpm_taichi.theory.rt_growth_rate`.
+"""
+
+import math
+
+import numpy as np
+
+from ..scene import Numerics, Phase, Scene
+from ..shapes import Function
+from ..theory import rt_growth_rate
+
+SIDES = ("free-slip", "periodic")
+
+
+def rayleigh_taylor_scene(wavelength: float = 0.2, rho_heavy: float = 3.0,
+                          rho_light: float = 1.0, reynolds: float = 76.0,
+                          gravity: float = 9.81, sigma: float = 0.0,
+                          amplitude: float = 0.05, sides: str = "free-slip",
+                          dx: float | None = None, t_end: float = 1.0,
+                          numerics: Numerics | None = None) -> Scene:
+    """The scene; ``amplitude`` is eta0 in wavelengths, ``dx`` defaults to
+    wavelength / 32."""
+    for name, value in (("wavelength", wavelength), ("rho_heavy", rho_heavy),
+                        ("rho_light", rho_light), ("reynolds", reynolds),
+                        ("gravity", gravity)):
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a positive number; got {value!r}")
+    if not rho_heavy > rho_light:
+        raise ValueError(f"rho_heavy ({rho_heavy}) must exceed rho_light ({rho_light})")
+    if not 0 < amplitude < 0.25:
+        raise ValueError(f"amplitude must be in (0, 0.25) wavelengths; got {amplitude!r}")
+    if sides not in SIDES:
+        raise ValueError(f"sides must be one of {', '.join(SIDES)}; got {sides!r}")
+    dx = wavelength / 32 if dx is None else dx
+    width = wavelength / 2 if sides == "free-slip" else wavelength
+    height = 2 * wavelength
+    nu = wavelength * math.sqrt(wavelength * gravity) / reynolds
+    k = 2 * math.pi / wavelength
+    eta0 = amplitude * wavelength
+
+    def heavy_region(x, y):
+        return y >= height / 2 + eta0 * np.cos(k * x)
+
+    return Scene(name="rayleigh-taylor", domain=(0.0, 0.0, width, height), dx=dx,
+                 walls={"left": sides, "right": sides, "bottom": "no-slip",
+                        "top": "no-slip"},
+                 phases=(Phase("light", rho_light, rho_light * nu),
+                         Phase("heavy", rho_heavy, rho_heavy * nu,
+                               region=Function(heavy_region))),
+                 sigma=sigma, gravity=(0.0, -gravity), t_end=t_end,
+                 numerics=numerics or Numerics())
+
+
+def linear_growth_rate(scene: Scene, wavelength: float) -> float:
+    """The exact viscous growth rate of the scene's mode (validation.md)."""
+    light, heavy = scene.phases
+    return rt_growth_rate(heavy.density, light.density, heavy.viscosity / heavy.density,
+                          light.viscosity / light.density, -scene.gravity[1],
+                          2 * math.pi / wavelength, scene.sigma)
