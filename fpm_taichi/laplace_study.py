@@ -97,7 +97,7 @@ def sweep(radii, sigmas, density_ratios, resolutions, out_dir, *, viscosity=0.1,
 def table(rows) -> str:
     """A Markdown table of sweep rows."""
     head = ("| R | sigma | rho_in/rho_out | R/dx | particles | steps | jump error | "
-            "Ca = mu max|u|/sigma (end) | speed trend | area change | run time |")
+            "Ca = mu max\\|u\\|/sigma (end) | speed trend | area change | run time |")
     lines = [head, "|" + "---|" * 11]
     for r in rows:
         if r.get("status", "ok") != "ok":
@@ -120,8 +120,10 @@ def figure(rows, path):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     fig, ax = plt.subplots(figsize=(5.5, 4))
+    ax.set_prop_cycle(color=plt.cm.tab20.colors)  # 20 distinct colours
     rows = [r for r in rows if r.get("status", "ok") == "ok"]
     keys = sorted({(r["radius"], r["sigma"], r["density_ratio"]) for r in rows})
     for key in keys:
@@ -130,6 +132,9 @@ def figure(rows, path):
         ax.loglog([r["particles_per_radius"] for r in sel],
                   [max(abs(r["relative_error"]), 1e-6) for r in sel], "o-",
                   label=f"R={key[0]:g}, sigma={key[1]:g}, ratio={key[2]:g}")
+    ticks = sorted({r["particles_per_radius"] for r in rows})
+    ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
+    ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
     ax.axhline(0.02, color="grey", ls=":", lw=1)
     ax.axhline(0.01, color="grey", ls="--", lw=1)
     ax.set_xlabel("particles per radius R/dx")
