@@ -168,6 +168,10 @@ class Scene:
     sigma : surface tension between phases 0 and 1 (>= 0).
     gravity : (g_x, g_y).
     velocity : initial velocity, a constant (u, v) or a function (x, y) -> (u, v).
+    displacement : None, or a function (x, y) -> (d_x, d_y) that moves the fluid
+        particles of the lattice after their phases are assigned (a divergence-free
+        one keeps the spacing uniform: it perturbs an interface smoothly, by less
+        than dx if need be).
     dx : initial particle spacing; h = h_factor dx is the smoothing length.
     jitter : random offset of the initial lattice, in spacings (0 = regular).
     t_end : end time of a run.
@@ -182,6 +186,7 @@ class Scene:
     sigma: float = 0.0
     gravity: tuple = (0.0, 0.0)
     velocity: object = (0.0, 0.0)
+    displacement: object = None
     h_factor: float = 3.0
     jitter: float = 0.0
     seed: int = 0
@@ -270,6 +275,9 @@ class Scene:
                                  f"-> (u, v); got {v!r}")
             object.__setattr__(self, "velocity", tuple(
                 _number("Scene", f"velocity[{k}]", c) for k, c in enumerate(v)))
+        if self.displacement is not None and not callable(self.displacement):
+            raise ValueError(f"Scene.displacement must be None or a function (x, y) -> "
+                             f"(d_x, d_y); got {self.displacement!r}")
         if not isinstance(self.numerics, Numerics):
             raise ValueError(f"Scene.numerics must be a Numerics; got {self.numerics!r}")
 
@@ -312,22 +320,37 @@ class Scene:
             if not np.any(phase == k):
                 raise ValueError(f"Phase {ph.name!r} holds no particle: its region is "
                                  f"outside the domain or thinner than dx = {self.dx}")
+        if self.displacement is not None:
+            x = x.copy()
+            x[fluid] += self._pairs("displacement", self.displacement, x[fluid])
+            inside = (x[fluid, 1] > box.y0) & (x[fluid, 1] < box.y1)
+            if not box.periodic_x:
+                inside &= (x[fluid, 0] > box.x0) & (x[fluid, 0] < box.x1)
+            if not inside.all():
+                raise ValueError("Scene.displacement moves particles out of the domain")
+            if box.periodic_x:
+                x[fluid, 0] = box.x0 + (x[fluid, 0] - box.x0) % box.width
         v = np.zeros_like(x)
         if callable(self.velocity):
-            u = self.velocity(x[fluid, 0], x[fluid, 1])
-            try:
-                u = np.column_stack([np.broadcast_to(np.asarray(c, float), (fluid.sum(),))
-                                     for c in u])
-            except (TypeError, ValueError) as err:
-                raise ValueError(f"Scene.velocity(x, y) must return (u, v) arrays, one "
-                                 f"value per point: {err}") from None
-            if u.shape != (fluid.sum(), 2) or not np.all(np.isfinite(u)):
-                raise ValueError("Scene.velocity(x, y) must return finite (u, v), one "
-                                 "pair per point")
-            v[fluid] = u
+            v[fluid] = self._pairs("velocity", self.velocity, x[fluid])
         else:
             v[fluid] = self.velocity
         return InitialParticles(x=x, v=v, kind=kind, phase=phase, normal=normal, side=side)
+
+    @staticmethod
+    def _pairs(name, fn, points):
+        """fn(x, y) -> (a, b) evaluated at ``points``, checked: shape (n, 2), finite."""
+        n = len(points)
+        try:
+            out = np.column_stack([np.broadcast_to(np.asarray(c, float), (n,))
+                                   for c in fn(points[:, 0], points[:, 1])])
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"Scene.{name}(x, y) must return two arrays, one value per "
+                             f"point: {err}") from None
+        if out.shape != (n, 2) or not np.all(np.isfinite(out)):
+            raise ValueError(f"Scene.{name}(x, y) must return two finite arrays, one "
+                             f"value per point")
+        return out
 
     def describe(self) -> dict:
         """The scene's parameters as plain data (for frame metadata and summaries)."""
@@ -338,6 +361,8 @@ class Scene:
                "sigma": self.sigma, "gravity": list(self.gravity),
                "velocity": repr(self.velocity) if callable(self.velocity)
                else list(self.velocity),
+               "displacement": None if self.displacement is None
+               else repr(self.displacement),
                "dx": self.dx, "h_factor": self.h_factor, "jitter": self.jitter,
                "seed": self.seed, "t_end": self.t_end,
                "numerics": {f.name: getattr(self.numerics, f.name)

@@ -126,3 +126,35 @@ def test_toml_errors_name_the_key():
         scene_from_dict({**good, "phases": [{"name": "a", "density": 1.0},
                                             {"name": "b", "density": 1.0,
                                              "region": {"circle": [0.5, 0.5]}}]})
+
+
+def test_displacement_moves_fluid_after_the_phases_are_assigned():
+    base = drop().initial_particles()
+    moved = drop(displacement=lambda x, y: (0 * x, 0.01 + 0 * y)).initial_particles()
+    fluid = base.kind != WALL
+    assert np.allclose(moved.x[fluid, 1] - base.x[fluid, 1], 0.01)
+    assert np.array_equal(moved.x[~fluid], base.x[~fluid])
+    assert np.array_equal(moved.phase, base.phase)
+    with pytest.raises(ValueError, match="out of the domain"):
+        drop(displacement=lambda x, y: (x, y)).initial_particles()
+    with pytest.raises(ValueError, match="displacement"):
+        drop(displacement=3)
+
+
+def test_rayleigh_taylor_preset_lifts_the_interface_by_eta0():
+    """Amplitudes far below dx are represented: the rows next to the flat interface
+    (at +-dx/2) move by eta0 cos(kx) exp(-k dx/2)."""
+    import math
+
+    from fpm_taichi.scenes.rayleigh_taylor import linear_growth_rate, rayleigh_taylor_scene
+
+    scene = rayleigh_taylor_scene(amplitude=0.002)
+    p = scene.initial_particles()
+    k, eta0, y0 = 2 * math.pi / 0.2, 0.002 * 0.2, scene.domain[3] / 2
+    near = (p.kind != WALL) & (np.abs(p.x[:, 1] - y0) < scene.dx)
+    for row in (near & (p.x[:, 1] > y0), near & (p.x[:, 1] < y0)):
+        A = np.column_stack([np.ones(row.sum()), np.cos(k * p.x[row, 0])])
+        amplitude = np.linalg.lstsq(A, p.x[row, 1], rcond=None)[0][1]
+        assert amplitude == pytest.approx(eta0 * math.exp(-k * scene.dx / 2), rel=0.01)
+    assert np.all(p.phase[near & (p.x[:, 1] > y0 + scene.dx)] == 1)
+    assert linear_growth_rate(scene, 0.2) == pytest.approx(8.3724, abs=1e-3)

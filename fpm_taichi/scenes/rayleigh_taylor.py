@@ -1,6 +1,8 @@
 """Rayleigh-Taylor instability: heavy fluid over light under gravity (method.md sec. 7).
 
-The interface starts at y = H/2 + eta0 cos(k x), k = 2 pi / wavelength, in a box of
+The interface starts at y = H/2 + eta0 cos(k x), k = 2 pi / wavelength: the phases are
+given on the flat interface y = H/2 and the lattice is then moved by a divergence-free
+displacement (so that amplitudes below dx are represented too), in a box of
 height H = 2 * wavelength (one wavelength of fluid on each side, validation.md), with
 no-slip top and bottom.  With free-slip side walls the box is half a wavelength wide
 (cos(k x) has zero slope at both walls: lambda = 2L); with periodic sides it is one
@@ -14,7 +16,7 @@ import math
 import numpy as np
 
 from ..scene import Numerics, Phase, Scene
-from ..shapes import Function
+from ..shapes import HalfPlane
 from ..theory import rt_growth_rate
 
 SIDES = ("free-slip", "periodic")
@@ -46,15 +48,22 @@ def rayleigh_taylor_scene(wavelength: float = 0.2, rho_heavy: float = 3.0,
     k = 2 * math.pi / wavelength
     eta0 = amplitude * wavelength
 
-    def heavy_region(x, y):
-        return y >= height / 2 + eta0 * np.cos(k * x)
+    y0 = height / 2
+
+    def displacement(x, y):
+        """grad phi, phi = -/+ (eta0/k) cos(kx) exp(-k |y - y0|) above/below y0: a
+        divergence-free field that lifts the interface to y0 + eta0 cos(kx)."""
+        decay = np.exp(-k * np.abs(y - y0))
+        side = np.where(y >= y0, 1.0, -1.0)
+        return side * eta0 * np.sin(k * x) * decay, eta0 * np.cos(k * x) * decay
 
     return Scene(name="rayleigh-taylor", domain=(0.0, 0.0, width, height), dx=dx,
                  walls={"left": sides, "right": sides, "bottom": "no-slip",
                         "top": "no-slip"},
                  phases=(Phase("light", rho_light, rho_light * nu),
                          Phase("heavy", rho_heavy, rho_heavy * nu,
-                               region=Function(heavy_region))),
+                               region=HalfPlane(0.0, -1.0, -y0))),
+                 displacement=displacement,
                  sigma=sigma, gravity=(0.0, -gravity), t_end=t_end,
                  numerics=numerics or Numerics())
 
