@@ -14,62 +14,12 @@ import time
 from pathlib import Path
 
 from . import __version__, cli_flow
-from .runtime import ARCHES, PRECISIONS, RuntimeNotAvailable
+from .cli_args import positive_float, positive_int, runtime_options, size_list
+from .runtime import RuntimeNotAvailable
 
 
 class CommandError(Exception):
     """An error to report to the user as one line."""
-
-
-def _positive_int(text):
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
-
-
-def _positive_float(text):
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return value
-
-
-def _size_list(text):
-    try:
-        sizes = [int(part) for part in text.split(",") if part.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated particle counts such as 10000,20000; got {text!r}")
-    if not sizes or min(sizes) < 100:
-        raise argparse.ArgumentTypeError(f"every size must be >= 100 particles; got {text!r}")
-    return sizes
-
-
-def _number_list(text):
-    try:
-        values = [float(part) for part in text.split(",") if part.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers; got {text!r}")
-    if not values or min(values) <= 0:
-        raise argparse.ArgumentTypeError(f"expected positive numbers; got {text!r}")
-    return values
-
-
-def _runtime_options(parser, precision_default="f64", precision_help=None):
-    group = parser.add_argument_group("runtime")
-    group.add_argument("--arch", choices=ARCHES, default="cpu",
-                       help="backend (default cpu; auto falls back to the CPU)")
-    group.add_argument("--precision", choices=PRECISIONS, default=precision_default,
-                       help=precision_help or "floating-point precision (default f64)")
-    group.add_argument("--threads", type=_positive_int, default=None,
-                       help="CPU threads (default: all cores)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -86,13 +36,13 @@ def build_parser() -> argparse.ArgumentParser:
         description="Solve four manufactured problems (dirichlet, mixed, variable, "
                     "neumann) at LEVELS resolutions doubling the points per side, and "
                     "write errors, iterations and fitted orders.")
-    poisson.add_argument("--levels", type=_positive_int, default=4,
+    poisson.add_argument("--levels", type=positive_int, default=4,
                          help="number of resolutions, >= 2 (default 4)")
-    poisson.add_argument("--base", type=_positive_int, default=16,
+    poisson.add_argument("--base", type=positive_int, default=16,
                          help="points per side at the coarsest level (default 16)")
-    poisson.add_argument("--h-factor", type=_positive_float, default=3.0,
+    poisson.add_argument("--h-factor", type=positive_float, default=3.0,
                          help="smoothing length h / dx, in [2, 5] (default 3)")
-    poisson.add_argument("--pde-weight", type=_positive_float, default=1.0,
+    poisson.add_argument("--pde-weight", type=positive_float, default=1.0,
                          help="weight of the PDE and Neumann rows (default 1)")
     poisson.add_argument("--jitter", type=float, default=0.3,
                          help="lattice jitter in spacings, in [0, 0.5) (default 0.3)")
@@ -100,13 +50,13 @@ def build_parser() -> argparse.ArgumentParser:
     poisson.add_argument("--method", choices=("bicgstab", "cg"), default="bicgstab",
                          help="Krylov method (default bicgstab; cg is for symmetric "
                               "operators and is expected to fail here)")
-    poisson.add_argument("--rtol", type=_positive_float, default=1e-12,
+    poisson.add_argument("--rtol", type=positive_float, default=1e-12,
                          help="relative residual tolerance (default 1e-12)")
     poisson.add_argument("--problems", default=None,
                          help="comma-separated subset (default: all four)")
     poisson.add_argument("--json", type=Path, default=None, metavar="FILE",
                          help="write the results as JSON")
-    _runtime_options(poisson)
+    runtime_options(poisson)
 
     bench = commands.add_parser("bench", help="benchmarks")
     bench_kinds = bench.add_subparsers(dest="kind", required=True, metavar="KIND")
@@ -114,36 +64,35 @@ def build_parser() -> argparse.ArgumentParser:
         "kernels", help="time neighbour build, stencils, matvec and Krylov solve",
         description="Time the engine's kernels for each size and precision, with the "
                     "copy bandwidth and SciPy's solvers on the same system.")
-    kernels.add_argument("--sizes", type=_size_list,
+    kernels.add_argument("--sizes", type=size_list,
                          default=[10_000 * 2**k for k in range(7)],
                          help="comma-separated particle counts (default 10k doubling to "
                               "640k)")
-    kernels.add_argument("--repeats", type=_positive_int, default=5,
+    kernels.add_argument("--repeats", type=positive_int, default=5,
                          help="timed repetitions per kernel, median reported (default 5)")
-    kernels.add_argument("--h-factor", type=_positive_float, default=3.0,
+    kernels.add_argument("--h-factor", type=positive_float, default=3.0,
                          help="h / dx (default 3)")
-    kernels.add_argument("--rtol", type=_positive_float, default=1e-8,
+    kernels.add_argument("--rtol", type=positive_float, default=1e-8,
                          help="Krylov tolerance (default 1e-8)")
-    kernels.add_argument("--maxiter", type=_positive_int, default=None,
+    kernels.add_argument("--maxiter", type=positive_int, default=None,
                          help="BiCGSTAB iteration cap (default max(500, 10 sqrt(N)))")
-    kernels.add_argument("--scipy-direct-max", type=_positive_int, default=None,
+    kernels.add_argument("--scipy-direct-max", type=positive_int, default=None,
                          help="skip scipy spsolve above this many particles")
     kernels.add_argument("--json", type=Path, default=None, metavar="FILE",
                          help="write the results as JSON")
-    _runtime_options(kernels, precision_default=None,
+    runtime_options(kernels, precision_default=None,
                      precision_help="run only this precision (default: f32 and f64)")
     stages = bench_kinds.add_parser(
         "stages", help="time per step of the composed stepper against the general path",
         description="Step three scenes with the stages they need and with every stage, "
                     "and report the time per step of each (docs/benchmarks.md).")
-    stages.add_argument("--dx", type=_positive_float, default=1 / 48,
+    stages.add_argument("--dx", type=positive_float, default=1 / 48,
                         help="particle spacing in the unit box (default 1/48)")
-    stages.add_argument("--steps", type=_positive_int, default=20,
+    stages.add_argument("--steps", type=positive_int, default=20,
                         help="timed steps per case (default 20)")
     stages.add_argument("--json", type=Path, default=None, metavar="FILE")
-    _runtime_options(stages)
-    cli_flow.add_commands(commands, _runtime_options, _positive_int, _positive_float,
-                          _number_list)
+    runtime_options(stages)
+    cli_flow.add_commands(commands)
     return parser
 
 

@@ -7,8 +7,11 @@ import sys
 import time
 from pathlib import Path
 
+from .cli_args import number_list, positive_float, positive_int, runtime_options
 
-def add_commands(commands, runtime_options, positive_int, positive_float, number_list):
+
+def add_commands(commands):
+    """Add the flow commands to the ``fpm-taichi`` subparsers."""
     run = commands.add_parser("run", help="run a scene")
     kinds = run.add_subparsers(dest="kind", required=True, metavar="SCENE")
     laplace = kinds.add_parser(
@@ -33,7 +36,7 @@ def add_commands(commands, runtime_options, positive_int, positive_float, number
     laplace.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                          help="a Numerics choice, e.g. --set curvature_passes=8 "
                               "(repeatable; see docs/scenes.md)")
-    _output_options(laplace, positive_int, default_out="out/laplace")
+    _output_options(laplace, default_out="out/laplace")
     runtime_options(laplace)
 
     rt = kinds.add_parser(
@@ -54,7 +57,7 @@ def add_commands(commands, runtime_options, positive_int, positive_float, number
                     help="particle spacing (default wavelength / 32)")
     rt.add_argument("--t-end", type=positive_float, default=1.0)
     rt.add_argument("--steps", type=positive_int, default=None)
-    _output_options(rt, positive_int, default_out="out/rayleigh_taylor")
+    _output_options(rt, default_out="out/rayleigh_taylor")
     runtime_options(rt)
 
     scene = kinds.add_parser("scene", help="a scene from a TOML file",
@@ -63,7 +66,7 @@ def add_commands(commands, runtime_options, positive_int, positive_float, number
     scene.add_argument("file", type=Path, help="scene TOML file")
     scene.add_argument("--steps", type=positive_int, default=None,
                        help="stop after this many steps (default: run to t_end)")
-    _output_options(scene, positive_int, default_out=None)
+    _output_options(scene, default_out=None)
     runtime_options(scene)
 
     render = commands.add_parser("render", help="PNG images of a run's frames",
@@ -100,7 +103,7 @@ def add_commands(commands, runtime_options, positive_int, positive_float, number
     runtime_options(sweep)
 
 
-def _output_options(parser, positive_int, default_out):
+def _output_options(parser, default_out):
     parser.add_argument("--out", type=Path, default=default_out, required=default_out is None,
                         metavar="DIR", help="output directory"
                         + (f" (default {default_out})" if default_out else ""))

@@ -70,27 +70,35 @@ def smooth_phase_fields(x: ti.template(), n: ti.i32, index: ti.template(),
             mu[i] = viscosity[0]
 
 
+@ti.func
+def fluid_average(x: ti.template(), i, index: ti.template(), count: ti.template(),
+                  kind: ti.template(), values: ti.template(), h, alpha, period_x):
+    """sum_j w_ij a_j / sum_j w_ij over the fluid particles j among the neighbours of i
+    and i itself (zero when there is none); a scalar or vector field ``values``."""
+    sw = 0.0
+    s = values[i] * 0.0
+    if kind[i] == FLUID:
+        sw = 1.0
+        s = values[i]
+    for k in range(count[i]):
+        j = index[i, k]
+        if kind[j] == FLUID:
+            w = weight(displacement(x[i], x[j], period_x), h, alpha)
+            sw += w
+            s += w * values[j]
+    avg = s * 0.0
+    if sw > 0.0:
+        avg = s / sw
+    return avg
+
+
 @ti.kernel
 def resmooth_colour(x: ti.template(), n: ti.i32, index: ti.template(),
                     count: ti.template(), kind: ti.template(), src: ti.template(),
                     dst: ti.template(), h: float, alpha: float, period_x: float):
     """One more Shepard pass over the fluid particles: dst_i = sum_j w_ij src_j / sum_j w_ij."""
     for i in range(n):
-        sw = 0.0
-        sc = 0.0
-        if kind[i] == FLUID:
-            sw = 1.0
-            sc = src[i]
-        for k in range(count[i]):
-            j = index[i, k]
-            if kind[j] == FLUID:
-                w = weight(displacement(x[i], x[j], period_x), h, alpha)
-                sw += w
-                sc += w * src[j]
-        value = 0.0
-        if sw > 0.0:
-            value = sc / sw
-        dst[i] = value
+        dst[i] = fluid_average(x, i, index, count, kind, src, h, alpha, period_x)
 
 
 @ti.kernel

@@ -24,7 +24,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .output import read_diagnostics
 from .scene import Numerics
 from .scenes.laplace import laplace_scene, measure_jump
 from .simulation import SimulationUnstable, run_scene
@@ -148,8 +147,3 @@ def figure(rows, path):
     plt.close(fig)
     return path
 
-
-def speeds_from_run(out_dir) -> tuple[np.ndarray, np.ndarray]:
-    """(t, max|u|) from a run directory's diagnostics.csv."""
-    d = read_diagnostics(Path(out_dir) / "diagnostics.csv")
-    return d["t"], d["max_speed"]

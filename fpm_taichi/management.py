@@ -43,30 +43,28 @@ def move_fluid(x: ti.template(), v: ti.template(), n_walls: ti.i32, n: ti.i32, d
 def _keep_inside(x: ti.template(), v: ti.template(), n_walls: ti.i32, n: ti.i32,
                  x0: float, y0: float, x1: float, y1: float, periodic: ti.i32,
                  margin: float, moved: ti.template()):
+    lo = ti.Vector([x0, y0])
+    hi = ti.Vector([x1, y1])
     for i in range(n_walls, n):
         p = x[i]
         u = v[i]
         out = 0
-        if periodic:
-            width = x1 - x0
-            p[0] = x0 + (p[0] - x0) - width * ti.floor((p[0] - x0) / width)
-        else:
-            if p[0] < x0 + margin:
-                p[0] = x0 + margin
-                u[0] = ti.max(u[0], 0.0)
-                out = 1
-            if p[0] > x1 - margin:
-                p[0] = x1 - margin
-                u[0] = ti.min(u[0], 0.0)
-                out = 1
-        if p[1] < y0 + margin:
-            p[1] = y0 + margin
-            u[1] = ti.max(u[1], 0.0)
-            out = 1
-        if p[1] > y1 - margin:
-            p[1] = y1 - margin
-            u[1] = ti.min(u[1], 0.0)
-            out = 1
+        for a in ti.static(range(2)):
+            wrap = 0
+            if ti.static(a == 0):
+                wrap = periodic
+            if wrap:
+                width = hi[a] - lo[a]
+                p[a] = lo[a] + (p[a] - lo[a]) - width * ti.floor((p[a] - lo[a]) / width)
+            else:
+                if p[a] < lo[a] + margin:
+                    p[a] = lo[a] + margin
+                    u[a] = ti.max(u[a], 0.0)
+                    out = 1
+                if p[a] > hi[a] - margin:
+                    p[a] = hi[a] - margin
+                    u[a] = ti.min(u[a], 0.0)
+                    out = 1
         x[i] = p
         v[i] = u
         if out:

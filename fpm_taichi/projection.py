@@ -67,8 +67,6 @@ import taichi as ti
 from . import interface
 from .clouds import BOTTOM, LEFT, RIGHT, TOP
 from .diagnostics import Diagnostics
-from .domain import displacement
-from .lsq import weight
 from .elliptic import DIRICHLET, INTERIOR, NEUMANN, EllipticSolver
 from .management import ParticleManager, keep_inside, move_fluid
 from .neighbors import NeighborList
@@ -77,7 +75,6 @@ from .runtime import epsilon
 from .scene import InitialParticles, Scene, wall_components
 from .state import FLUID, ParticleState, numpy_dtype
 from .timestep import TimeStepLimits
-from .vectors import fill
 
 FREE = 0  # velocity component of a wall particle: free-slip tangential (Neumann)
 FIXED = 1  # Dirichlet
@@ -150,17 +147,7 @@ def _wall_velocity(x: ti.template(), v: ti.template(), n_walls: ti.i32,
                    fixed: ti.template(), h: float, alpha: float, period_x: float):
     """Boundary values of the wall particles' velocity (see module doc, step 6)."""
     for i in range(n_walls):
-        sw = 0.0
-        s = ti.Vector([0.0, 0.0])
-        for k in range(count[i]):
-            j = index[i, k]
-            if kind[j] == FLUID:
-                w = weight(displacement(x[i], x[j], period_x), h, alpha)
-                sw += w
-                s += w * v[j]
-        avg = ti.Vector([0.0, 0.0])
-        if sw > 0.0:
-            avg = s / sw
+        avg = interface.fluid_average(x, i, index, count, kind, v, h, alpha, period_x)
         out = ti.Vector([0.0, 0.0])
         for c in ti.static(range(2)):
             if fixed[i][c] == FREE:
@@ -194,8 +181,9 @@ def _split(v: ti.template(), n: ti.i32, vx: ti.template(), vy: ti.template()):
 @ti.kernel
 def _viscous_problem(n: ti.i32, n_walls: ti.i32, dt: float, rho: ti.template(),
                      mu: ti.template(), grad_mu: ti.template(), v_comp: ti.template(),
-                     grad_vx: ti.template(), grad_vy: ti.template(), ex: float,
-                     ey: float, fixed: ti.template(), A: ti.template(), B: ti.template(),
+                     grad_vx: ti.template(), grad_vy: ti.template(),
+                     component: ti.template(), fixed: ti.template(), A: ti.template(),
+                     B: ti.template(),
                      C: ti.template(), f: ti.template(), bc: ti.template(),
                      bval: ti.template(), guess: ti.template()):
     """Coefficients and data of the implicit viscous equation for one component."""
@@ -204,8 +192,8 @@ def _viscous_problem(n: ti.i32, n_walls: ti.i32, dt: float, rho: ti.template(),
         A[i] = 1.0
         B[i] = -s * grad_mu[i]
         C[i] = -s * mu[i]
-        e = ti.Vector([ex, ey])
-        transpose = grad_mu[i][0] * grad_vx[i].dot(e) + grad_mu[i][1] * grad_vy[i].dot(e)
+        transpose = grad_mu[i][0] * grad_vx[i][component] \
+            + grad_mu[i][1] * grad_vy[i][component]
         f[i] = v_comp[i] + s * transpose
         guess[i] = v_comp[i]
         bval[i] = 0.0
@@ -213,7 +201,7 @@ def _viscous_problem(n: ti.i32, n_walls: ti.i32, dt: float, rho: ti.template(),
         if i < n_walls:
             bc[i] = DIRICHLET
             bval[i] = v_comp[i]
-            if fixed[i] == FREE:
+            if fixed[i][component] == FREE:
                 bc[i] = NEUMANN
                 bval[i] = 0.0
 
@@ -318,13 +306,10 @@ class Stepper:
         normal_axis = np.column_stack([(side & (LEFT | RIGHT)) != 0,
                                        (side & (BOTTOM | TOP)) != 0])
         self.fixed = ti.Vector.field(2, ti.i32, nw)
-        self.fixed_component = [ti.field(ti.i32, nw) for _ in range(2)]
         self.wall_normal_axis = ti.Vector.field(2, ti.i32, nw)
         if self.n_walls:
             fixed = np.where(comp, FIXED, FREE).astype(np.int32)
             self.fixed.from_numpy(fixed)
-            for k in range(2):
-                self.fixed_component[k].from_numpy(np.ascontiguousarray(fixed[:, k]))
             self.wall_normal_axis.from_numpy(normal_axis.astype(np.int32))
         nph = len(scene.phases)
         self.density = ti.field(float, nph)
@@ -409,10 +394,8 @@ class Stepper:
         self._inserted, self._merged = inserted, merged
         if inserted or merged:
             self.neighbors.build(self.state.x, self.state.n)
-            fill(self.pressure.psi, 0.0, self.capacity)
+            # warm start of the pressure solve; the viscous solves start from v^n anyway
             self.pressure.psi.copy_from(self.state.p)
-            for solver in self.viscous:
-                fill(solver.psi, 0.0, self.capacity)
 
     def _stencils(self):
         self.ops.build(self.state.x)
@@ -453,12 +436,17 @@ class Stepper:
         interface.interface_force(s.n, s.kind, f.coef, f.grad_c, f.fs)
 
     def _band_average(self, raw, out, passes, smooth):
+        """``passes`` band averages of ``raw`` into ``out``, alternating between ``out``
+        and the scratch field so that the last pass lands in ``out``."""
         s, f, nl = self.state, self.fields, self.neighbors
-        for k in range(passes if smooth else 1):
+        passes = passes if smooth else 1
+        src = raw
+        for k in range(passes):
+            dst = out if (passes - 1 - k) % 2 == 0 else f.scratch
             interface.band_average(s.x, s.n, nl.index, nl.count, s.kind, f.has_normal,
-                                   f.grad_c, raw if k == 0 else f.scratch, out,
-                                   int(smooth), self.h, self.alpha, self.period)
-            f.scratch.copy_from(out)
+                                   f.grad_c, src, dst, int(smooth), self.h, self.alpha,
+                                   self.period)
+            src = dst
 
     def _body_force(self):
         s, f = self.state, self.fields
@@ -477,8 +465,8 @@ class Stepper:
             f.grad_mu.fill(0.0)
         for k, (solver, comp) in enumerate(zip(self.viscous, (f.vx, f.vy))):
             _viscous_problem(s.n, self.n_walls, self._dt, f.rho, f.mu, f.grad_mu, comp,
-                             f.grad_vx, f.grad_vy, float(k == 0), float(k == 1),
-                             self.fixed_component[k], solver.A, solver.B, solver.C,
+                             f.grad_vx, f.grad_vy, k, self.fixed, solver.A, solver.B,
+                             solver.C,
                              solver.f, solver.bc, solver.bval, solver.psi)
             solver.assemble(s.x, s.normal)
             self._solves["viscous_" + "xy"[k]] = solver.solve(rtol=self.scene.numerics.rtol)

@@ -23,11 +23,11 @@ with wall particles at spacing ``dx`` on every wall side; see :mod:`fpm_taichi.c
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from .checks import checked_number
 from .clouds import BOTTOM, LEFT, RIGHT, TOP, jittered_box
 from .domain import Box
 from .shapes import as_shape, shape_from_table
@@ -37,20 +37,6 @@ SIDES = ("left", "right", "bottom", "top")
 WALL_KINDS = ("no-slip", "free-slip", "periodic")
 SIDE_BITS = {"left": LEFT, "right": RIGHT, "bottom": BOTTOM, "top": TOP}
 H_FACTOR_RANGE = (2.0, 5.0)
-
-
-def _number(owner, name, value, *, low=None, low_open=False, high=None):
-    """Check that ``value`` is a finite real number in the given range."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer,
-                                                         np.floating)) \
-            or not math.isfinite(value):
-        raise ValueError(f"{owner}.{name} must be a finite number; got {value!r}")
-    if low is not None and (value <= low if low_open else value < low):
-        rel = ">" if low_open else ">="
-        raise ValueError(f"{owner}.{name} must be {rel} {low}; got {value!r}")
-    if high is not None and value > high:
-        raise ValueError(f"{owner}.{name} must be <= {high}; got {value!r}")
-    return float(value)
 
 
 @dataclass(frozen=True)
@@ -69,8 +55,8 @@ class Phase:
         if not isinstance(self.name, str) or not self.name:
             raise ValueError(f"Phase.name must be a non-empty string; got {self.name!r}")
         owner = f"Phase {self.name!r}"
-        _number(owner, "density", self.density, low=0.0, low_open=True)
-        _number(owner, "viscosity", self.viscosity, low=0.0)
+        checked_number(owner, "density", self.density, low=0.0, low_open=True)
+        checked_number(owner, "viscosity", self.viscosity, low=0.0)
         if self.region is not None:
             object.__setattr__(self, "region", as_shape(self.region))
 
@@ -113,12 +99,12 @@ class Numerics:
 
     def __post_init__(self):
         o = "Numerics"
-        _number(o, "alpha", self.alpha, low=0.0, low_open=True, high=20.0)
+        checked_number(o, "alpha", self.alpha, low=0.0, low_open=True, high=20.0)
         for name in ("cfl", "capillary_safety", "gravity_safety"):
-            _number(o, name, getattr(self, name), low=0.0, low_open=True, high=1.0)
+            checked_number(o, name, getattr(self, name), low=0.0, low_open=True, high=1.0)
         if self.dt_max is not None:
-            _number(o, "dt_max", self.dt_max, low=0.0, low_open=True)
-        _number(o, "normal_threshold", self.normal_threshold, low=0.0, low_open=True,
+            checked_number(o, "dt_max", self.dt_max, low=0.0, low_open=True)
+        checked_number(o, "normal_threshold", self.normal_threshold, low=0.0, low_open=True,
                 high=1.0)
         if not isinstance(self.smooth_curvature, bool):
             raise ValueError(f"Numerics.smooth_curvature must be true or false; got "
@@ -128,14 +114,14 @@ class Numerics:
             if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 50:
                 raise ValueError(f"Numerics.{name} must be an integer in [1, 50]; got "
                                  f"{value!r}")
-        _number(o, "rtol", self.rtol, low=1e-14, high=1e-2)
-        _number(o, "viscous_pde_weight", self.viscous_pde_weight, low=1e-3, high=1e8)
+        checked_number(o, "rtol", self.rtol, low=1e-14, high=1e-2)
+        checked_number(o, "viscous_pde_weight", self.viscous_pde_weight, low=1e-3, high=1e8)
         if isinstance(self.manage_every, bool) or not isinstance(self.manage_every, int) \
                 or self.manage_every < 0:
             raise ValueError(f"Numerics.manage_every must be an integer >= 0; got "
                              f"{self.manage_every!r}")
-        _number(o, "hole_radius", self.hole_radius, low=0.2, high=0.5)
-        _number(o, "merge_radius", self.merge_radius, low=0.02, high=0.3)
+        checked_number(o, "hole_radius", self.hole_radius, low=0.2, high=0.5)
+        checked_number(o, "merge_radius", self.merge_radius, low=0.02, high=0.3)
 
 
 @dataclass
@@ -197,7 +183,7 @@ class Scene:
             raise ValueError(f"Scene.name must be a non-empty string; got {self.name!r}")
         if not isinstance(self.domain, (tuple, list)) or len(self.domain) != 4:
             raise ValueError(f"Scene.domain must be (x0, y0, x1, y1); got {self.domain!r}")
-        domain = tuple(_number("Scene", f"domain[{k}]", v) for k, v in
+        domain = tuple(checked_number("Scene", f"domain[{k}]", v) for k, v in
                        enumerate(self.domain))
         object.__setattr__(self, "domain", domain)
         walls = dict(self.walls)
@@ -217,7 +203,7 @@ class Scene:
         object.__setattr__(self, "walls", walls)
         box = Box(*domain, periodic_x=walls["left"] == "periodic")  # checks x1>x0, y1>y0
 
-        dx = _number("Scene", "dx", self.dx, low=0.0, low_open=True)
+        dx = checked_number("Scene", "dx", self.dx, low=0.0, low_open=True)
         for what, length in (("width", box.width), ("height", box.height)):
             m = length / dx
             if abs(m - round(m)) > 1e-6 * max(1.0, m) or round(m) < 4:
@@ -225,7 +211,7 @@ class Scene:
                                  f"{length} into a whole number (>= 4) of spacings; "
                                  f"got {m:.6g}")
         lo, hi = H_FACTOR_RANGE
-        hf = _number("Scene", "h_factor", self.h_factor)
+        hf = checked_number("Scene", "h_factor", self.h_factor)
         if not lo <= hf <= hi:
             raise ValueError(
                 f"Scene.h_factor = {hf} is outside [{lo}, {hi}]: below {lo} a particle "
@@ -236,8 +222,8 @@ class Scene:
         if box.periodic_x and box.width < 3 * h:
             raise ValueError(f"Scene: a periodic domain must be at least 3 h = "
                              f"{3 * h:.4g} wide; got {box.width}")
-        _number("Scene", "jitter", self.jitter, low=0.0, high=0.45)
-        _number("Scene", "t_end", self.t_end, low=0.0, low_open=True)
+        checked_number("Scene", "jitter", self.jitter, low=0.0, high=0.45)
+        checked_number("Scene", "t_end", self.t_end, low=0.0, low_open=True)
         if isinstance(self.seed, bool) or not isinstance(self.seed, int):
             raise ValueError(f"Scene.seed must be an integer; got {self.seed!r}")
 
@@ -260,21 +246,21 @@ class Scene:
             raise ValueError(f"Scene.phases: names must be unique; got {names}")
         object.__setattr__(self, "phases", phases)
 
-        sigma = _number("Scene", "sigma", self.sigma, low=0.0)
+        sigma = checked_number("Scene", "sigma", self.sigma, low=0.0)
         if sigma > 0 and len(phases) != 2:
             raise ValueError(f"Scene.sigma > 0 needs exactly two phases; got "
                              f"{len(phases)}")
         if not isinstance(self.gravity, (tuple, list)) or len(self.gravity) != 2:
             raise ValueError(f"Scene.gravity must be (g_x, g_y); got {self.gravity!r}")
         object.__setattr__(self, "gravity", tuple(
-            _number("Scene", f"gravity[{k}]", g) for k, g in enumerate(self.gravity)))
+            checked_number("Scene", f"gravity[{k}]", g) for k, g in enumerate(self.gravity)))
         v = self.velocity
         if not callable(v):
             if not isinstance(v, (tuple, list)) or len(v) != 2:
                 raise ValueError(f"Scene.velocity must be (u, v) or a function (x, y) "
                                  f"-> (u, v); got {v!r}")
             object.__setattr__(self, "velocity", tuple(
-                _number("Scene", f"velocity[{k}]", c) for k, c in enumerate(v)))
+                checked_number("Scene", f"velocity[{k}]", c) for k, c in enumerate(v)))
         if self.displacement is not None and not callable(self.displacement):
             raise ValueError(f"Scene.displacement must be None or a function (x, y) -> "
                              f"(d_x, d_y); got {self.displacement!r}")
@@ -297,10 +283,6 @@ class Scene:
     @property
     def viscosities(self) -> np.ndarray:
         return np.array([ph.viscosity for ph in self.phases])
-
-    def replace(self, **changes) -> "Scene":
-        """A copy with some parameters changed (validated again)."""
-        return replace(self, **changes)
 
     # ---------------------------------------------------------------- particles
     def initial_particles(self) -> InitialParticles:

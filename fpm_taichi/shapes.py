@@ -18,12 +18,12 @@ from typing import Callable
 
 import numpy as np
 
+from .checks import checked_number
+
 
 def _finite(owner: str, **values):
     for name, value in values.items():
-        if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) \
-                or not math.isfinite(value):
-            raise ValueError(f"{owner}.{name} must be a finite number; got {value!r}")
+        checked_number(owner, name, value)
 
 
 @dataclass(frozen=True)
@@ -103,8 +103,6 @@ class Union:
             shapes = tuple(shapes[0])
         if not shapes:
             raise ValueError("Union needs at least one shape")
-        for s in shapes:
-            as_shape(s)
         object.__setattr__(self, "shapes", tuple(as_shape(s) for s in shapes))
 
     def contains(self, x, y):
