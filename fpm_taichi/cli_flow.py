@@ -1,5 +1,6 @@
 """Command line for flows: ``run laplace``, ``run rayleigh-taylor``, ``run scene
-FILE.toml``, ``render DIR`` and ``validate laplace-sweep`` (registered by
+FILE.toml``, ``render DIR``, ``validate laplace-sweep`` and ``validate rt-growth``
+(registered by
 :mod:`fpm_taichi.cli`)."""
 
 import json
@@ -95,12 +96,35 @@ def add_commands(commands):
                        help="steps per run (default 400)")
     sweep.add_argument("--out", type=Path, default=Path("out/laplace_sweep"),
                        help="directory of the runs (default out/laplace_sweep)")
-    sweep.add_argument("--json", type=Path, default=None, metavar="FILE")
-    sweep.add_argument("--table", type=Path, default=None, metavar="FILE",
-                       help="write the Markdown table here")
-    sweep.add_argument("--figure", type=Path, default=None, metavar="FILE",
-                       help="write the error figure (PNG) here")
+    _study_outputs(sweep, "the error figure")
     runtime_options(sweep)
+
+    growth = vkinds.add_parser(
+        "rt-growth", help="Rayleigh-Taylor growth rates against exact linear theory",
+        description="Small-amplitude Rayleigh-Taylor runs: growth rates at sigma = 0 and "
+                    "0.5 sigma_c, a bounded oscillation at 1.5 sigma_c (each at every "
+                    "resolution), and the critical surface tension bracketed by 0.9 and "
+                    "1.1 sigma_c at the finest.  Exits with 1 when a check at the finest "
+                    "resolution fails.")
+    growth.add_argument("--resolutions", type=number_list, default=[32.0, 64.0],
+                        help="particles per wavelength (default 32,64)")
+    growth.add_argument("--sides", choices=("free-slip", "periodic"), default="periodic",
+                        help="side boundaries (default periodic; see docs/validation.md)")
+    growth.add_argument("--out", type=Path, default=None, metavar="DIR",
+                        help="write each run's diagnostics.csv and amplitude.csv here")
+    _study_outputs(growth, "the amplitude figure")
+    growth.add_argument("--quiet", action="store_true", help="no progress lines")
+    runtime_options(growth)
+
+
+def _study_outputs(parser, figure):
+    """--json, --table and --figure of a validation study."""
+    parser.add_argument("--json", type=Path, default=None, metavar="FILE",
+                        help="write every run's numbers here")
+    parser.add_argument("--table", type=Path, default=None, metavar="FILE",
+                        help="write the Markdown table here")
+    parser.add_argument("--figure", type=Path, default=None, metavar="FILE",
+                        help=f"write {figure} (PNG) here")
 
 
 def _output_options(parser, default_out):
@@ -226,6 +250,12 @@ def laplace_sweep_command(args):
     record = {"command": "fpm-taichi " + " ".join(sys.argv[1:]), "arch": info.arch,
               "precision": info.precision, "seconds": time.perf_counter() - start,
               "rows": rows}
+    _write_study(args, record, text, figure, rows)
+    return 0
+
+
+def _write_study(args, record, text, figure, rows):
+    """The --json record, the --table text and the --figure of a validation study."""
     for path, content in ((args.json, json.dumps(record, indent=2) + "\n"),
                           (args.table, text + "\n")):
         if path is not None:
@@ -233,10 +263,33 @@ def laplace_sweep_command(args):
             path.write_text(content)
     if args.figure is not None:
         figure(rows, args.figure)
-    return 0
+
+
+def rt_growth_command(args):
+    from .rt_study import figure, table, targets_met, validate
+
+    divisions = [int(n) for n in args.resolutions]
+    if any(n != d or n < 8 for n, d in zip(divisions, args.resolutions)):
+        raise ValueError(f"--resolutions takes whole numbers of particles per wavelength, "
+                         f"at least 8; got {args.resolutions}")
+    info = _init(args)
+    start = time.perf_counter()
+    rows = validate(divisions, args.out, sides=args.sides, progress=not args.quiet)
+    text = table(rows)
+    print(text)
+    met = targets_met(rows)
+    record = {"command": "fpm-taichi " + " ".join(sys.argv[1:]), "arch": info.arch,
+              "precision": info.precision, "seconds": time.perf_counter() - start,
+              "targets_met": met, "rows": rows}
+    _write_study(args, record, text, figure, rows)
+    if not met:
+        print("rt-growth: a check at the finest resolution failed (see the table)",
+              file=sys.stderr)
+    return 0 if met else 1
 
 
 HANDLERS = {("run", "laplace"): run_laplace_command, ("run", "scene"): run_scene_command,
             ("run", "rayleigh-taylor"): run_rayleigh_taylor_command,
             ("render", None): render_command,
-            ("validate", "laplace-sweep"): laplace_sweep_command}
+            ("validate", "laplace-sweep"): laplace_sweep_command,
+            ("validate", "rt-growth"): rt_growth_command}

@@ -24,7 +24,8 @@ normal of their own, always get that average (:func:`band_average`).  The CSF fo
 
 With gravity and two densities the buoyancy is an interface force too (see
 :mod:`fpm_taichi.projection`): F = s grad c~ with s = sigma kappa^ - [rho] Phi^, Phi the
-gravity potential g . x averaged over the band like kappa.
+gravity potential g . x at the nearest point of the interface (:func:`potential`),
+then averaged across the band (:func:`band_average` weighted towards the normal).
 """
 
 import taichi as ti
@@ -118,17 +119,20 @@ def normals(grad_c: ti.template(), n: ti.i32, threshold: float, normal: ti.templ
 
 @ti.kernel
 def curvature(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.template(),
-              normal: ti.template(), has_normal: ti.template(), kappa: ti.template(),
-              h: float, alpha: float, period_x: float, rcond_min: float):
-    """kappa = -div n by a least-squares fit over the neighbours that have a normal."""
+              kind: ti.template(), normal: ti.template(), has_normal: ti.template(),
+              kappa: ti.template(), h: float, alpha: float, period_x: float,
+              rcond_min: float):
+    """kappa = -div n at the fluid particles, by a least-squares fit over the fluid
+    neighbours that have a normal (wall particles, whose c~ is an average of their
+    fluid neighbours', would flatten the normals near a wall)."""
     for i in range(n):
         value = 0.0
-        if has_normal[i]:
+        if has_normal[i] and kind[i] == FLUID:
             M = zeros66()
             rows = 0
             for k in range(count[i]):
                 j = index[i, k]
-                if has_normal[j]:
+                if has_normal[j] and kind[j] == FLUID:
                     d = displacement(x[i], x[j], period_x)
                     m = taylor_row(d, h)
                     M += weight(d, h, alpha) * m.outer_product(m)
@@ -141,7 +145,7 @@ def curvature(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.templ
                     div = 0.0
                     for k in range(count[i]):
                         j = index[i, k]
-                        if has_normal[j]:
+                        if has_normal[j] and kind[j] == FLUID:
                             d = displacement(x[i], x[j], period_x)
                             m = taylor_row(d, h)
                             w = weight(d, h, alpha)
@@ -153,11 +157,17 @@ def curvature(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.templ
 
 @ti.kernel
 def band_average(x: ti.template(), n: ti.i32, index: ti.template(),
-                     count: ti.template(), kind: ti.template(), has_normal: ti.template(),
-                     grad_c: ti.template(), kappa: ti.template(), out: ti.template(),
-                     smooth: ti.i32, h: float, alpha: float, period_x: float):
-    """a^_i = sum_j w_ij |grad c~_j| a_j / sum_j w_ij |grad c~_j| over the neighbours j
-    (and i) that have a normal; ``kappa`` is the band field a (curvature, potential).
+                 count: ti.template(), kind: ti.template(), has_normal: ti.template(),
+                 grad_c: ti.template(), normal: ti.template(), values: ti.template(),
+                 out: ti.template(), smooth: ti.i32, along_normal: ti.i32, h: float,
+                 alpha: float, period_x: float):
+    """a^_i = sum_j W_ij a_j / sum_j W_ij over the fluid neighbours j (and i) that have
+    a normal, W_ij = w_ij |grad c~_j|, and with ``along_normal``
+    W_ij = w_ij |grad c~_j| (n_i . e_ij)^4 (e_ij the unit vector from i to j): an
+    average across the band more than along it (per pass, 5 times the variance across
+    as along, against 1 for the plain weight).  ``values`` is the band field a
+    (curvature, potential).  Wall particles take no part: their zero would pull the
+    band's values towards zero near every wall, more with every pass.
 
     With ``smooth`` this replaces a everywhere; without, only at fluid particles that
     have no normal of their own (the rim of the band), so that every particle whose
@@ -167,33 +177,79 @@ def band_average(x: ti.template(), n: ti.i32, index: ti.template(),
         value = 0.0
         if kind[i] == FLUID:
             if has_normal[i] and not smooth:
-                value = kappa[i]
+                value = values[i]
             else:
                 sw = 0.0
                 sk = 0.0
                 if has_normal[i]:
                     sw = grad_c[i].norm()
-                    sk = sw * kappa[i]
+                    sk = sw * values[i]
                 for k in range(count[i]):
                     j = index[i, k]
-                    if has_normal[j]:
-                        w = weight(displacement(x[i], x[j], period_x), h, alpha) \
-                            * grad_c[j].norm()
+                    if has_normal[j] and kind[j] == FLUID:
+                        d = displacement(x[i], x[j], period_x)
+                        w = weight(d, h, alpha) * grad_c[j].norm()
+                        if along_normal and has_normal[i]:
+                            w *= (normal[i].dot(d) / d.norm()) ** 4
                         sw += w
-                        sk += w * kappa[j]
+                        sk += w * values[j]
                 if sw > 0.0:
                     value = sk / sw
         out[i] = value
 
 
+@ti.func
+def erfinv(x):
+    """The inverse error function for |x| < 1 (M. Giles, "Approximating the erfinv
+    function", GPU Computing Gems, 2011; relative error below 4e-7)."""
+    w = -ti.log((1.0 - x) * (1.0 + x))
+    p = 0.0
+    if w < 5.0:
+        w = w - 2.5
+        p = 2.81022636e-08
+        p = 3.43273939e-07 + p * w
+        p = -3.5233877e-06 + p * w
+        p = -4.39150654e-06 + p * w
+        p = 0.00021858087 + p * w
+        p = -0.00125372503 + p * w
+        p = -0.00417768164 + p * w
+        p = 0.246640727 + p * w
+        p = 1.50140941 + p * w
+    else:
+        w = ti.sqrt(w) - 3.0
+        p = -0.000200214257
+        p = 0.000100950558 + p * w
+        p = 0.00134934322 + p * w
+        p = -0.00367342844 + p * w
+        p = 0.00573950773 + p * w
+        p = -0.0076224613 + p * w
+        p = 0.00943887047 + p * w
+        p = 1.00167406 + p * w
+        p = 2.83297682 + p * w
+    return p * x
+
+
 @ti.kernel
-def potential(x: ti.template(), n: ti.i32, has_normal: ti.template(), gx: float,
-              gy: float, x_ref: float, y_ref: float, out: ti.template()):
-    """Phi = g . (x - x_ref) at the particles of the band (zero elsewhere)."""
+def potential(x: ti.template(), n: ti.i32, has_normal: ti.template(),
+              colour: ti.template(), normal: ti.template(), gx: float, gy: float,
+              x_ref: float, y_ref: float, h: float, alpha: float, out: ti.template()):
+    """Phi at the interface point nearest each band particle (zero off the band):
+
+        Phi_i = g . (x_i - d_i n_i - x_ref),   d_i = (h / sqrt(alpha)) erfinv(2 c~_i - 1),
+
+    d_i the signed distance to the level c~ = 1/2 if c~ has the profile of a flat
+    interface smoothed by the weight exp(-alpha r^2 / h^2), c~ = (1 + erf(d sqrt(alpha)
+    / h)) / 2 (c~ clipped to [1e-3, 1 - 1e-3]).  Phi_i is then nearly constant along the
+    normal across the band, as the balanced force needs, and is not averaged along the
+    interface; the band average that follows removes what is left.
+    """
     for i in range(n):
         value = 0.0
         if has_normal[i]:
-            value = gx * (x[i][0] - x_ref) + gy * (x[i][1] - y_ref)
+            c = ti.min(ti.max(colour[i], 1e-3), 1.0 - 1e-3)
+            d = h / ti.sqrt(alpha) * erfinv(2.0 * c - 1.0)
+            foot = x[i] - d * normal[i]
+            value = gx * (foot[0] - x_ref) + gy * (foot[1] - y_ref)
         out[i] = value
 
 

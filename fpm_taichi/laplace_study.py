@@ -115,10 +115,9 @@ def table(rows) -> str:
 
 def figure(rows, path):
     """|jump error| against particles per radius, one line per (R, sigma, ratio)."""
-    import matplotlib
+    from .plotting import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     import matplotlib.ticker
 
     fig, ax = plt.subplots(figsize=(5.5, 4))

@@ -43,9 +43,10 @@ rho = rho_0 + [rho] c~,
     rho g = grad(rho Phi) - [rho] Phi grad c~,
 
 and the gradient is absorbed into the pressure, p = q + rho Phi.  What remains is an
-interface force, with the potential averaged over the band like the curvature
-(Phi^), so a flat interface at rest is balanced exactly like a drop of constant
-curvature, and a single fluid at rest stays at rest with the hydrostatic pressure.
+interface force, with the potential taken at the nearest interface point and
+averaged across the band (Phi^, :func:`fpm_taichi.interface.potential`), so a flat
+interface at rest is balanced like a drop of constant curvature, and a single fluid at
+rest stays at rest with the hydrostatic pressure.
 With three or more phases gravity is a body force in v* (F = dt g, not balanced).
 
 Skipped when the scene does not need them (decided once, in :class:`Features`): the
@@ -422,20 +423,21 @@ class Stepper:
         interface.normals(f.grad_c, s.n, num.normal_threshold / self.h, f.normal,
                           f.has_normal)
         if feat.surface_tension:
-            interface.curvature(s.x, s.n, nl.index, nl.count, f.normal, f.has_normal,
-                                f.kappa_raw, self.h, self.alpha, self.period,
-                                self.rcond_min)
+            interface.curvature(s.x, s.n, nl.index, nl.count, s.kind, f.normal,
+                                f.has_normal, f.kappa_raw, self.h, self.alpha,
+                                self.period, self.rcond_min)
             self._band_average(f.kappa_raw, f.kappa, num.curvature_passes,
-                               num.smooth_curvature)
+                               num.smooth_curvature, False)
         if feat.buoyancy:
             gx, gy = self.scene.gravity
-            interface.potential(s.x, s.n, f.has_normal, gx, gy, *self._x_ref, f.phi_raw)
-            self._band_average(f.phi_raw, f.phi, num.curvature_passes, True)
+            interface.potential(s.x, s.n, f.has_normal, f.colour, f.normal, gx, gy,
+                                *self._x_ref, self.h, self.alpha, f.phi_raw)
+            self._band_average(f.phi_raw, f.phi, num.potential_passes, True, True)
         interface.interface_coefficient(s.n, self.scene.sigma, f.kappa, self._drho,
                                         f.phi, f.coef)
         interface.interface_force(s.n, s.kind, f.coef, f.grad_c, f.fs)
 
-    def _band_average(self, raw, out, passes, smooth):
+    def _band_average(self, raw, out, passes, smooth, along_normal):
         """``passes`` band averages of ``raw`` into ``out``, alternating between ``out``
         and the scratch field so that the last pass lands in ``out``."""
         s, f, nl = self.state, self.fields, self.neighbors
@@ -444,8 +446,8 @@ class Stepper:
         for k in range(passes):
             dst = out if (passes - 1 - k) % 2 == 0 else f.scratch
             interface.band_average(s.x, s.n, nl.index, nl.count, s.kind, f.has_normal,
-                                   f.grad_c, src, dst, int(smooth), self.h, self.alpha,
-                                   self.period)
+                                   f.grad_c, f.normal, src, dst, int(smooth),
+                                   int(along_normal), self.h, self.alpha, self.period)
             src = dst
 
     def _body_force(self):

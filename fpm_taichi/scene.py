@@ -75,6 +75,9 @@ class Numerics:
     colour_passes : Shepard passes that make c~ (more passes: a smoother interface).
     curvature_passes : passes of the band average of kappa (with smooth_curvature);
         n passes smooth over about sqrt(n) h / sqrt(2 alpha) (20 passes: 1.3 h).
+    potential_passes : passes of the band average, weighted towards the normal, of the
+        gravity potential taken at the nearest interface point (buoyancy with two
+        densities): fewer leave it varying across the band, more smooth it along.
     rtol : relative residual of the pressure and viscous solves.
     viscous_pde_weight : weight of the PDE row in the viscous solve (method.md sec. 3).
     manage_every : particle management (holes, merging) every this many steps; 0 = off.
@@ -91,6 +94,7 @@ class Numerics:
     smooth_curvature: bool = True
     colour_passes: int = 1
     curvature_passes: int = 20
+    potential_passes: int = 12
     rtol: float = 1e-8
     viscous_pde_weight: float = 1e6
     manage_every: int = 1
@@ -109,7 +113,7 @@ class Numerics:
         if not isinstance(self.smooth_curvature, bool):
             raise ValueError(f"Numerics.smooth_curvature must be true or false; got "
                              f"{self.smooth_curvature!r}")
-        for name in ("colour_passes", "curvature_passes"):
+        for name in ("colour_passes", "curvature_passes", "potential_passes"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 50:
                 raise ValueError(f"Numerics.{name} must be an integer in [1, 50]; got "

@@ -59,7 +59,8 @@ def run_scene(scene: Scene, out_dir=None, *, frame_every: int = 50,
     """Run ``scene`` to ``scene.t_end`` (or ``max_steps``); see the module doc.
 
     ``out_dir=None`` writes nothing (diagnostics rows are still returned).
-    ``on_step(stepper, row)`` is called after every step.
+    ``on_step(stepper, row)`` is called after every step; when it returns True the run
+    stops there (with a last frame), as at the end time.
     """
     if isinstance(frame_every, bool) or not isinstance(frame_every, int) or frame_every < 1:
         raise ValueError(f"frame_every must be a positive integer; got {frame_every!r}")
@@ -95,10 +96,11 @@ def run_scene(scene: Scene, out_dir=None, *, frame_every: int = 50,
             if writer:
                 writer.write(row)
             _check_stable(stepper, report, frame)
-            if on_step is not None:
-                on_step(stepper, row)
+            stop = on_step is not None and on_step(stepper, row)
             if stepper.step_index % frame_every == 0:
                 frame()
+            if stop:
+                break
             now = time.perf_counter()
             if progress and now - last_print > 5.0:
                 last_print = now

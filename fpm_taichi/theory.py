@@ -22,20 +22,36 @@ def rt_inviscid_n2(rho_heavy, rho_light, g, k, sigma=0.0) -> float:
 
 
 def _rt_viscous_residual(n, rho_heavy, rho_light, nu_heavy, nu_light, g, k, sigma):
-    """Left side of the exact viscous dispersion relation (validation.md); fluid 1 is
-    the lower (light) one, fluid 2 the upper (heavy) one."""
-    import math
+    """Left side of the exact viscous dispersion relation (validation.md) at a real or
+    complex n; fluid 1 is the lower (light) one, fluid 2 the upper (heavy) one.  q_j is
+    the principal root (Re q_j > 0: the vorticity decays away from the interface)."""
+    import cmath
 
     total = rho_heavy + rho_light
     a1, a2 = rho_light / total, rho_heavy / total
     nu1, nu2 = nu_light, nu_heavy
-    q1, q2 = math.sqrt(k * k + n / nu1), math.sqrt(k * k + n / nu2)
+    q1, q2 = cmath.sqrt(k * k + n / nu1), cmath.sqrt(k * k + n / nu2)
     d = a1 * nu1 - a2 * nu2
     return (-((g * k / n ** 2) * (a1 - a2 + k * k * sigma / (g * total)) + 1)
             * (a2 * q1 + a1 * q2 - k)
             - 4 * k * a1 * a2
             + (4 * k * k / n) * d * (a2 * q1 - a1 * q2 + k * (a1 - a2))
             + (4 * k ** 3 / n ** 2) * d * d * (q1 - k) * (q2 - k))
+
+
+def _check_rt(rho_heavy, rho_light, nu_heavy, nu_light, g, k, sigma):
+    import math
+
+    for name, value in (("rho_heavy", rho_heavy), ("rho_light", rho_light), ("g", g),
+                        ("k", k)):
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be positive; got {value!r}")
+    if not rho_heavy > rho_light:
+        raise ValueError("rho_heavy must exceed rho_light for a Rayleigh-Taylor mode")
+    if nu_heavy < 0 or nu_light < 0 or sigma < 0:
+        raise ValueError("viscosities and sigma must be >= 0")
+    if (nu_heavy == 0) != (nu_light == 0):
+        raise ValueError("give both viscosities, or both zero (inviscid)")
 
 
 def rt_growth_rate(rho_heavy: float, rho_light: float, nu_heavy: float, nu_light: float,
@@ -49,23 +65,44 @@ def rt_growth_rate(rho_heavy: float, rho_light: float, nu_heavy: float, nu_light
 
     from scipy.optimize import brentq
 
-    for name, value in (("rho_heavy", rho_heavy), ("rho_light", rho_light), ("g", g),
-                        ("k", k)):
-        if not (math.isfinite(value) and value > 0):
-            raise ValueError(f"{name} must be positive; got {value!r}")
-    if not rho_heavy > rho_light:
-        raise ValueError("rho_heavy must exceed rho_light for a Rayleigh-Taylor mode")
-    if nu_heavy < 0 or nu_light < 0 or sigma < 0:
-        raise ValueError("viscosities and sigma must be >= 0")
+    _check_rt(rho_heavy, rho_light, nu_heavy, nu_light, g, k, sigma)
     n2 = rt_inviscid_n2(rho_heavy, rho_light, g, k, sigma)
     if n2 <= 0:
         return 0.0
     upper = math.sqrt(n2)
-    if nu_heavy == 0 and nu_light == 0:
+    if nu_heavy == 0:
         return upper
-    if nu_heavy == 0 or nu_light == 0:
-        raise ValueError("give both viscosities, or both zero (inviscid)")
     args = (rho_heavy, rho_light, nu_heavy, nu_light, g, k, sigma)
-    lo = upper * 1e-9
-    return brentq(_rt_viscous_residual, lo, upper, args=args, xtol=1e-14 * upper,
-                  rtol=1e-13)
+    return brentq(lambda n: _rt_viscous_residual(n, *args).real, upper * 1e-9, upper,
+                  xtol=1e-14 * upper, rtol=1e-13)
+
+
+def rt_damped_mode(rho_heavy: float, rho_light: float, nu_heavy: float, nu_light: float,
+                   g: float, k: float, sigma: float) -> complex:
+    """The normal mode exp(n t) of a stabilised interface (sigma > sigma_c): the complex
+    root n = -gamma + i omega of the exact viscous relation that continues the inviscid
+    i sqrt(-n^2) (gamma the damping rate, omega the angular frequency).  Inviscid: the
+    pure oscillation."""
+    import math
+
+    from scipy.optimize import root
+
+    _check_rt(rho_heavy, rho_light, nu_heavy, nu_light, g, k, sigma)
+    n2 = rt_inviscid_n2(rho_heavy, rho_light, g, k, sigma)
+    if n2 >= 0:
+        raise ValueError(f"sigma = {sigma} does not stabilise the mode (sigma_c = "
+                         f"{rt_critical_sigma(rho_heavy, rho_light, g, k)})")
+    omega = math.sqrt(-n2)
+    if nu_heavy == 0:
+        return complex(0.0, omega)
+    args = (rho_heavy, rho_light, nu_heavy, nu_light, g, k, sigma)
+
+    def parts(z):
+        r = _rt_viscous_residual(complex(z[0], z[1]), *args) / k
+        return [r.real, r.imag]
+
+    sol = root(parts, [-nu_heavy * k * k, omega], tol=1e-13)
+    n = complex(*sol.x)
+    if not sol.success or n.imag <= 0 or n.real >= 0:
+        raise RuntimeError(f"no damped oscillating root found (got n = {n:.6g})")
+    return n

@@ -25,6 +25,8 @@ def _run(*args, timeout=300):
     (["verify", "poisson", "--precision", "f16"], "invalid choice: 'f16'"),
     (["bench", "kernels", "--sizes", "10k"], "comma-separated particle counts"),
     (["bench", "kernels", "--sizes", "50"], "every size must be >= 100"),
+    (["validate", "rt-growth", "--resolutions", "32.5"], "whole numbers of particles"),
+    (["validate", "rt-growth", "--resolutions", "4"], "at least 8"),
 ])
 def test_bad_arguments_give_one_clear_line(capsys, args, message):
     try:

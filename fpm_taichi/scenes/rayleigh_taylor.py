@@ -17,7 +17,7 @@ import numpy as np
 
 from ..scene import Numerics, Phase, Scene
 from ..shapes import HalfPlane
-from ..theory import rt_growth_rate
+from ..theory import rt_critical_sigma, rt_damped_mode, rt_growth_rate
 
 SIDES = ("free-slip", "periodic")
 
@@ -68,9 +68,24 @@ def rayleigh_taylor_scene(wavelength: float = 0.2, rho_heavy: float = 3.0,
                  numerics=numerics or Numerics())
 
 
-def linear_growth_rate(scene: Scene, wavelength: float) -> float:
-    """The exact viscous growth rate of the scene's mode (validation.md)."""
+def _mode_arguments(scene: Scene, wavelength: float):
     light, heavy = scene.phases
-    return rt_growth_rate(heavy.density, light.density, heavy.viscosity / heavy.density,
-                          light.viscosity / light.density, -scene.gravity[1],
-                          2 * math.pi / wavelength, scene.sigma)
+    return (heavy.density, light.density, heavy.viscosity / heavy.density,
+            light.viscosity / light.density, -scene.gravity[1], 2 * math.pi / wavelength)
+
+
+def linear_growth_rate(scene: Scene, wavelength: float) -> float:
+    """The exact viscous growth rate of the scene's mode (validation.md); 0 when surface
+    tension stabilises it."""
+    return rt_growth_rate(*_mode_arguments(scene, wavelength), scene.sigma)
+
+
+def damped_mode(scene: Scene, wavelength: float) -> complex:
+    """n = -gamma + i omega of the scene's mode when sigma > sigma_c (exact viscous)."""
+    return rt_damped_mode(*_mode_arguments(scene, wavelength), scene.sigma)
+
+
+def critical_sigma(scene: Scene, wavelength: float) -> float:
+    """sigma_c = (rho_h - rho_l) g / k^2 for the scene's fluids and mode."""
+    rho_h, rho_l, _, _, g, k = _mode_arguments(scene, wavelength)
+    return rt_critical_sigma(rho_h, rho_l, g, k)
