@@ -14,13 +14,14 @@ def test_erfinv_matches_scipy():
     from scipy.special import erfinv as exact
 
     xs = np.array([-0.998, -0.9, -0.5, -0.01, 0.0, 0.2, 0.7, 0.95, 0.999])
-    out = ti.field(float, len(xs))
-    src = ti.field(float, len(xs))
+    size = len(xs)
+    out = ti.field(float, size)
+    src = ti.field(float, size)
     src.from_numpy(xs)
 
     @ti.kernel
     def apply():
-        for i in range(len(xs)):
+        for i in range(size):
             out[i] = erfinv(src[i])
 
     apply()
