@@ -25,8 +25,7 @@ wall error that acts like extra surface tension (docs/validation.md).
 The validation (:func:`validate`) runs sigma = 0 and 0.5 sigma_c (growth rates) and
 1.5 sigma_c (bounded and oscillating) at every resolution, and brackets the critical
 surface tension with 0.9 sigma_c (must grow: a reaches 1.5 a_0) and 1.1 sigma_c (must
-not) at
-the finest.  Each row records what was measured, the theory, and whether its check
+not) at the finest.  Each row records what was measured, the theory, and whether its check
 passed; the checks of the finer resolution are the targets of the validation.
 """
 
