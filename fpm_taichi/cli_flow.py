@@ -51,11 +51,11 @@ def add_commands(commands):
                     help="wavelength sqrt(wavelength g) / nu (default 76)")
     rt.add_argument("--gravity", type=positive_float, default=9.81)
     rt.add_argument("--sigma", type=float, default=0.0, help="surface tension (default 0)")
-    rt.add_argument("--amplitude", type=positive_float, default=0.05,
-                    help="initial amplitude in wavelengths (default 0.05)")
+    rt.add_argument("--amplitude", type=positive_float, default=0.002,
+                    help="initial amplitude in wavelengths (default 0.002)")
     rt.add_argument("--sides", choices=("free-slip", "periodic"), default="free-slip")
     rt.add_argument("--dx", type=positive_float, default=None,
-                    help="particle spacing (default wavelength / 32)")
+                    help="particle spacing (default wavelength / 64)")
     rt.add_argument("--t-end", type=positive_float, default=1.0)
     rt.add_argument("--steps", type=positive_int, default=None)
     _output_options(rt, default_out="out/rayleigh_taylor")

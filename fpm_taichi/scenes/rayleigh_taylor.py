@@ -25,11 +25,11 @@ SIDES = ("free-slip", "periodic")
 def rayleigh_taylor_scene(wavelength: float = 0.2, rho_heavy: float = 3.0,
                           rho_light: float = 1.0, reynolds: float = 76.0,
                           gravity: float = 9.81, sigma: float = 0.0,
-                          amplitude: float = 0.05, sides: str = "free-slip",
+                          amplitude: float = 0.002, sides: str = "free-slip",
                           dx: float | None = None, t_end: float = 1.0,
                           numerics: Numerics | None = None) -> Scene:
     """The scene; ``amplitude`` is eta0 in wavelengths, ``dx`` defaults to
-    wavelength / 32."""
+    wavelength / 64 (the demo's resolution; the validation's finer one)."""
     for name, value in (("wavelength", wavelength), ("rho_heavy", rho_heavy),
                         ("rho_light", rho_light), ("reynolds", reynolds),
                         ("gravity", gravity)):
@@ -41,7 +41,7 @@ def rayleigh_taylor_scene(wavelength: float = 0.2, rho_heavy: float = 3.0,
         raise ValueError(f"amplitude must be in (0, 0.25) wavelengths; got {amplitude!r}")
     if sides not in SIDES:
         raise ValueError(f"sides must be one of {', '.join(SIDES)}; got {sides!r}")
-    dx = wavelength / 32 if dx is None else dx
+    dx = wavelength / 64 if dx is None else dx
     width = wavelength / 2 if sides == "free-slip" else wavelength
     height = 2 * wavelength
     nu = wavelength * math.sqrt(wavelength * gravity) / reynolds
