@@ -25,25 +25,32 @@ def positive_float(text):
     return value
 
 
-def size_list(text):
+def _comma_list(text, convert, valid, what):
+    """Comma-separated values through ``convert``, each passing ``valid``; ``what``
+    describes them in the error."""
     try:
-        sizes = [int(part) for part in text.split(",") if part.strip()]
+        values = [convert(part) for part in text.split(",") if part.strip()]
     except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated particle counts such as 10000,20000; got {text!r}")
-    if not sizes or min(sizes) < 100:
-        raise argparse.ArgumentTypeError(f"every size must be >= 100 particles; got {text!r}")
-    return sizes
+        values = []
+    if not values or not all(valid(v) for v in values):
+        raise argparse.ArgumentTypeError(f"expected {what}; got {text!r}")
+    return values
+
+
+def size_list(text):
+    return _comma_list(text, int, lambda v: v >= 100,
+                       "comma-separated particle counts such as 10000,20000, every size "
+                       "must be >= 100 particles")
 
 
 def number_list(text):
-    try:
-        values = [float(part) for part in text.split(",") if part.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers; got {text!r}")
-    if not values or min(values) <= 0:
-        raise argparse.ArgumentTypeError(f"expected positive numbers; got {text!r}")
-    return values
+    return _comma_list(text, float, lambda v: v > 0, "comma-separated positive numbers")
+
+
+def divisions_list(text):
+    return _comma_list(text, int, lambda v: v >= 8,
+                       "comma-separated whole numbers of particles per wavelength, at "
+                       "least 8")
 
 
 def runtime_options(parser, precision_default="f64", precision_help=None):

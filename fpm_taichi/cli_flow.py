@@ -8,7 +8,8 @@ import sys
 import time
 from pathlib import Path
 
-from .cli_args import number_list, positive_float, positive_int, runtime_options
+from .cli_args import divisions_list, number_list, positive_float, positive_int, \
+    runtime_options
 
 
 def add_commands(commands):
@@ -106,7 +107,7 @@ def add_commands(commands):
                     "resolution), and the critical surface tension bracketed by 0.9 and "
                     "1.1 sigma_c at the finest.  Exits with 1 when a check at the finest "
                     "resolution fails.")
-    growth.add_argument("--resolutions", type=number_list, default=[32.0, 64.0],
+    growth.add_argument("--resolutions", type=divisions_list, default=[32, 64],
                         help="particles per wavelength (default 32,64)")
     growth.add_argument("--sides", choices=("free-slip", "periodic"), default="periodic",
                         help="side boundaries (default periodic; see docs/validation.md)")
@@ -268,13 +269,9 @@ def _write_study(args, record, text, figure, rows):
 def rt_growth_command(args):
     from .rt_study import figure, table, targets_met, validate
 
-    divisions = [int(n) for n in args.resolutions]
-    if any(n != d or n < 8 for n, d in zip(divisions, args.resolutions)):
-        raise ValueError(f"--resolutions takes whole numbers of particles per wavelength, "
-                         f"at least 8; got {args.resolutions}")
     info = _init(args)
     start = time.perf_counter()
-    rows = validate(divisions, args.out, sides=args.sides, progress=not args.quiet)
+    rows = validate(args.resolutions, args.out, sides=args.sides, progress=not args.quiet)
     text = table(rows)
     print(text)
     met = targets_met(rows)

@@ -44,6 +44,21 @@ def mode_amplitude(x, phase, kind, k: float, width: float, fluid_area: float,
     return float(-2.0 * volume / width * np.cos(k * (x[heavy, 0] - x0)).sum())
 
 
+def sample_interface(stepper, k: float, heavy_phase: int = 1):
+    """(a, spike, bubble) of a running scene: the mode amplitude over its box, the
+    lowest heavy fluid particle's y and the highest other fluid particle's y.  Copies
+    only the positions, phases and kinds from the device."""
+    n, box = stepper.state.n, stepper.scene.box
+    x = stepper.state.x.to_numpy()[:n]
+    phase = stepper.state.phase.to_numpy()[:n]
+    kind = stepper.state.kind.to_numpy()[:n]
+    a = mode_amplitude(x, phase, kind, k, box.width, box.width * box.height,
+                       heavy_phase, x0=box.x0)
+    fluid = kind == FLUID
+    heavy = fluid & (phase == heavy_phase)
+    return a, float(x[heavy, 1].min()), float(x[fluid & ~heavy, 1].max())
+
+
 def linear_window(t, a, k: float, limit: float = LINEAR_LIMIT):
     """The samples up to (not including) the first with k |a| >= limit."""
     t, a = np.asarray(t, float), np.asarray(a, float)

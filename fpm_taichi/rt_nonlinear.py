@@ -23,10 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .interface_amplitude import fit_growth_rate, mode_amplitude
+from .interface_amplitude import fit_growth_rate, sample_interface
 from .scene import Numerics
 from .scenes.rayleigh_taylor import linear_growth_rate, rayleigh_taylor_scene
-from .state import FLUID
 
 
 def run_long(divisions: int = 64, amplitude: float = 0.002, t_end: float = 1.0,
@@ -45,12 +44,7 @@ def run_long(divisions: int = 64, amplitude: float = 0.002, t_end: float = 1.0,
     tracks = []
 
     def record(st, row=None):
-        d = st.state.to_numpy()
-        fluid = d["kind"] == FLUID
-        heavy, light = fluid & (d["phase"] == 1), fluid & (d["phase"] == 0)
-        tracks.append((st.t, mode_amplitude(d["x"], d["phase"], d["kind"], k, box.width,
-                                            box.width * box.height, x0=box.x0),
-                       d["x"][heavy, 1].min(), d["x"][light, 1].max()))
+        tracks.append((st.t, *sample_interface(st, k)))
 
     record(stepper)
     start = time.perf_counter()

@@ -35,7 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .interface_amplitude import LINEAR_LIMIT, fit_growth_rate, mode_amplitude, oscillation
+from .interface_amplitude import LINEAR_LIMIT, fit_growth_rate, oscillation, \
+    sample_interface
 from .scene import Numerics
 from .scenes.rayleigh_taylor import critical_sigma, damped_mode, linear_growth_rate, \
     rayleigh_taylor_scene
@@ -69,15 +70,12 @@ def run_growth_case(sigma_fraction: float, divisions: int, check: str, t_end: fl
                                      numerics=numerics)
 
     scene = make(sigma_fraction * critical_sigma(make(0.0), wavelength))
-    box = scene.box
     stepper = Stepper(scene)
     times, amplitudes = [], []
 
     def measure(st, row=None):
-        d = st.state.to_numpy()
         times.append(st.t)
-        amplitudes.append(mode_amplitude(d["x"], d["phase"], d["kind"], k, box.width,
-                                         box.width * box.height, x0=box.x0))
+        amplitudes.append(sample_interface(st, k)[0])
         return check == "rate" and k * abs(amplitudes[-1]) >= STOP_AFTER * LINEAR_LIMIT
 
     measure(stepper)
