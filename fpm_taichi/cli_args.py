@@ -49,8 +49,8 @@ def number_list(text):
 
 def divisions_list(text):
     return _comma_list(text, int, lambda v: v >= 8,
-                       "comma-separated whole numbers of particles per wavelength, at "
-                       "least 8")
+                       "comma-separated whole numbers of particles per wavelength (or "
+                       "per unit length), at least 8")
 
 
 def runtime_options(parser, precision_default="f64", precision_help=None):

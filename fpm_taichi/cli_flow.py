@@ -1,6 +1,7 @@
-"""Command line for flows: ``run laplace``, ``run rayleigh-taylor``, ``run scene
-FILE.toml``, ``render DIR``, ``validate laplace-sweep`` and ``validate rt-growth``
-(registered by
+"""Command line for flows: ``run laplace``, ``run rayleigh-taylor``, ``run
+rising-bubble``, ``run scene FILE.toml``, ``render DIR``, ``validate laplace-sweep``,
+``validate rt-growth``, ``validate rising-bubble``, ``validate curvature`` and
+``validate channel`` (registered by
 :mod:`fpm_taichi.cli`)."""
 
 import json
@@ -35,9 +36,6 @@ def add_commands(commands):
                          help="end time (default: max(2 viscous, 20 capillary times))")
     laplace.add_argument("--steps", type=positive_int, default=None,
                          help="stop after this many steps (default: run to --t-end)")
-    laplace.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                         help="a Numerics choice, e.g. --set curvature_passes=8 "
-                              "(repeatable; see docs/scenes.md)")
     _output_options(laplace, default_out="out/laplace")
     runtime_options(laplace)
 
@@ -61,6 +59,28 @@ def add_commands(commands):
     rt.add_argument("--steps", type=positive_int, default=None)
     _output_options(rt, default_out="out/rayleigh_taylor")
     runtime_options(rt)
+
+    bubble = kinds.add_parser(
+        "rising-bubble", help="a bubble rising in liquid: Hysing et al. (2009) case 1",
+        description="A bubble of radius 0.25 at (0.5, 0.5) rises in the box [0,1] x "
+                    "[0,2] (no-slip top and bottom, free-slip sides); defaults are the "
+                    "benchmark's test case 1.  Writes frames, PNGs, DIR/series.csv (t, "
+                    "y_c, V_c, circularity, area) and DIR/summary.json (extrema, and "
+                    "their errors against the benchmark's curves for case 1).")
+    bubble.add_argument("--rho-liquid", type=positive_float, default=1000.0)
+    bubble.add_argument("--rho-bubble", type=positive_float, default=100.0)
+    bubble.add_argument("--mu-liquid", type=positive_float, default=10.0)
+    bubble.add_argument("--mu-bubble", type=positive_float, default=1.0)
+    bubble.add_argument("--sigma", type=positive_float, default=24.5)
+    bubble.add_argument("--gravity", type=positive_float, default=0.98,
+                        help="|g|, pointing down (default 0.98)")
+    bubble.add_argument("--radius", type=positive_float, default=0.25)
+    bubble.add_argument("--dx", type=positive_float, default=1 / 40,
+                        help="particle spacing 1/N (default 1/40 = 0.025)")
+    bubble.add_argument("--t-end", type=positive_float, default=3.0)
+    bubble.add_argument("--steps", type=positive_int, default=None)
+    _output_options(bubble, default_out="out/rising_bubble")
+    runtime_options(bubble)
 
     scene = kinds.add_parser("scene", help="a scene from a TOML file",
                              description="Run the scene described by a TOML file "
@@ -117,6 +137,56 @@ def add_commands(commands):
     growth.add_argument("--quiet", action="store_true", help="no progress lines")
     runtime_options(growth)
 
+    rising = vkinds.add_parser(
+        "rising-bubble", help="the rising bubble against Hysing et al. (2009), case 1",
+        description="Run the benchmark's test case 1 to t = 3 at every resolution and "
+                    "compare min circularity, max rise velocity, y_c(3), the times of "
+                    "the extrema and the bubble's area with the published curves.  "
+                    "Exits with 1 when a target at the finest resolution fails (or it "
+                    "has none: targets start at dx = 1/80).")
+    rising.add_argument("--resolutions", type=divisions_list, default=[40, 80],
+                        help="particles per unit length N, dx = 1/N (default 40,80)")
+    rising.add_argument("--out", type=Path, default=None, metavar="DIR",
+                        help="write each run's diagnostics.csv, series.csv and "
+                             "summary.json here")
+    _study_outputs(rising, "the curves and shapes against the reference")
+    rising.add_argument("--quiet", action="store_true", help="no progress lines")
+    runtime_options(rising)
+
+    curvature = vkinds.add_parser(
+        "curvature", help="normal and curvature of varying-curvature shapes, static",
+        description="Build the particle cloud of a circle, perturbed circles "
+                    "r = R (1 + 0.05 cos m theta), m = 2, 4, 8, and an ellipse; compute "
+                    "the interface fields at t = 0 (no time step) and compare the normal "
+                    "and the curvature, raw and band-averaged, with the exact ones at the "
+                    "closest point of the curve, including the amplitude of mode m "
+                    "(see docs/validation.md).  Exits with 1 when the target (modes 2 to "
+                    "4 within 2 % at R/dx = 25, not worse at finer resolution) is not "
+                    "met.")
+    curvature.add_argument("--resolutions", type=number_list, default=[12.0, 25.0, 50.0],
+                           help="particles per radius R/dx (default 12,25,50; at least 6)")
+    _study_outputs(curvature, "the mode-ratio and profile figure")
+    curvature.add_argument("--quiet", action="store_true", help="no progress lines")
+    runtime_options(curvature)
+
+    channel = vkinds.add_parser(
+        "channel", help="two-layer channel flow (viscosity jumps) against the exact "
+                        "profile",
+        description="Periodic channel with no-slip walls driven by a body force along "
+                    "x: two layers with viscosity ratios 10 and 100 (density ratio 10) "
+                    "from rest to steady state against the exact piecewise-quadratic "
+                    "profile, and the start-up of one fluid against its series solution "
+                    "(see docs/validation.md).  Exits with 1 when the relative L2 error "
+                    "of u exceeds 1 % at the finest resolution.")
+    channel.add_argument("--resolutions", type=divisions_list, default=[16, 32, 64],
+                         help="particles across the channel, even (default 16,32,64)")
+    channel.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                         help="a Numerics choice for every run, e.g. --set "
+                              "viscous_form=flux (repeatable; dt_max is the study's)")
+    _study_outputs(channel, "the profile and convergence figure")
+    channel.add_argument("--quiet", action="store_true", help="no progress lines")
+    runtime_options(channel)
+
 
 def _study_outputs(parser, figure):
     """--json, --table and --figure of a validation study."""
@@ -129,6 +199,9 @@ def _study_outputs(parser, figure):
 
 
 def _output_options(parser, default_out):
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                        help="a Numerics choice, e.g. --set curvature_passes=8 or --set "
+                             "pressure_form=flux (repeatable; see docs/scenes.md)")
     parser.add_argument("--out", type=Path, default=default_out, required=default_out is None,
                         metavar="DIR", help="output directory"
                         + (f" (default {default_out})" if default_out else ""))
@@ -154,8 +227,9 @@ def _render_if_asked(args):
         print(f"wrote {len(paths)} PNG frames to {args.out / 'png'}", file=sys.stderr)
 
 
-def _numerics(settings):
-    from dataclasses import fields
+def _numerics(settings, base=None):
+    """Numerics from ``--set NAME=VALUE`` items, over ``base`` (default: the defaults)."""
+    from dataclasses import fields, replace
 
     from .scene import Numerics
 
@@ -171,12 +245,14 @@ def _numerics(settings):
             if text.lower() not in ("true", "false"):
                 raise ValueError(f"--set {name} takes true or false; got {text!r}")
             values[name] = text.lower() == "true"
+        elif isinstance(default, str):
+            values[name] = text
         else:
             try:
                 values[name] = int(text) if isinstance(default, int) else float(text)
             except ValueError:
                 raise ValueError(f"--set {name} takes a number; got {text!r}") from None
-    return Numerics(**values)
+    return replace(base or Numerics(), **values)
 
 
 def run_laplace_command(args):
@@ -204,6 +280,9 @@ def run_scene_command(args):
         scene = scene_from_toml(args.file)
     except FileNotFoundError:
         raise ValueError(f"scene file {args.file} does not exist")
+    if args.set:
+        from dataclasses import replace
+        scene = replace(scene, numerics=_numerics(args.set, scene.numerics))
     _init(args)
     result = run_scene(scene, args.out, frame_every=args.frame_every,
                        max_steps=args.steps, progress=not args.quiet)
@@ -220,7 +299,8 @@ def run_rayleigh_taylor_command(args):
     scene = rayleigh_taylor_scene(
         wavelength=args.wavelength, rho_heavy=args.rho_heavy, rho_light=args.rho_light,
         reynolds=args.reynolds, gravity=args.gravity, sigma=args.sigma,
-        amplitude=args.amplitude, sides=args.sides, dx=args.dx, t_end=args.t_end)
+        amplitude=args.amplitude, sides=args.sides, dx=args.dx, t_end=args.t_end,
+        numerics=_numerics(args.set))
     _init(args)
     result = run_scene(scene, args.out, frame_every=args.frame_every,
                        max_steps=args.steps, progress=not args.quiet)
@@ -285,8 +365,103 @@ def rt_growth_command(args):
     return 0 if met else 1
 
 
+def run_rising_bubble_command(args):
+    from .bubble_study import run_bubble
+
+    numerics = _numerics(args.set)
+    _init(args)
+    s = run_bubble(args.dx, args.out, t_end=args.t_end, max_steps=args.steps,
+                   frame_every=args.frame_every, progress=not args.quiet,
+                   numerics=numerics,
+                   rho_liquid=args.rho_liquid, rho_bubble=args.rho_bubble,
+                   mu_liquid=args.mu_liquid, mu_bubble=args.mu_bubble, sigma=args.sigma,
+                   gravity=args.gravity, radius=args.radius)
+    _render_if_asked(args)
+    errors = s.get("errors", {})
+
+    def err(q):
+        return f" ({100 * errors[q]:+.1f} %)" if q in errors else ""
+
+    print(f"{s['steps']} steps to t = {s['t']:.6g} in {s['seconds']:.1f} s; y_c "
+          f"{s['y_c_end']:.4f}{err('y_c_end')}, max V_c {s['max_rise_velocity']:.4f} at "
+          f"t = {s['t_max_rise_velocity']:.3f}{err('max_rise_velocity')}, min "
+          f"circularity {s['min_circularity']:.4f} at t = {s['t_min_circularity']:.3f}"
+          f"{err('min_circularity')}, area change {100 * s['area_change']:.2f} %"
+          + (" (errors against the benchmark over the same time)" if errors else "")
+          + f"; wrote {args.out / 'series.csv'} and summary.json")
+    return 0
+
+
+def rising_bubble_command(args):
+    from .bubble_study import figure, table, targets_met, validate
+
+    info = _init(args)
+    start = time.perf_counter()
+    rows = validate(args.resolutions, args.out, progress=not args.quiet)
+    text = table(rows)
+    print(text)
+    met = targets_met(rows)
+    record = {"command": "fpm-taichi " + " ".join(sys.argv[1:]), "arch": info.arch,
+              "precision": info.precision, "seconds": time.perf_counter() - start,
+              "targets_met": met, "rows": rows}
+    _write_study(args, record, text, figure, rows)
+    if not met:
+        print("rising-bubble: a target at the finest resolution failed or it has none "
+              "(see the table)", file=sys.stderr)
+    return 0 if met else 1
+
+
+def curvature_command(args):
+    from .curvature_study import TARGET_RESOLUTION, check_resolutions, figure, study, \
+        table, targets_met
+
+    resolutions = check_resolutions(args.resolutions)
+    info = _init(args)
+    start = time.perf_counter()
+    rows = study(resolutions, progress=not args.quiet)
+    text = table(rows)
+    print(text)
+    met = targets_met(rows)
+    record = {"command": "fpm-taichi " + " ".join(sys.argv[1:]), "arch": info.arch,
+              "precision": info.precision, "seconds": time.perf_counter() - start,
+              "targets_met": met, "rows": rows}
+    _write_study(args, record, text, figure, rows)
+    if met is None:
+        print(f"curvature: R/dx = {TARGET_RESOLUTION} is not among the resolutions, so "
+              f"the target was not checked", file=sys.stderr)
+    elif not met:
+        print(f"curvature: the target (modes 2 to 4 within 2 % at R/dx = "
+              f"{TARGET_RESOLUTION}, not worse when finer) is not met (see the table)",
+              file=sys.stderr)
+    return 1 if met is False else 0
+
+
+def channel_command(args):
+    from .channel_study import figure, table, targets_met, validate
+
+    numerics = _numerics(args.set)
+    info = _init(args)
+    start = time.perf_counter()
+    rows = validate(args.resolutions, numerics=numerics, progress=not args.quiet)
+    text = table(rows)
+    print(text)
+    met = targets_met(rows)
+    record = {"command": "fpm-taichi " + " ".join(sys.argv[1:]), "arch": info.arch,
+              "precision": info.precision, "seconds": time.perf_counter() - start,
+              "targets_met": met, "rows": rows}
+    _write_study(args, record, text, figure, rows)
+    if not met:
+        print("channel: the error of u exceeds 1 % at the finest resolution (see the "
+              "table)", file=sys.stderr)
+    return 0 if met else 1
+
+
 HANDLERS = {("run", "laplace"): run_laplace_command, ("run", "scene"): run_scene_command,
             ("run", "rayleigh-taylor"): run_rayleigh_taylor_command,
             ("render", None): render_command,
             ("validate", "laplace-sweep"): laplace_sweep_command,
-            ("validate", "rt-growth"): rt_growth_command}
+            ("validate", "rt-growth"): rt_growth_command,
+            ("validate", "curvature"): curvature_command,
+            ("run", "rising-bubble"): run_rising_bubble_command,
+            ("validate", "rising-bubble"): rising_bubble_command,
+            ("validate", "channel"): channel_command}

@@ -11,6 +11,14 @@ The fit reproduces constants, so sum_j c_ij = 0 and the stencil is applied to th
 differences psi_j - psi_i, which loses less to rounding.  The stencils reproduce every
 quadratic polynomial exactly; on scattered points the gradient is second order and the
 Laplacian first order in h.
+
+``fit="difference"`` fits the differences instead (method.md section 2, the cheaper
+variant): the rows are m_j without their constant, for psi_j - psi_i, and the five
+derivatives are the unknowns (the constant is pinned to psi_i: M gets the row and
+column e_0 e_0^T).  Then sum_j c_ij != 0, and D psi(x_i) = sum_j c_ij (psi_j - psi_i)
+depends on psi_i itself: the Laplacian stencil has the diagonal -sum_j c_ij, which is
+what an operator assembled from it (:mod:`fpm_taichi.flux_pressure`) needs.  These
+stencils reproduce every quadratic too.
 """
 
 import taichi as ti
@@ -22,19 +30,25 @@ from .neighbors import NeighborList, SlotTable
 from .runtime import epsilon
 
 DEFAULT_ALPHA = 6.25
+FITS = ("full", "difference")
 
 
 @ti.kernel
 def _build(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.template(),
            coef: ti.template(), h: float, alpha: float, period_x: float,
-           rcond_min: float, first_bad: ti.template(), rcond: ti.template()):
+           differences: ti.i32, rcond_min: float, first_bad: ti.template(),
+           rcond: ti.template()):
     for i in range(n):
         c = count[i]
         M = zeros66()
         for k in range(c):
             d = displacement(x[i], x[index[i, k]], period_x)
             m = taylor_row(d, h)
+            if differences:
+                m[0] = 0.0
             M += weight(d, h, alpha) * m.outer_product(m)
+        if differences:
+            M[0, 0] = 1.0
         L = cholesky(M)
         if guard_check(first_bad, rcond, i, L, c, rcond_min):
             sx = cholesky_solve(L, unit(1))
@@ -43,6 +57,8 @@ def _build(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.template
             for k in range(c):
                 d = displacement(x[i], x[index[i, k]], period_x)
                 m = taylor_row(d, h)
+                if differences:
+                    m[0] = 0.0
                 w = weight(d, h, alpha)
                 coef[i, k] = ti.Vector([w * m.dot(sx) / h, w * m.dot(sy) / h,
                                         w * m.dot(sl) / (h * h)])
@@ -85,13 +101,17 @@ class DerivativeOperators:
 
     Call :meth:`build` after every neighbour rebuild (the stencils depend on the
     positions), then apply the operators to any fields of the same particles.
-    ``rcond_min`` defaults to ``100 * eps`` of the running precision.
+    ``rcond_min`` defaults to ``100 * eps`` of the running precision; ``fit`` is
+    ``"full"`` or ``"difference"`` (module doc).
     """
 
     def __init__(self, neighbors: NeighborList, alpha: float = DEFAULT_ALPHA,
-                 rcond_min: float | None = None):
+                 rcond_min: float | None = None, fit: str = "full"):
         if not alpha > 0:
             raise ValueError(f"alpha must be positive; got {alpha!r}")
+        if fit not in FITS:
+            raise ValueError(f"fit must be one of {', '.join(FITS)}; got {fit!r}")
+        self.fit = fit
         self.neighbors = neighbors
         self.alpha = float(alpha)
         self.rcond_min = 100.0 * epsilon() if rcond_min is None else float(rcond_min)
@@ -105,21 +125,24 @@ class DerivativeOperators:
         self.n = nl.n
         self.guard.reset()
         _build(x, nl.n, nl.index, nl.count, self._coef.field(), nl.h, self.alpha,
-               nl.box.period, self.rcond_min, self.guard.first_bad, self.guard.rcond)
+               nl.box.period, int(self.fit == "difference"), self.rcond_min,
+               self.guard.first_bad, self.guard.rcond)
         self.guard.raise_if_bad(x, nl.count, "derivative stencil", self.rcond_min)
 
-    def _args(self):
+    def stencil_args(self):
+        """(n, neighbour index, neighbour count, stencil table): what a kernel needs to
+        apply the stencils; the table holds (c^x_ij, c^y_ij, c^lap_ij) per slot."""
         nl = self.neighbors
         return self.n, nl.index, nl.count, self._coef.field()
 
     def gradient(self, f, out):
         """out_i = (grad f)(x_i) for a scalar field f; out is a vec2 field."""
-        _gradient(f, *self._args(), out)
+        _gradient(f, *self.stencil_args(), out)
 
     def divergence(self, u, out):
         """out_i = (div u)(x_i) for a vec2 field u."""
-        _divergence(u, *self._args(), out)
+        _divergence(u, *self.stencil_args(), out)
 
     def laplacian(self, f, out):
         """out_i = (lap f)(x_i) for a scalar field f."""
-        _laplacian(f, *self._args(), out)
+        _laplacian(f, *self.stencil_args(), out)

@@ -1,8 +1,9 @@
 """The time step (method.md section 5): Chorin projection, implicit in velocity and
 pressure, assembled at set-up from only the stages a scene needs.
 
-From step n to n+1, with F_s the interface force (below) and F = 0 (F = dt g only
-with three or more phases, see *Gravity*):
+From step n to n+1, with F_s the interface force (below) and F = dt g_b the body
+force, g_b the part of gravity not absorbed into the pressure (see *Gravity*: zero,
+or g_x e_x along a periodic x axis, or all of g with three or more phases):
 
 1. **move**: x^{n+1} = x^n + dt v^n for fluid particles; put back those that left
    the domain; rebuild the neighbour lists; manage particles (:mod:`.management`).
@@ -11,14 +12,21 @@ with three or more phases, see *Gravity*):
 4. **viscous** (implicit, per velocity component k):
 
        v~_k - (dt/rho) (mu lap v~_k + grad mu . grad v~_k)
-           = v^n_k + (dt/rho) ((grad v^n)^T grad mu)_k,
+           = v^n_k + F_k + (dt/rho) ((grad v^n)^T grad mu)_k,
 
    an FPM elliptic problem with A = 1, B = -(dt/rho) grad mu, C = -(dt/rho) mu, whose
    PDE row carries the weight ``Numerics.viscous_pde_weight`` (1e6: a near-constraint,
    so that mu = 0 gives v~ = v^n to about 1e-6 instead of a least-squares filter of
    v^n).  v~ = 0 where a component is Dirichlet (no-slip walls; the normal component on
    every wall) and dv~/dn = 0 for the tangential component on a free-slip wall.
-   Then v* = v~ + F: the force is added after the viscous solve (first-order splitting).
+   Then v* = v~.  The body force F is on the right-hand side, so a flow that F drives
+   against viscosity settles at the discrete steady solution; added after the solve
+   (v* = v~ + F) it would leave the steady state off by dt F (11 % in the channel of
+   docs/validation.md at dt = 0.01).  Without a viscous solve v* = v^n + F; at walls always.
+   With ``Numerics.viscous_form = "flux"`` the operator is in flux form instead
+   (:mod:`.flux_viscous`): v~_i - (dt/rho_i) sum_j mu_ij l_ij (v~_j - v~_i) = v^n_i + F_i
+   + (dt/rho_i) div(mu d_k v^n)_i with the harmonic pair viscosity mu_ij on
+   difference stencils, so the shear stress is continuous across a viscosity jump.
 5. **pressure** (A = 0, B = -grad rho / rho, C = 1), *balanced force*:
 
        lap p - (grad rho / rho) . grad p = (rho / dt) div v*  +  [CSF source],
@@ -31,10 +39,14 @@ with three or more phases, see *Gravity*):
    system exactly, so the least-squares gradient of p cancels F_s exactly (measured:
    1e-10 velocities; docs/validation.md).  The problem is pure Neumann: p is fixed to
    zero mean (:mod:`.elliptic`).
+   With ``Numerics.pressure_form = "flux"`` steps 5 and 6 use the flux form instead
+   (:mod:`.flux_pressure`): L_k(q) = div v* / dt + s L_k(c~) with pair coefficients k_ij = 2 / (rho_i + rho_j), and v^{n+1} = v* - dt G_k(q)
+   + dt s G_k(c~); it stays stable at density ratios where the form above gains
+   energy (1000 and above).
 6. **correct**: v^{n+1} = v* + (dt / rho) (F_s - grad q) at fluid particles, and the
-   reported pressure p = q + rho g . (x - x_ref); wall particles get their boundary
-   values (zero for Dirichlet components, the Shepard average of the fluid neighbours
-   for a free-slip tangential component).
+   reported pressure p = q + rho g_r . (x - x_ref), g_r = g - g_b; wall particles get
+   their boundary values (zero for Dirichlet components, the Shepard average of the
+   fluid neighbours for a free-slip tangential component).
 
 *Interface force.*  s = sigma kappa^ - [rho] Phi^ ([rho] = rho_1 - rho_0).  *Gravity*
 (one or two phases) is written in reduced form: with Phi = g . (x - x_ref) and
@@ -47,7 +59,11 @@ interface force, with the potential taken at the nearest interface point and
 averaged across the band (Phi^, :func:`fpm_taichi.interface.potential`), so a flat
 interface at rest is balanced like a drop of constant curvature, and a single fluid at
 rest stays at rest with the hydrostatic pressure.
-With three or more phases gravity is a body force in v* (F = dt g, not balanced).
+Along a periodic x axis Phi = g_x (x - x_ref) is not periodic, so the component g_x
+cannot be absorbed: it is a body force, g_b = g_x e_x (F = dt g_x e_x in v*: the
+force per unit volume rho g_x drives a channel along its axis), and only g_r = g_y e_y
+is reduced.  With three or more phases all of gravity is a body force in v*
+(g_b = g, not balanced).  :func:`gravity_parts` makes the split.
 
 Skipped when the scene does not need them (decided once, in :class:`Features`): the
 whole interface stage when one phase has the same density and viscosity everywhere;
@@ -69,16 +85,29 @@ from . import interface
 from .clouds import BOTTOM, LEFT, RIGHT, TOP
 from .diagnostics import Diagnostics
 from .elliptic import DIRICHLET, INTERIOR, NEUMANN, EllipticSolver
+from .flux_pressure import FluxPressure
+from .flux_viscous import FluxViscous
 from .management import ParticleManager, keep_inside, move_fluid
 from .neighbors import NeighborList
 from .operators import DerivativeOperators
 from .runtime import epsilon
-from .scene import InitialParticles, Scene, wall_components
+from .scene import InitialParticles, Scene, pressure_form, wall_components
 from .state import FLUID, ParticleState, numpy_dtype
 from .timestep import TimeStepLimits
 
 FREE = 0  # velocity component of a wall particle: free-slip tangential (Neumann)
 FIXED = 1  # Dirichlet
+
+
+def gravity_parts(scene: Scene) -> tuple[tuple, tuple]:
+    """(g_r, g_b): the scene's gravity split into the part absorbed into the pressure
+    and the body force (module doc, *Gravity*); g_r + g_b = g."""
+    gx, gy = (float(g) for g in scene.gravity)
+    if len(scene.phases) > 2:
+        return (0.0, 0.0), (gx, gy)
+    if scene.box.periodic_x:
+        return (0.0, gy), (gx, 0.0)
+    return (gx, gy), (0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -90,18 +119,20 @@ class Features:
     variable_density: bool  # the grad rho term of the pressure equation
     viscous: bool  # the implicit viscous solve
     variable_viscosity: bool  # the grad mu terms
-    reduced_gravity: bool  # gravity absorbed into the pressure (one or two phases)
+    reduced_gravity: bool  # gravity g_r absorbed into the pressure (one or two phases)
     buoyancy: bool  # ... and its remainder as an interface force (two densities)
-    body_gravity: bool  # gravity as a body force in v* (three or more phases)
+    body_gravity: bool  # gravity g_b as a body force in v* (three or more phases, or
+    # its x component along a periodic x axis; see gravity_parts)
     management: bool
 
     @classmethod
     def of(cls, scene: Scene, all_stages: bool = False) -> "Features":
-        gravity = any(g != 0 for g in scene.gravity)
+        reduced, body = gravity_parts(scene)
+        gravity = any(g != 0 for g in reduced)
         nph = len(scene.phases)
         manage = scene.numerics.manage_every > 0
         if all_stages:
-            return cls(True, True, True, True, True, nph <= 2, nph == 2, nph > 2, manage)
+            return cls(True, True, True, True, True, nph <= 2, nph == 2, True, manage)
         rho, mu = scene.densities, scene.viscosities
         variable_density = bool(np.ptp(rho) > 0)
         variable_viscosity = bool(np.ptp(mu) > 0)
@@ -109,9 +140,9 @@ class Features:
         return cls(interface=variable_density or variable_viscosity or tension,
                    surface_tension=tension, variable_density=variable_density,
                    viscous=bool(mu.max() > 0), variable_viscosity=variable_viscosity,
-                   reduced_gravity=gravity and nph <= 2,
+                   reduced_gravity=gravity,
                    buoyancy=gravity and nph == 2 and variable_density,
-                   body_gravity=gravity and nph > 2, management=manage)
+                   body_gravity=any(g != 0 for g in body), management=manage)
 
     @property
     def interface_force(self) -> bool:
@@ -182,6 +213,7 @@ def _split(v: ti.template(), n: ti.i32, vx: ti.template(), vy: ti.template()):
 @ti.kernel
 def _viscous_problem(n: ti.i32, n_walls: ti.i32, dt: float, rho: ti.template(),
                      mu: ti.template(), grad_mu: ti.template(), v_comp: ti.template(),
+                     force: ti.template(),
                      grad_vx: ti.template(), grad_vy: ti.template(),
                      component: ti.template(), fixed: ti.template(), A: ti.template(),
                      B: ti.template(),
@@ -195,7 +227,7 @@ def _viscous_problem(n: ti.i32, n_walls: ti.i32, dt: float, rho: ti.template(),
         C[i] = -s * mu[i]
         transpose = grad_mu[i][0] * grad_vx[i][component] \
             + grad_mu[i][1] * grad_vy[i][component]
-        f[i] = v_comp[i] + s * transpose
+        f[i] = v_comp[i] + force[i][component] + s * transpose
         guess[i] = v_comp[i]
         bval[i] = 0.0
         bc[i] = INTERIOR
@@ -211,12 +243,13 @@ def _viscous_problem(n: ti.i32, n_walls: ti.i32, dt: float, rho: ti.template(),
 def _vstar(n: ti.i32, n_walls: ti.i32, v: ti.template(), force: ti.template(),
            vx: ti.template(), vy: ti.template(), use_viscous: ti.i32,
            vstar: ti.template()):
-    """v* = (viscous solution, or v^n) + F at fluid particles; v^n + F at walls."""
+    """v* = the viscous solution (which holds F) at fluid particles, or v^n + F
+    without one; v^n + F at walls."""
     for i in range(n):
-        u = v[i]
+        u = v[i] + force[i]
         if use_viscous and i >= n_walls:
             u = ti.Vector([vx[i], vy[i]])
-        vstar[i] = u + force[i]
+        vstar[i] = u
 
 
 @ti.kernel
@@ -241,18 +274,24 @@ def _pressure_problem(n: ti.i32, n_walls: ti.i32, dt: float, gx: float, gy: floa
 
 
 @ti.kernel
-def _correct(x: ti.template(), n: ti.i32, n_walls: ti.i32, dt: float,
-             vstar: ti.template(), rho: ti.template(), grad_p: ti.template(),
-             fs: ti.template(), use_fs: ti.i32, psi: ti.template(), gx: float,
-             gy: float, x_ref: float, y_ref: float, v: ti.template(), p: ti.template()):
-    """v^{n+1} = v* + (dt/rho)(F - grad q); p = q + rho g.(x - x_ref)."""
+def _correct(n: ti.i32, n_walls: ti.i32, dt: float, vstar: ti.template(),
+             rho: ti.template(), grad_p: ti.template(), fs: ti.template(),
+             use_fs: ti.i32, v: ti.template()):
+    """v^{n+1} = v* + (dt/rho)(F - grad q) at fluid particles."""
+    for i in range(n_walls, n):
+        u = vstar[i] - dt / rho[i] * grad_p[i]
+        if use_fs:
+            u += dt / rho[i] * fs[i]
+        v[i] = u
+
+
+@ti.kernel
+def _reported_pressure(x: ti.template(), n: ti.i32, rho: ti.template(),
+                       psi: ti.template(), gx: float, gy: float, x_ref: float,
+                       y_ref: float, p: ti.template()):
+    """p = q + rho g_r . (x - x_ref)."""
     for i in range(n):
         p[i] = psi[i] + rho[i] * (gx * (x[i][0] - x_ref) + gy * (x[i][1] - y_ref))
-        if i >= n_walls:
-            u = vstar[i] - dt / rho[i] * grad_p[i]
-            if use_fs:
-                u += dt / rho[i] * fs[i]
-            v[i] = u
 
 
 # ------------------------------------------------------------------------ stepper
@@ -319,17 +358,29 @@ class Stepper:
         self.viscosity.from_numpy(scene.viscosities.astype(numpy_dtype(self.density.dtype)))
 
         self.fields = _Fields(cap)
-        self.pressure = EllipticSolver(self.neighbors, num.alpha)
+        self.pressure_form = pressure_form(scene)
+        self.flux = FluxPressure(self.neighbors, num.alpha, self.n_walls) \
+            if self.pressure_form == "flux" else None
+        self.pressure = None if self.flux else EllipticSolver(self.neighbors, num.alpha)
+        flux_viscous = self.features.viscous and num.viscous_form == "flux"
         self.viscous = [EllipticSolver(self.neighbors, num.alpha,
                                        pde_weight=num.viscous_pde_weight)
                         for _ in range(2)] \
-            if self.features.viscous else []
+            if self.features.viscous and not flux_viscous else []
+        self.flux_viscous = FluxViscous(self.neighbors, num.alpha, self.n_walls,
+                                        self.fixed,
+                                        ops=self.flux.ops if self.flux else None) \
+            if flux_viscous else None
+        # the viscous solution v~ (None without a viscous solve)
+        self.viscous_velocity = tuple(self.flux_viscous.psi) if flux_viscous else \
+            (self.viscous[0].psi, self.viscous[1].psi) if self.viscous else None
         self.manager = ParticleManager(cap, self.neighbors, num, self.h, scene.dx,
                                        len(scene.phases)) \
             if self.features.management else None
         self.limits = TimeStepLimits(scene)
         x0, y0, x1, y1 = scene.domain
         self._x_ref = (0.5 * (x0 + x1), 0.5 * (y0 + y1))
+        self._g_reduced, self._g_body = gravity_parts(scene)
         self._drho = float(scene.densities[1] - scene.densities[0]) \
             if len(scene.phases) == 2 else 0.0
         self._counter = ti.field(ti.i32, ())
@@ -352,8 +403,10 @@ class Stepper:
                  "management": self._manage, "stencils": self._stencils,
                  "interface": self._properties, "properties": self._properties,
                  "interface_force": self._interface_force,
-                 "body_force": self._body_force, "viscous": self._viscous,
-                 "pressure": self._pressure, "correct": self._correct}
+                 "body_force": self._body_force,
+                 "viscous": self._viscous_flux if self.flux_viscous else self._viscous,
+                 "pressure": self._pressure,
+                 "correct": self._correct_flux if self.flux else self._correct}
         return [(name, table[name]) for name in self.features.stage_names()]
 
     @property
@@ -378,6 +431,43 @@ class Stepper:
         return StepReport(self.step_index, self.t, dt, limit, self._solves,
                           self._inserted, self._merged, self._put_back, self.last)
 
+    def interface_fields(self) -> dict:
+        """The interface quantities at the current positions, without a step: the
+        properties, stencils and interface stages as a step runs them.  NumPy copies,
+        for the active particles, of colour (c~), grad_c, normal, has_normal, kappa_raw
+        (-div n) and kappa (after the band average); needs sigma > 0."""
+        if not self.features.surface_tension:
+            raise ValueError("interface_fields needs a scene with sigma > 0 (no "
+                             "curvature is computed without surface tension)")
+        self._properties()
+        self._stencils()
+        self._interface_force()
+        f = self.fields
+        return {name: getattr(f, name).to_numpy()[:self.n]
+                for name in ("colour", "grad_c", "normal", "has_normal", "kappa_raw",
+                             "kappa")}
+
+    def project(self, dt: float):
+        """Apply the pressure projection alone to the current velocities, v <- P v,
+        with dt, the stencils and the smoothed properties at the current positions:
+        no move, force, interface force or viscous step (a test of the projection:
+        tests/test_flux_pressure.py).  Returns the pressure solve's SolveInfo."""
+        if self.features.interface_force:
+            raise ValueError("project() takes a scene without surface tension or "
+                             "buoyancy (sigma = 0, no gravity)")
+        self._dt = float(dt)
+        self._solves = {}
+        self._stencils()
+        self._properties()
+        self.fields.vstar.copy_from(self.state.v)
+        if self.flux:
+            self._solve_pressure_flux()
+            self._correct_flux()
+        else:
+            self._solve_pressure_fpm()
+            self._correct()
+        return self._solves["pressure"]
+
     # ---------------------------------------------------------------- stages
     def _move(self):
         s = self.state
@@ -396,10 +486,17 @@ class Stepper:
         if inserted or merged:
             self.neighbors.build(self.state.x, self.state.n)
             # warm start of the pressure solve; the viscous solves start from v^n anyway
-            self.pressure.psi.copy_from(self.state.p)
+            self.pressure_unknown.copy_from(self.state.p)
+
+    @property
+    def pressure_unknown(self):
+        """The field of q (psi of the pressure solve, either form)."""
+        return (self.flux or self.pressure).psi
 
     def _stencils(self):
         self.ops.build(self.state.x)
+        if self.flux:
+            self.flux.build(self.state.x)
 
     def _properties(self):
         """rho, mu (and c~) at the current positions."""
@@ -429,7 +526,7 @@ class Stepper:
             self._band_average(f.kappa_raw, f.kappa, num.curvature_passes,
                                num.smooth_curvature, False)
         if feat.buoyancy:
-            gx, gy = self.scene.gravity
+            gx, gy = self._g_reduced
             interface.potential(s.x, s.n, f.has_normal, f.colour, f.normal, gx, gy,
                                 *self._x_ref, self.h, self.alpha, f.phi_raw)
             self._band_average(f.phi_raw, f.phi, num.potential_passes, True, True)
@@ -453,7 +550,7 @@ class Stepper:
     def _body_force(self):
         s, f = self.state, self.fields
         _split(s.v, s.n, f.vx, f.vy)
-        gx, gy = self.scene.gravity if self.features.body_gravity else (0.0, 0.0)
+        gx, gy = self._g_body
         _body_force(s.n, self.n_walls, self._dt, gx, gy, self.fixed,
                     self.wall_normal_axis, f.force)
 
@@ -467,22 +564,36 @@ class Stepper:
             f.grad_mu.fill(0.0)
         for k, (solver, comp) in enumerate(zip(self.viscous, (f.vx, f.vy))):
             _viscous_problem(s.n, self.n_walls, self._dt, f.rho, f.mu, f.grad_mu, comp,
-                             f.grad_vx, f.grad_vy, k, self.fixed, solver.A, solver.B,
-                             solver.C,
-                             solver.f, solver.bc, solver.bval, solver.psi)
+                             f.force, f.grad_vx, f.grad_vy, k, self.fixed, solver.A,
+                             solver.B, solver.C, solver.f, solver.bc, solver.bval,
+                             solver.psi)
             solver.assemble(s.x, s.normal)
             self._solves["viscous_" + "xy"[k]] = solver.solve(rtol=self.scene.numerics.rtol)
 
+    def _viscous_flux(self):
+        """Step 4 in flux form (``Numerics.viscous_form = "flux"``, :mod:`.flux_viscous`)."""
+        s, f, fv = self.state, self.fields, self.flux_viscous
+        fv.build(s.x)
+        self._solves.update(fv.solve(self._dt, f.rho, f.mu, s.x, s.kind, f.vx, f.vy,
+                                     f.force, self.features.variable_viscosity,
+                                     self.scene.numerics.rtol))
+
     def _pressure(self):
+        s, f = self.state, self.fields
+        vx, vy = self.viscous_velocity or (f.vx, f.vy)
+        _vstar(s.n, self.n_walls, s.v, f.force, vx, vy,
+               int(self.viscous_velocity is not None), f.vstar)
+        if self.flux:
+            self._solve_pressure_flux()
+        else:
+            self._solve_pressure_fpm()
+
+    def _solve_pressure_fpm(self):
         s, f, ops, solver = self.state, self.fields, self.ops, self.pressure
-        vx, vy = (self.viscous[0].psi, self.viscous[1].psi) if self.viscous \
-            else (f.vx, f.vy)
-        _vstar(s.n, self.n_walls, s.v, f.force, vx, vy, int(bool(self.viscous)),
-               f.vstar)
         ops.divergence(f.vstar, f.scratch)
         if self.features.variable_density:
             ops.gradient(f.rho, f.grad_rho)
-        gx, gy = self.scene.gravity if self.features.body_gravity else (0.0, 0.0)
+        gx, gy = self._g_body
         _pressure_problem(s.n, self.n_walls, self._dt, gx, gy, f.rho, f.grad_rho,
                           int(self.features.variable_density), f.scratch, s.normal,
                           solver.A, solver.B, solver.C, solver.f, solver.bc, solver.bval)
@@ -492,13 +603,33 @@ class Stepper:
             interface.add_interface_source(s.n, f.coef, f.scratch, solver.rhs)
         self._solves["pressure"] = solver.solve(rtol=self.scene.numerics.rtol)
 
+    def _solve_pressure_flux(self):
+        s, f, flux = self.state, self.fields, self.flux
+        flux.divergence(f.vstar, f.scratch)
+        flux.assemble(f.rho, s.x, s.kind, s.normal)
+        self._solves["pressure"] = flux.solve(
+            f.scratch, self._dt, f.coef, f.colour, self.features.interface_force,
+            self._g_body, self.scene.numerics.rtol)
+
     def _correct(self):
         s, f = self.state, self.fields
         self.ops.gradient(self.pressure.psi, f.grad_p)
-        gx, gy = self.scene.gravity if self.features.reduced_gravity else (0.0, 0.0)
-        _correct(s.x, s.n, self.n_walls, self._dt, f.vstar, f.rho, f.grad_p, f.fs,
-                 int(self.features.interface_force), self.pressure.psi, gx, gy,
-                 *self._x_ref, s.v, s.p)
+        _correct(s.n, self.n_walls, self._dt, f.vstar, f.rho, f.grad_p, f.fs,
+                 int(self.features.interface_force), s.v)
+        self._finish_correction()
+
+    def _correct_flux(self):
+        s, f = self.state, self.fields
+        self.flux.correct(self._dt, f.vstar, f.coef, self.features.interface_force,
+                          s.kind, s.v)
+        self._finish_correction()
+
+    def _finish_correction(self):
+        """The reported pressure and the wall particles' velocities."""
+        s, f = self.state, self.fields
+        gx, gy = self._g_reduced
+        _reported_pressure(s.x, s.n, f.rho, self.pressure_unknown, gx, gy,
+                           *self._x_ref, s.p)
         self._wall_velocity()
 
     def _wall_velocity(self):

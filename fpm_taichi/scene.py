@@ -37,6 +37,9 @@ SIDES = ("left", "right", "bottom", "top")
 WALL_KINDS = ("no-slip", "free-slip", "periodic")
 SIDE_BITS = {"left": LEFT, "right": RIGHT, "bottom": BOTTOM, "top": TOP}
 H_FACTOR_RANGE = (2.0, 5.0)
+PRESSURE_FORMS = ("auto", "fpm", "flux")
+FLUX_DENSITY_RATIO = 100.0
+VISCOUS_FORMS = ("fpm", "flux")
 
 
 @dataclass(frozen=True)
@@ -80,6 +83,17 @@ class Numerics:
         densities): fewer leave it varying across the band, more smooth it along.
     rtol : relative residual of the pressure and viscous solves.
     viscous_pde_weight : weight of the PDE row in the viscous solve (method.md sec. 3).
+    pressure_form : "fpm" (the FPM elliptic rows with B = -grad rho / rho), "flux"
+        (pair coefficients 2 / (rho_i + rho_j) on difference stencils;
+        :mod:`fpm_taichi.flux_pressure`) or "auto": flux where the largest density is
+        at least ``FLUX_DENSITY_RATIO`` (100) times the smallest, fpm below.  Repeated
+        projections of a random field gain energy with the FPM form at density
+        ratio 1000 (x1.8 in six) and lose it at 100 and below; the flux form loses it
+        at every ratio (docs/validation.md, "Large density ratios").
+    viscous_form : "fpm" (the FPM elliptic rows mu lap v + grad mu . grad v, with
+        ``viscous_pde_weight``) or "flux" (pair viscosities 2 mu_i mu_j / (mu_i + mu_j)
+        on difference stencils, a continuous shear stress across a viscosity jump;
+        :mod:`fpm_taichi.flux_viscous`).
     manage_every : particle management (holes, merging) every this many steps; 0 = off.
     hole_radius : a hole is a disc of this radius (in units of h) with no particle.
     merge_radius : same-phase particles closer than this (in units of h) are merged.
@@ -97,6 +111,8 @@ class Numerics:
     potential_passes: int = 12
     rtol: float = 1e-8
     viscous_pde_weight: float = 1e6
+    pressure_form: str = "auto"
+    viscous_form: str = "fpm"
     manage_every: int = 1
     hole_radius: float = 0.4
     merge_radius: float = 0.15
@@ -120,12 +136,28 @@ class Numerics:
                                  f"{value!r}")
         checked_number(o, "rtol", self.rtol, low=1e-14, high=1e-2)
         checked_number(o, "viscous_pde_weight", self.viscous_pde_weight, low=1e-3, high=1e8)
+        if self.pressure_form not in PRESSURE_FORMS:
+            raise ValueError(f"Numerics.pressure_form must be one of "
+                             f"{', '.join(PRESSURE_FORMS)}; got {self.pressure_form!r}")
+        if self.viscous_form not in VISCOUS_FORMS:
+            raise ValueError(f"Numerics.viscous_form must be one of "
+                             f"{', '.join(VISCOUS_FORMS)}; got {self.viscous_form!r}")
         if isinstance(self.manage_every, bool) or not isinstance(self.manage_every, int) \
                 or self.manage_every < 0:
             raise ValueError(f"Numerics.manage_every must be an integer >= 0; got "
                              f"{self.manage_every!r}")
         checked_number(o, "hole_radius", self.hole_radius, low=0.2, high=0.5)
         checked_number(o, "merge_radius", self.merge_radius, low=0.02, high=0.3)
+
+
+def pressure_form(scene) -> str:
+    """The pressure form a scene runs with: ``Numerics.pressure_form``, with "auto"
+    resolved by the scene's density ratio (see :class:`Numerics`)."""
+    form = scene.numerics.pressure_form
+    if form != "auto":
+        return form
+    rho = scene.densities
+    return "flux" if rho.max() >= FLUX_DENSITY_RATIO * rho.min() else "fpm"
 
 
 @dataclass

@@ -69,7 +69,7 @@ def run_scene(scene: Scene, out_dir=None, *, frame_every: int = 50,
     start = time.perf_counter()
     stepper = stepper or Stepper(scene)
     out = Path(out_dir) if out_dir is not None else None
-    meta = frame_meta(scene)
+    meta = {**frame_meta(scene), "pressure_form": stepper.pressure_form}
     writer = DiagnosticsWriter(out / "diagnostics.csv") if out else None
     result = RunResult(stepper, 0, 0.0, out)
 
@@ -79,6 +79,10 @@ def run_scene(scene: Scene, out_dir=None, *, frame_every: int = 50,
                                              stepper.state.to_numpy(), meta))
 
     frame()
+    if progress:
+        print(f"[{scene.name}] {stepper.n} particles; stages: "
+              f"{', '.join(stepper.features.stage_names())}; pressure: "
+              f"{stepper.pressure_form} form", file=sys.stderr)
     last_print = time.perf_counter()
     try:
         while stepper.t < scene.t_end * (1 - 1e-12):

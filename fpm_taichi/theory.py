@@ -106,3 +106,67 @@ def rt_damped_mode(rho_heavy: float, rho_light: float, nu_heavy: float, nu_light
     if not sol.success or n.imag <= 0 or n.real >= 0:
         raise RuntimeError(f"no damped oscillating root found (got n = {n:.6g})")
     return n
+
+
+def two_layer_channel_velocity(y, height: float, interface: float, mu_lower: float,
+                               mu_upper: float, rho_lower: float, rho_upper: float,
+                               accel: float):
+    """Steady velocity u(y) of two layers in a channel 0 < y < H (no slip at both walls)
+    driven along x by the body acceleration f (force per unit volume rho_k f), fluid 1
+    (mu_1, rho_1) below the flat interface y = a, fluid 2 above.
+
+    The shear stress tau = mu du/dy obeys d tau / dy = -rho f, and tau and u are
+    continuous at y = a, so tau = C - f R(y) with R(y) = integral_0^y rho, and
+
+        u = (C y - rho_1 f y^2 / 2) / mu_1                                   (y <= a)
+        u = u(a) + (C (y - a) - rho_1 f a (y - a) - rho_2 f (y - a)^2 / 2) / mu_2
+                                                                             (y >= a)
+        C = f (rho_1 a^2 / (2 mu_1) + (rho_1 a b + rho_2 b^2 / 2) / mu_2)
+              / (a / mu_1 + b / mu_2),          b = H - a   (from u(H) = 0).
+
+    Piecewise quadratic; equal fluids give Poiseuille, u = f y (H - y) / (2 nu).
+    """
+    import numpy as np
+
+    for name, value in (("height", height), ("mu_lower", mu_lower),
+                        ("mu_upper", mu_upper), ("rho_lower", rho_lower),
+                        ("rho_upper", rho_upper)):
+        if not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be positive; got {value!r}")
+    if not 0 < interface < height:
+        raise ValueError(f"interface must lie in (0, {height}); got {interface!r}")
+    a, b, f = interface, height - interface, accel
+    c = f * (rho_lower * a * a / (2 * mu_lower)
+             + (rho_lower * a * b + rho_upper * b * b / 2) / mu_upper) \
+        / (a / mu_lower + b / mu_upper)
+    y = np.asarray(y, dtype=float)
+    lower = (c * y - rho_lower * f * y * y / 2) / mu_lower
+    s = y - a
+    upper = (c * a - rho_lower * f * a * a / 2) / mu_lower \
+        + (c * s - rho_lower * f * a * s - rho_upper * f * s * s / 2) / mu_upper
+    return np.where(y <= a, lower, upper)
+
+
+def poiseuille_startup_velocity(y, t: float, height: float, nu: float, accel: float,
+                                terms: int = 2000):
+    """u(y, t) of a single fluid in the channel 0 < y < H, at rest at t = 0 and driven
+    by the body acceleration f from then on (no slip at both walls):
+
+        u = f y (H - y) / (2 nu)
+            - sum_{n odd} 4 f H^2 / (nu n^3 pi^3) sin(n pi y / H) exp(-nu (n pi / H)^2 t),
+
+    the steady Poiseuille profile minus the sine series of its start-up transient
+    (``terms`` odd n; the series is truncated at n^-3, below 1e-7 of the peak)."""
+    import numpy as np
+
+    if not (height > 0 and nu > 0):
+        raise ValueError(f"height and nu must be positive; got {height!r}, {nu!r}")
+    if t < 0:
+        raise ValueError(f"t must be >= 0; got {t!r}")
+    y = np.asarray(y, dtype=float)
+    n = 2 * np.arange(terms) + 1.0
+    k = n * np.pi / height
+    amplitude = 4 * accel * height ** 2 / (nu * np.pi ** 3 * n ** 3) \
+        * np.exp(-nu * k * k * t)
+    series = np.sin(np.multiply.outer(y, k)) @ amplitude
+    return accel * y * (height - y) / (2 * nu) - series

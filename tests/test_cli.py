@@ -27,6 +27,11 @@ def _run(*args, timeout=300):
     (["bench", "kernels", "--sizes", "50"], "every size must be >= 100"),
     (["validate", "rt-growth", "--resolutions", "32.5"], "whole numbers of particles"),
     (["validate", "rt-growth", "--resolutions", "4"], "at least 8"),
+    (["validate", "curvature", "--resolutions", "25,4"], "R/dx must be at least 6; got 4"),
+    (["validate", "curvature", "--resolutions", "x"], "comma-separated positive numbers"),
+    (["validate", "rising-bubble", "--resolutions", "40,x"], "whole numbers of particles"),
+    (["run", "rising-bubble", "--radius", "0.6"], "at least 2 dx"),
+    (["run", "rising-bubble", "--dx", "0.03"], "dx must be 1/N"),
 ])
 def test_bad_arguments_give_one_clear_line(capsys, args, message):
     try:
@@ -102,3 +107,15 @@ def test_run_rayleigh_taylor_short(tmp_path, capsys):
     assert (tmp_path / "diagnostics.csv").exists()
     assert main(["run", "rayleigh-taylor", "--rho-heavy", "0.5", "--out",
                  str(tmp_path)]) == 2
+
+
+def test_run_rising_bubble_short(tmp_path, capsys):
+    assert main(["run", "rising-bubble", "--steps", "2", "--dx", "0.05", "--out",
+                 str(tmp_path), "--png", "phase", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "2 steps to t = " in out and "errors against the benchmark" in out
+    header = (tmp_path / "series.csv").read_text().splitlines()[0]
+    assert header == "t,y_c,V_c,circularity,area"
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["steps"] == 2 and set(summary["errors"]) == set(summary["reference"])
+    assert list((tmp_path / "png").glob("*.png"))

@@ -27,8 +27,10 @@ def laplace_scene(radius: float = 0.25, sigma: float = 1.0, density_ratio: float
                   t_end: float | None = None, h_factor: float = 3.0,
                   numerics: Numerics | None = None) -> Scene:
     """The static-drop scene.  ``dx`` defaults to R / 12 (12 spacings per radius);
-    ``t_end`` defaults to 10 viscous times rho_in R^2 / mu, or 20 capillary times
-    sqrt(rho_in R^3 / sigma) when that is longer (at least enough to relax)."""
+    ``t_end`` defaults to 2 viscous times rho R^2 / mu, or 20 capillary times
+    sqrt(rho R^3 / sigma) when that is longer (at least enough to relax), with rho the
+    larger of the two densities: the heavier fluid carries the inertia, inside a drop
+    or around a bubble."""
     for name, value in (("radius", radius), ("sigma", sigma),
                         ("density_ratio", density_ratio), ("density_out", density_out),
                         ("box_radii", box_radii)):
@@ -44,8 +46,9 @@ def laplace_scene(radius: float = 0.25, sigma: float = 1.0, density_ratio: float
         side = round(cells) * dx
     rho_in = density_ratio * density_out
     if t_end is None:
-        viscous = rho_in * radius ** 2 / viscosity if viscosity > 0 else 0.0
-        capillary = np.sqrt(rho_in * radius ** 3 / sigma)
+        rho = max(rho_in, density_out)
+        viscous = rho * radius ** 2 / viscosity if viscosity > 0 else 0.0
+        capillary = np.sqrt(rho * radius ** 3 / sigma)
         t_end = max(2.0 * viscous, 20.0 * capillary)
     return Scene(name="laplace", domain=(0.0, 0.0, side, side),
                  phases=(Phase("outside", density=density_out, viscosity=viscosity),

@@ -1,0 +1,233 @@
+"""The implicit viscous step in flux form, for large viscosity ratios
+(``Numerics.viscous_form = "flux"``; the default ``"fpm"`` is the FPM elliptic problem
+of :mod:`fpm_taichi.projection`, step 4).
+
+With l_ij and d_ij the Laplacian and gradient stencils of the difference fit
+(:class:`~fpm_taichi.operators.DerivativeOperators` with ``fit="difference"``, as in
+:mod:`fpm_taichi.flux_pressure`) and the pair viscosity
+
+    mu_ij = 2 mu_i mu_j / (mu_i + mu_j)      (the harmonic mean; 0 where both are 0),
+
+each velocity component k solves, at fluid particles,
+
+    v~_i - (dt/rho_i) L_mu(v~)_i = v^n_i + F_i + (dt/rho_i) T_i,
+    L_mu(f)_i = sum_j mu_ij l_ij (f_j - f_i)            ~ div(mu grad f),
+    T_i = D(mu G_k(v^n))_i = sum_j d_ij . (w_j - w_i),  w = mu (d_k v_x, d_k v_y)
+                                                    ~ (div(mu (grad v)^T))_k,
+
+with F the body force (:mod:`fpm_taichi.projection`) and G, D the difference-fit
+gradient and divergence, and at wall particles
+
+    v~_i = v_i                  (Dirichlet: no-slip, and the normal component on every
+                                 wall; v_i the wall particle's boundary value),
+    v~_i - <v~>_i = 0           (the tangential component on a free-slip wall: the
+                                 Neumann condition dv/dn = 0 for a v linear along the
+                                 normal, as the pressure walls of flux_pressure),
+
+<f>_i the Shepard average over the fluid neighbours of wall particle i
+(:func:`fpm_taichi.interface.fluid_average`).  L_mu is consistent because the stencils
+reproduce quadratics: with mu_ij = (mu_i + mu_j)/2 + O(d^2) for a smooth mu (either
+mean), sum_j l_ij mu_ij (f_j - f_i) = mu_i lap f + grad mu . grad f + O(h), the same
+operator as the FPM form's mu lap f + grad mu . grad f.  T is the divergence of the
+flux mu d_k v, the second half of div(mu (grad v + grad v^T)) (equal to
+((grad v)^T grad mu)_k when div v = 0, the FPM form's explicit term): it is kept in
+divergence form so that the whole viscous force is a difference of fluxes.  (It
+vanishes in a channel; it matters where the interface is not aligned with the flow.)
+The PDE row weight ``Numerics.viscous_pde_weight`` of the FPM form has no counterpart:
+the rows here are the equation itself, and mu = 0 gives v~ = v^n + F exactly.
+
+*Why.*  The FPM form discretises mu lap v + grad mu . grad v with the smoothed mu and
+its least-squares gradient over a radius h of a field that jumps by the viscosity
+ratio within about two particle rows.  Where mu has already reached the low value,
+grad mu is still large, grad mu . grad v dominates mu lap v, and the discrete shear
+stress mu dv/dn is not continuous across the band: in the two-layer channel of
+docs/validation.md at viscosity ratio 100 the low-viscosity fluid's u dips just above
+the band and the profile is 20 % off at 64 particles across, converging at order 0.5.
+In flux form each pair exchanges momentum through mu_ij (l_ij (v_j - v_i) is a
+pairwise flux, as in finite volumes with face viscosities), so the stress carried
+across the band is the same on both sides of it.  The harmonic mean is the face
+viscosity of layered media (it makes a uniform stress give the exact velocity jump
+across a pair: the conductances of two half-gaps in series); with the arithmetic mean
+a pair that straddles the jump carries the stress of the high viscosity, which
+over-couples the low-viscosity side (measured: docs/validation.md).
+
+The system is nonsymmetric (l_ij != l_ji on scattered points), with the diagonal
+1 + (dt/rho_i) sum_j mu_ij l_ij >= 1 at fluid rows and 1 at wall rows; it is solved by
+the Jacobi-preconditioned BiCGSTAB of :mod:`fpm_taichi.krylov` from v^n.
+"""
+
+import taichi as ti
+
+from .interface import fluid_average
+from .krylov import KrylovSolver, SolveInfo
+from .operators import DerivativeOperators
+from .state import FLUID
+
+FREE = 0  # wall component: free-slip tangential (Neumann); as fpm_taichi.projection
+HARMONIC, ARITHMETIC = 0, 1
+MEANS = {"harmonic": HARMONIC, "arithmetic": ARITHMETIC}
+
+
+@ti.func
+def pair_viscosity(mu: ti.template(), i, j, mean: ti.template()):
+    """mu_ij: the harmonic mean 2 mu_i mu_j / (mu_i + mu_j) (0 where both are 0), or
+    the arithmetic mean (mu_i + mu_j) / 2."""
+    value = 0.5 * (mu[i] + mu[j])
+    if ti.static(mean == HARMONIC):
+        total = mu[i] + mu[j]
+        value = 0.0
+        if total > 0.0:
+            value = 2.0 * mu[i] * mu[j] / total
+    return value
+
+
+@ti.func
+def _fluid_row(f, i, index, count, coef, mu, scale, mean: ti.template()):
+    """(v - scale L_mu v)_i and its diagonal 1 + scale sum_j mu_ij l_ij."""
+    lap = 0.0
+    diag = 1.0
+    for k in range(count[i]):
+        j = index[i, k]
+        w = pair_viscosity(mu, i, j, mean) * coef[i, k][2]
+        lap += w * (f[j] - f[i])
+        diag += scale * w
+    return f[i] - scale * lap, diag
+
+
+@ti.kernel
+def _matvec(f: ti.template(), out: ti.template(), n: ti.i32, n_walls: ti.i32,
+            index: ti.template(), count: ti.template(), coef: ti.template(),
+            mu: ti.template(), rho: ti.template(), dt: float, x: ti.template(),
+            kind: ti.template(), fixed: ti.template(), component: ti.template(),
+            h: float, alpha: float, period_x: float, mean: ti.template()):
+    for i in range(n):
+        if i < n_walls:
+            value = f[i]
+            if fixed[i][component] == FREE:
+                value -= fluid_average(x, i, index, count, kind, f, h, alpha, period_x)
+            out[i] = value
+        else:
+            value, _ = _fluid_row(f, i, index, count, coef, mu, dt / rho[i], mean)
+            out[i] = value
+
+
+@ti.kernel
+def _diagonal(d: ti.template(), n: ti.i32, n_walls: ti.i32, index: ti.template(),
+              count: ti.template(), coef: ti.template(), mu: ti.template(),
+              rho: ti.template(), dt: float, mean: ti.template()):
+    for i in range(n):
+        diag = 1.0
+        if i >= n_walls:
+            _, diag = _fluid_row(d, i, index, count, coef, mu, dt / rho[i], mean)
+        d[i] = diag
+
+
+@ti.kernel
+def _flux_of_transpose(n: ti.i32, mu: ti.template(), grad_vx: ti.template(),
+                       grad_vy: ti.template(), component: ti.template(),
+                       w: ti.template()):
+    """w = mu (d_k v_x, d_k v_y), k = component."""
+    for i in range(n):
+        w[i] = mu[i] * ti.Vector([grad_vx[i][component], grad_vy[i][component]])
+
+
+@ti.kernel
+def _rhs(n: ti.i32, n_walls: ti.i32, dt: float, v_comp: ti.template(),
+         force: ti.template(), rho: ti.template(), transpose: ti.template(),
+         use_transpose: ti.i32, fixed: ti.template(), component: ti.template(),
+         rhs: ti.template(), guess: ti.template()):
+    for i in range(n):
+        guess[i] = v_comp[i]
+        if i < n_walls:
+            value = v_comp[i]
+            if fixed[i][component] == FREE:
+                value = 0.0
+            rhs[i] = value
+        else:
+            value = v_comp[i] + force[i][component]
+            if use_transpose:
+                value += dt / rho[i] * transpose[i]
+            rhs[i] = value
+
+
+class _ViscousOperator:
+    """The rows of one component as a matrix-free operator (for KrylovSolver)."""
+
+    def __init__(self, solver: "FluxViscous", component: int):
+        self._s, self._c = solver, component
+
+    @property
+    def n(self) -> int:
+        return self._s.ops.n
+
+    def matvec(self, f, out):
+        s = self._s
+        n, index, count, coef = s.ops.stencil_args()
+        nl = s.ops.neighbors
+        _matvec(f, out, n, s.n_walls, index, count, coef, s.mu, s.rho, s.dt, s.x,
+                s.kind, s.fixed, self._c, nl.h, s.ops.alpha, nl.box.period, s.mean)
+
+    def diagonal(self, d):
+        s = self._s
+        n, index, count, coef = s.ops.stencil_args()
+        _diagonal(d, n, s.n_walls, index, count, coef, s.mu, s.rho, s.dt, s.mean)
+
+
+class FluxViscous:
+    """The flux-form viscous solve (module doc) on a neighbour list.
+
+    Per step: :meth:`build` after the neighbour rebuild (a no-op when ``ops``, a
+    difference-fit :class:`DerivativeOperators` built by its owner, is shared), then
+    :meth:`solve` with the velocity components; the solution is in ``psi[0]``,
+    ``psi[1]``.  ``fixed`` holds, per wall particle, which components are Dirichlet
+    (1) and which free-slip tangential (0).  ``mean`` is "harmonic" (the default) or
+    "arithmetic" (for comparison; module doc).
+    """
+
+    def __init__(self, neighbors, alpha: float, n_walls: int, fixed,
+                 ops: DerivativeOperators | None = None, mean: str = "harmonic"):
+        if mean not in MEANS:
+            raise ValueError(f"mean must be one of {', '.join(MEANS)}; got {mean!r}")
+        if ops is not None and ops.fit != "difference":
+            raise ValueError("FluxViscous needs difference-fit stencils")
+        cap = neighbors.capacity
+        self.mean = MEANS[mean]
+        self._owns_ops = ops is None
+        self.ops = ops or DerivativeOperators(neighbors, alpha, fit="difference")
+        self.n_walls = int(n_walls)
+        self.fixed = fixed
+        self.psi = [ti.field(float, cap) for _ in range(2)]
+        self.rhs = ti.field(float, cap)
+        self.transpose = ti.field(float, cap)
+        self.flux = ti.Vector.field(2, float, cap)
+        self.grad = [ti.Vector.field(2, float, cap) for _ in range(2)]
+        self.krylov = KrylovSolver(cap)
+        self.mu = self.rho = self.x = self.kind = None
+        self.dt = 0.0
+
+    def build(self, x):
+        """Difference-fit stencils at the current positions (unless shared)."""
+        if self._owns_ops:
+            self.ops.build(x)
+
+    def solve(self, dt: float, rho, mu, x, kind, vx, vy, force, use_transpose: bool,
+              rtol: float) -> dict:
+        """Solve both components from v^n = (vx, vy) with the body force ``force``
+        (vec2 field, dt g_b) and the smoothed rho, mu; returns
+        {"viscous_x": SolveInfo, "viscous_y": SolveInfo}."""
+        n = self.ops.n
+        self.dt, self.rho, self.mu, self.x, self.kind = float(dt), rho, mu, x, kind
+        if use_transpose:
+            for comp, grad in zip((vx, vy), self.grad):
+                self.ops.gradient(comp, grad)
+        infos = {}
+        for k, (comp, psi) in enumerate(zip((vx, vy), self.psi)):
+            if use_transpose:
+                _flux_of_transpose(n, mu, self.grad[0], self.grad[1], k, self.flux)
+                self.ops.divergence(self.flux, self.transpose)
+            _rhs(n, self.n_walls, self.dt, comp, force, rho, self.transpose,
+                 int(use_transpose), self.fixed, k, self.rhs, psi)
+            info: SolveInfo = self.krylov.solve(_ViscousOperator(self, k), self.rhs, psi,
+                                                rtol=rtol)
+            infos["viscous_" + "xy"[k]] = info
+        return infos

@@ -1,0 +1,185 @@
+"""Curvature that varies along the interface (issue 9): the exact shapes, the
+closest-point search, the mode fit, and the interface fields of real clouds."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from fpm_taichi import curvature_study as cs
+
+SHAPES = [cs.PerturbedCircle(0.25, 0.05, m, 0.5, 0.5) for m in cs.MODES] \
+    + [cs.Ellipse(0.3125, 0.2, 0.5, 0.5)]
+
+
+def _finite_differences(shape, t, step=1e-4):
+    """c', c'' and the curvature (x' y'' - y' x'') / |c'|^3 from central differences of
+    the curve's points."""
+    before, at, after = shape.point(t - step), shape.point(t), shape.point(t + step)
+    d1 = (after - before) / (2 * step)
+    d2 = (after - 2 * at + before) / step ** 2
+    kappa = (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]) / np.linalg.norm(d1, axis=1) ** 3
+    return d1, d2, kappa
+
+
+def test_circle_curvature_is_one_over_radius():
+    circle = cs.PerturbedCircle(0.3)
+    t = np.linspace(0.0, 2 * math.pi, 50)
+    assert np.allclose(circle.curvature(t), 1 / 0.3, rtol=1e-14)
+    assert np.allclose(np.linalg.norm(circle.point(t), axis=1), 0.3, rtol=1e-14)
+
+
+@pytest.mark.parametrize("shape", SHAPES, ids=lambda s: s.name)
+def test_exact_curvature_and_derivatives_match_finite_differences(shape):
+    t = np.linspace(0.0, 2 * math.pi, 97)
+    d1, d2, kappa = _finite_differences(shape, t)
+    exact_d1, exact_d2 = shape.derivatives(t)
+    scale = shape.curvature(t).max()
+    assert np.allclose(shape.curvature(t), kappa, rtol=1e-5, atol=1e-5 * scale)
+    assert np.allclose(exact_d1, d1, atol=1e-6)
+    assert np.allclose(exact_d2, d2, atol=1e-4)
+
+
+@pytest.mark.parametrize("m", cs.MODES)
+def test_small_perturbation_curvature_is_first_order_mode(m):
+    """kappa R = 1 + eps (m^2 - 1) cos(m theta) + O(eps^2)."""
+    eps = 1e-5
+    shape = cs.PerturbedCircle(1.0, eps, m)
+    t = np.linspace(0.0, 2 * math.pi, 64)
+    assert np.allclose((shape.curvature(t) - 1) / eps, (m * m - 1) * np.cos(m * t),
+                       atol=1e-3 * m * m)
+
+
+@pytest.mark.parametrize("shape", SHAPES, ids=lambda s: s.name)
+def test_closest_points_of_points_on_the_normals(shape):
+    """A point at distance d along the outward normal of c(t0) has its foot at t0
+    (|d| well below the radius of curvature)."""
+    t0 = np.linspace(0.0, 2 * math.pi, 40, endpoint=False) + 0.01
+    d = np.resize([-0.02, -0.005, 0.005, 0.02], len(t0))
+    d1, _ = shape.derivatives(t0)
+    outward = np.column_stack([d1[:, 1], -d1[:, 0]]) / np.linalg.norm(d1, axis=1)[:, None]
+    points = shape.point(t0) + d[:, None] * outward
+    t, theta, dist, inward = cs.foot_geometry(shape, points)
+    assert np.allclose(np.angle(np.exp(1j * (t - t0))), 0.0, atol=1e-9)
+    assert np.allclose(dist, d, atol=1e-12)
+    assert np.allclose(inward, -outward, atol=1e-9)
+    foot = shape.point(t0)
+    assert np.allclose(theta, np.arctan2(foot[:, 1] - 0.5, foot[:, 0] - 0.5))
+
+
+def test_mode_fit_recovers_synthetic_amplitudes():
+    rng = np.random.default_rng(3)
+    theta = rng.uniform(0.0, 2 * math.pi, 400)
+    values = 3.0 + 0.7 * np.cos(4 * theta) - 0.2 * np.sin(4 * theta)
+    assert np.allclose(cs.mode_fit(theta, values, 4), (3.0, 0.7, -0.2), atol=1e-12)
+    weights = rng.uniform(0.0, 1.0, 400)
+    weights[:50] = 0.0
+    values[:50] = 1e3  # ignored: zero weight
+    assert np.allclose(cs.mode_fit(theta, values, 4, weights), (3.0, 0.7, -0.2),
+                       atol=1e-10)
+    noisy = 3.0 + 0.7 * np.cos(4 * theta) + rng.normal(0.0, 0.1, 400)
+    _, a, b = cs.mode_fit(theta, noisy, 4)
+    assert abs(a - 0.7) < 0.05 and abs(b) < 0.05  # about 7 standard errors
+
+
+def test_kappa_errors_read_a_halved_mode():
+    theta = np.linspace(0.0, 2 * math.pi, 200, endpoint=False)
+    exact = 4.0 * (1 + 0.3 * np.cos(2 * theta))
+    kappa = 4.0 * (1 + 0.15 * np.cos(2 * theta))
+    near = np.ones(200, bool)
+    out = cs.kappa_errors(kappa, exact, np.ones(200), near, 0.25, theta, 2)
+    assert out["mode_ratio"] == pytest.approx(0.5, abs=1e-12)
+    assert out["mode_quadrature"] == pytest.approx(0.0, abs=1e-12)
+    assert out["mean_error"] == pytest.approx(0.0, abs=1e-12)
+    assert out["max_error"] == pytest.approx(0.15, rel=1e-9)
+    assert out["l2_error"] == pytest.approx(0.15 / math.sqrt(2), rel=1e-9)
+
+
+def test_target_needs_every_mode_within_tolerance_and_converging():
+    def row(shape, mode, resolution, ratio):
+        return {"shape": shape, "mode": mode, "resolution": resolution,
+                "kappa": {f"passes_{cs.DEFAULT_PASSES}": {"mode_ratio": ratio}}}
+
+    good = [row("a", 2, 12, 0.9), row("a", 2, 25, 0.99), row("a", 2, 50, 0.995),
+            row("b", 8, 25, 0.1)]  # mode 8 is not part of the target
+    assert cs.targets_met(good) is True
+    assert cs.targets_met(good + [row("c", 4, 25, 0.97)]) is False
+    assert cs.targets_met(good[:2] + [row("a", 2, 50, 0.985)]) is False  # not converging
+    assert cs.targets_met([row("a", 2, 12, 1.0)]) is None
+
+
+def test_bad_resolutions_are_a_clear_error():
+    with pytest.raises(ValueError, match="at least 6; got 4"):
+        cs.check_resolutions([12, 4])
+
+
+# ------------------------------------------------------------------ real clouds
+@pytest.fixture(scope="module")
+def clouds():
+    """Circle at R/dx = 12; mode 4 at R/dx = 12 and 18 (default passes only)."""
+    centre = lambda n: cs.box_side(n) / 2  # noqa: E731
+    passes = (cs.DEFAULT_PASSES,)
+    circle = cs.measure_shape(cs.PerturbedCircle(0.25, cx=centre(12), cy=centre(12)), 12,
+                              passes_list=passes)
+    mode4 = {n: cs.measure_shape(cs.PerturbedCircle(0.25, cs.EPSILON, 4, centre(n),
+                                                    centre(n)), n, passes_list=passes)
+             for n in (12, 18)}
+    return circle, mode4
+
+
+def test_circle_cloud_mean_curvature_within_two_percent(clouds):
+    circle, _ = clouds
+    key = f"passes_{cs.DEFAULT_PASSES}"
+    assert abs(circle["kappa"]["raw"]["mean_error"]) < 0.02
+    assert abs(circle["kappa"][key]["mean_error"]) < 0.02
+    # the band average removes most of the raw curvature's scatter
+    assert circle["kappa"][key]["l2_error"] < 0.5 * circle["kappa"]["raw"]["l2_error"]
+    assert circle["interface_particles"] > 2 * math.pi * 12
+
+
+def test_mode_4_raw_amplitude_converges_and_smoothing_flattens_it(clouds):
+    _, mode4 = clouds
+    key = f"passes_{cs.DEFAULT_PASSES}"
+    raw = {n: row["kappa"]["raw"]["mode_ratio"] for n, row in mode4.items()}
+    assert abs(raw[18] - 1) < abs(raw[12] - 1)
+    for row in mode4.values():
+        # a band average is a low-pass filter: it can only take amplitude away
+        assert row["kappa"][key]["mode_ratio"] < row["kappa"]["raw"]["mode_ratio"]
+        # shape and lattice are symmetric about the x axis: no sin(m theta) part
+        assert abs(row["kappa"]["raw"]["mode_quadrature"]) < 1e-4
+
+
+def test_table_and_figure_of_real_rows(clouds, tmp_path):
+    circle, mode4 = clouds
+    rows = [circle, *mode4.values()]
+    text = cs.table(rows)
+    assert text.count("\n") == len(rows) + 1
+    assert f"{mode4[18]['kappa']['raw']['mode_ratio']:.3f}" in text
+    path = cs.figure(rows, tmp_path / "curvature.png")
+    assert path.stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_full_study_converges(tmp_path):
+    """The study of docs/validation.md through the command line: the raw curvature's
+    mode ratio approaches 1 with resolution for every shape, the band average flattens
+    each mode more the more passes it makes, and the exit code says whether the target
+    is met."""
+    from fpm_taichi.cli import main
+
+    path = tmp_path / "curvature.json"
+    code = main(["validate", "curvature", "--resolutions", "12,25,50", "--quiet",
+                 "--json", str(path)])
+    record = json.loads(path.read_text())
+    rows = record["rows"]
+    assert code == (0 if record["targets_met"] else 1)
+    assert record["targets_met"] == cs.targets_met(rows)
+    for name in {r["shape"] for r in rows if r["mode"]}:
+        series = sorted((r for r in rows if r["shape"] == name),
+                        key=lambda r: r["resolution"])
+        raw = [abs(r["kappa"]["raw"]["mode_ratio"] - 1) for r in series]
+        assert raw[-1] < raw[0], name
+        for r in series:
+            ratios = [r["kappa"][f"passes_{p}"]["mode_ratio"] for p in cs.PASSES]
+            assert all(b < a for a, b in zip(ratios, ratios[1:])), (name, ratios)

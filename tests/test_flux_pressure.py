@@ -1,0 +1,127 @@
+"""The flux-form pressure projection (fpm_taichi.flux_pressure): consistency of its
+operators, energy of repeated projections at large density ratios (with the FPM form
+as the negative control that shows the defect it removes), the automatic choice of
+the form, and a static bubble 1000 times lighter than its surroundings."""
+
+import numpy as np
+import pytest
+import taichi as ti
+
+import fpm_taichi as fpm
+from fpm_taichi.flux_pressure import FluxPressure
+from fpm_taichi.laplace_study import run_laplace
+from fpm_taichi.projection import Stepper
+from fpm_taichi.scene import Numerics, Phase, Scene, pressure_form
+from fpm_taichi.shapes import Circle
+from fpm_taichi.state import FLUID, WALL
+
+
+def _operator_errors(points):
+    """Max errors of G_k(f) against grad f / rho and of L_k(f) against
+    div(grad f / rho), for f = x^2 + x y + sin(2y), rho = 2 + x, away from the walls."""
+    box = fpm.Box(0.0, 0.0, 1.0, 1.0)
+    cloud = fpm.jittered_box(box, points, seed=3)
+    walls_first = np.argsort(cloud.kind != WALL, kind="stable")
+    kind, normal = cloud.kind[walls_first], cloud.normal[walls_first]
+    state = fpm.ParticleState(capacity=cloud.n)
+    state.set_particles(cloud.x[walls_first], kind=kind, normal=normal)
+    nl = fpm.NeighborList(cloud.n, box, h=3.0 * cloud.dx)
+    nl.build(state.x, cloud.n)
+    x, y = cloud.x[walls_first].T
+    values = {"f": x ** 2 + x * y + np.sin(2 * y), "rho": 2.0 + x}
+    fields = {}
+    for name, value in values.items():
+        fields[name] = ti.field(float, cloud.n)
+        fields[name].from_numpy(value)
+    flux = FluxPressure(nl, alpha=6.25, n_walls=int((kind == WALL).sum()))
+    flux.build(state.x)
+    flux.assemble(fields["rho"], state.x, state.kind, state.normal)
+    grad = ti.Vector.field(2, float, cloud.n)
+    lap = ti.field(float, cloud.n)
+    flux.gradient_k(fields["f"], state.kind, grad)
+    flux.laplacian_k(fields["f"], lap)
+    rho = values["rho"]
+    fx, fy = 2 * x + y, x + 2 * np.cos(2 * y)
+    exact_grad = np.column_stack([fx, fy]) / rho[:, None]
+    # div(grad f / rho) = lap f / rho - (d rho/dx) f_x / rho^2
+    exact_lap = (2.0 - 4 * np.sin(2 * y)) / rho - fx / rho ** 2
+    inner = (kind == FLUID) & (np.minimum.reduce([x, y, 1 - x, 1 - y]) > 3.5 / points)
+    grad_err = np.abs(grad.to_numpy() - exact_grad)[inner].max()
+    lap_err = np.abs(lap.to_numpy() - exact_lap)[inner].max()
+    return grad_err, lap_err
+
+
+def test_flux_operators_are_consistent_and_converge():
+    coarse, fine = _operator_errors(24), _operator_errors(48)
+    assert fine[0] < 0.02 and fine[1] < 0.5
+    assert coarse[0] / fine[0] > 2.5  # second order gradient of a smooth field
+    assert coarse[1] / fine[1] > 1.5  # at least first order Laplacian
+
+
+def _drop_scene(ratio, form):
+    return Scene(name="projection", domain=(0.0, 0.0, 1.0, 1.0), dx=1 / 24, t_end=1.0,
+                 phases=(Phase("outside", 1.0), Phase("drop", ratio,
+                                                      region=Circle(0.5, 0.5, 0.25))),
+                 numerics=Numerics(pressure_form=form))
+
+
+def _energy_of_repeated_projections(ratio, form, times=6):
+    """Kinetic energy sum rho_i |v_i|^2 / 2 (equal volumes) after each projection of a
+    random velocity field; the first entry is after the first projection."""
+    stepper = Stepper(_drop_scene(ratio, form))
+    n, nw = stepper.n, stepper.n_walls
+    v = np.zeros((stepper.capacity, 2))
+    v[nw:n] = np.random.default_rng(1).normal(size=(n - nw, 2))
+    stepper.state.v.from_numpy(v)
+    energies = []
+    for _ in range(times):
+        info = stepper.project(0.01)
+        assert info.converged
+        rho = stepper.fields.rho.to_numpy()[nw:n]
+        speed2 = (stepper.state.v.to_numpy()[nw:n] ** 2).sum(axis=1)
+        energies.append(0.5 * float((rho * speed2).sum()))
+    return np.array(energies)
+
+
+@pytest.mark.parametrize("ratio", [1.0, 1000.0, 0.001])
+def test_flux_projection_adds_no_energy_at_any_density_ratio(ratio):
+    energy = _energy_of_repeated_projections(ratio, "flux")
+    assert np.all(np.isfinite(energy))
+    assert energy[-1] <= 1.02 * energy[0]
+
+
+def test_fpm_projection_adds_no_energy_at_equal_densities():
+    energy = _energy_of_repeated_projections(1.0, "fpm")
+    assert energy[-1] <= 1.02 * energy[0]
+
+
+def test_fpm_projection_gains_energy_at_ratio_1000():
+    """The defect the flux form removes (the negative control of the test above)."""
+    energy = _energy_of_repeated_projections(1000.0, "fpm")
+    assert energy[-1] > 1.5 * energy[0]
+
+
+@pytest.mark.parametrize("ratio, form, expected", [
+    (1000.0, "auto", "flux"), (0.001, "auto", "flux"), (100.0, "auto", "flux"),
+    (10.0, "auto", "fpm"), (1000.0, "fpm", "fpm"), (1.0, "flux", "flux")])
+def test_pressure_form_auto_follows_the_density_ratio(ratio, form, expected):
+    assert pressure_form(_drop_scene(ratio, form)) == expected
+    assert Stepper(_drop_scene(ratio, form)).pressure_form == expected
+
+
+def test_numerics_rejects_an_unknown_pressure_form():
+    with pytest.raises(ValueError, match="pressure_form"):
+        Numerics(pressure_form="mac")
+
+
+def test_static_bubble_at_density_ratio_1000_stays_at_rest():
+    """Air in water: a bubble 1000 times lighter than the liquid around it, with the
+    default numerics (the flux form).  With the FPM form this run stops unstable at
+    step 27 (a particle at 740 m/s)."""
+    summary = run_laplace(density_ratio=0.001, t_end=100.0, max_steps=60,
+                          progress=False)
+    assert summary["steps"] == 60
+    assert abs(summary["relative_error"]) < 0.02
+    assert summary["capillary_number"] < 1e-3
+    assert summary["speed_trend"] < 1.0  # the spurious currents decay
+    assert summary["area_change"] < 0.01
