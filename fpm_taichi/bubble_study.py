@@ -213,7 +213,7 @@ def table(rows) -> str:
 def figure(rows, path):
     """y_c, V_c and circularity against t, and the shape at the end, with the
     reference (black)."""
-    from .plotting import pyplot
+    from .plotting import pyplot, save
 
     plt = pyplot()
     ref, shape = reference_series(), reference_shape()
@@ -242,9 +242,4 @@ def figure(rows, path):
     ax.set_title("c~ = 1/2 at the end", fontsize=9)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save(fig, path)

@@ -17,13 +17,10 @@ T_MAX.  The error is measured at the particles,
 
     e = ||u_i - u(y_i)|| / ||u(y_i)||   (sums over the fluid particles),
 
-for the particles' velocity u_i and for u_i - dt f: the body force is added after the
-viscous solve (:mod:`fpm_taichi.projection`, first-order splitting), so the steady
-state of the scheme is exactly v~ + dt f, v~ the solution of the discrete steady
-equations (mu lap v~ + grad mu . grad v~ = -rho f, v~ = 0 on the walls), which does
-not depend on dt.  The first error is the scheme's at this dt, the second its limit
-dt -> 0: the spatial error, that of the viscosity (and density) jump smoothed over
-the band.
+for the particles' velocity u_i.  The body force is on the right-hand side of the
+viscous solve (:mod:`fpm_taichi.projection`), so the steady state is the solution of
+the discrete steady equations, whatever dt: the error is the spatial one, that of the
+viscosity (and density) jump smoothed over the band.
 
 *Start-up* (:func:`run_startup_case`): one fluid (rho 1, mu 0.1) from rest, the
 error at a few times against :func:`fpm_taichi.theory.poiseuille_startup_velocity`,
@@ -36,7 +33,6 @@ resolution.
 import math
 import time
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 
@@ -102,22 +98,18 @@ def run_steady_case(viscosity_ratio: float, divisions: int, *,
                        stepper=stepper, on_step=steady)
     y, u, max_v = _fluid_profile(stepper)
     exact = exact_velocity(scene, y)
-    last_dt = result.rows[-1]["dt"]
-    corrected = u - last_dt * scene.gravity[0]
     rows = np.round(y / scene.dx - 0.5).astype(int)
     by_row = [(float(y[rows == j].mean()), float(u[rows == j].mean()),
-               float(corrected[rows == j].mean()),
                float(exact_velocity(scene, y[rows == j].mean())))
               for j in range(divisions) if np.any(rows == j)]
     return {"case": "two-layer", "viscosity_ratio": viscosity_ratio,
             "density_ratio": density_ratio, "divisions": divisions, "dx": scene.dx,
             "particles": stepper.n, "steps": result.steps, "t": stepper.t,
-            "dt": last_dt, "steady": check["rate"] < STEADY_RATE,
+            "dt": result.rows[-1]["dt"], "steady": check["rate"] < STEADY_RATE,
             "steady_rate": check["rate"], "seconds": time.perf_counter() - start,
             "error": relative_error(u, exact),
-            "error_dt0": relative_error(corrected, exact),
             "max_abs_v": float(max_v),
-            "profile": dict(zip(("y", "u", "u_dt0", "exact"),
+            "profile": dict(zip(("y", "u", "exact"),
                                 map(list, zip(*by_row))))}
 
 
@@ -174,15 +166,15 @@ def targets_met(rows) -> bool:
 
 def observed_orders(rows) -> dict:
     """(viscosity ratio, divisions) -> log2 of the error ratio to the next coarser
-    resolution (for e and the dt -> 0 error), where that resolution is half."""
+    resolution, where that resolution is half."""
     out = {}
     steady = _steady_rows(rows)
     for r in steady:
         for c in steady:
             if c["viscosity_ratio"] == r["viscosity_ratio"] \
                     and 2 * c["divisions"] == r["divisions"]:
-                out[r["viscosity_ratio"], r["divisions"]] = tuple(
-                    math.log2(c[k] / r[k]) for k in ("error", "error_dt0"))
+                out[r["viscosity_ratio"], r["divisions"]] = \
+                    math.log2(c["error"] / r["error"])
     return out
 
 
@@ -190,18 +182,17 @@ def table(rows) -> str:
     """Markdown tables: the steady errors and orders, then the start-up errors."""
     orders = observed_orders(rows)
     lines = ["| mu_1/mu_2 | rho_1/rho_2 | across | particles | steps | t (s) | dt | "
-             "error of u | order | error as dt -> 0 (u - dt f) | order | max abs v | "
-             "target |", "|" + "---|" * 13]
+             "error of u | order | max abs v | target |", "|" + "---|" * 11]
     for r in _steady_rows(rows):
         o = orders.get((r["viscosity_ratio"], r["divisions"]))
-        order = (f"{o[0]:.2f}", f"{o[1]:.2f}") if o else ("", "")
+        order = f"{o:.2f}" if o is not None else ""
         verdict = "pass" if r["error"] <= TARGET and r["steady"] else "FAIL"
         lines.append(
             f"| {r['viscosity_ratio']:g} | {r['density_ratio']:g} | {r['divisions']} | "
             f"{r['particles']} | {r['steps']} | {r['t']:.2f}"
             f"{'' if r['steady'] else ' (not steady)'} | {r['dt']:.3g} | "
-            f"{100 * r['error']:.2f} % | {order[0]} | {100 * r['error_dt0']:.2f} % | "
-            f"{order[1]} | {r['max_abs_v']:.1e} | {verdict} (<= 1 %) |")
+            f"{100 * r['error']:.2f} % | {order} | {r['max_abs_v']:.1e} | "
+            f"{verdict} (<= 1 %) |")
     startup = [r for r in rows if r["case"] == "start-up"]
     if startup:
         times = startup[0]["times"]
@@ -217,7 +208,7 @@ def table(rows) -> str:
 def figure(rows, path):
     """Left: the steady profiles at the finest resolution against the exact ones;
     right: error against particles across (log-log)."""
-    from .plotting import pyplot
+    from .plotting import pyplot, save
 
     plt = pyplot()
     steady = _steady_rows(rows)
@@ -229,8 +220,6 @@ def figure(rows, path):
         p = r["profile"]
         line, = prof.plot(p["u"], p["y"], ".", ms=3,
                           label=f"mu ratio {r['viscosity_ratio']:g}, u")
-        prof.plot(p["u_dt0"], p["y"], "x", ms=3, color=line.get_color(),
-                  label="u - dt f")
         prof.plot(p["exact"], p["y"], "-", lw=1, color=line.get_color(), label="exact")
     prof.axhline(0.5, color="grey", lw=0.5, ls=":")
     prof.set_xlabel("u")
@@ -240,10 +229,7 @@ def figure(rows, path):
         sel = sorted((r for r in steady if r["viscosity_ratio"] == ratio),
                      key=lambda r: r["divisions"])
         n = [r["divisions"] for r in sel]
-        line, = conv.loglog(n, [r["error"] for r in sel], "o-",
-                            label=f"mu ratio {ratio:g}: u")
-        conv.loglog(n, [r["error_dt0"] for r in sel], "s--", color=line.get_color(),
-                    label=f"mu ratio {ratio:g}: u - dt f")
+        conv.loglog(n, [r["error"] for r in sel], "o-", label=f"mu ratio {ratio:g}")
     conv.axhline(TARGET, color="grey", lw=0.8, ls=":", label="target 1 %")
     conv.set_xlabel("particles across the channel")
     conv.set_ylabel("relative L2 error")
@@ -251,9 +237,4 @@ def figure(rows, path):
     for ax in (prof, conv):
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save(fig, path)

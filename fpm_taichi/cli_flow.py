@@ -328,15 +328,16 @@ def laplace_sweep_command(args):
                  max_steps=args.steps)
     text = table(rows)
     print(text)
-    record = {"command": "fpm-taichi " + " ".join(sys.argv[1:]), "arch": info.arch,
-              "precision": info.precision, "seconds": time.perf_counter() - start,
-              "rows": rows}
-    _write_study(args, record, text, figure, rows)
+    _write_study(args, info, start, text, figure, rows)
     return 0
 
 
-def _write_study(args, record, text, figure, rows):
-    """The --json record, the --table text and the --figure of a validation study."""
+def _write_study(args, info, start, text, figure, rows, **extra):
+    """The --json record (the command as run, runtime, seconds since ``start``, the
+    ``extra`` items and the rows), the --table text and the --figure of a study."""
+    record = {"command": "fpm-taichi " + " ".join(sys.argv[1:]), "arch": info.arch,
+              "precision": info.precision, "seconds": time.perf_counter() - start,
+              **extra, "rows": rows}
     for path, content in ((args.json, json.dumps(record, indent=2) + "\n"),
                           (args.table, text + "\n")):
         if path is not None:
@@ -355,10 +356,7 @@ def rt_growth_command(args):
     text = table(rows)
     print(text)
     met = targets_met(rows)
-    record = {"command": "fpm-taichi " + " ".join(sys.argv[1:]), "arch": info.arch,
-              "precision": info.precision, "seconds": time.perf_counter() - start,
-              "targets_met": met, "rows": rows}
-    _write_study(args, record, text, figure, rows)
+    _write_study(args, info, start, text, figure, rows, targets_met=met)
     if not met:
         print("rt-growth: a check at the finest resolution failed (see the table)",
               file=sys.stderr)
@@ -401,10 +399,7 @@ def rising_bubble_command(args):
     text = table(rows)
     print(text)
     met = targets_met(rows)
-    record = {"command": "fpm-taichi " + " ".join(sys.argv[1:]), "arch": info.arch,
-              "precision": info.precision, "seconds": time.perf_counter() - start,
-              "targets_met": met, "rows": rows}
-    _write_study(args, record, text, figure, rows)
+    _write_study(args, info, start, text, figure, rows, targets_met=met)
     if not met:
         print("rising-bubble: a target at the finest resolution failed or it has none "
               "(see the table)", file=sys.stderr)
@@ -422,10 +417,7 @@ def curvature_command(args):
     text = table(rows)
     print(text)
     met = targets_met(rows)
-    record = {"command": "fpm-taichi " + " ".join(sys.argv[1:]), "arch": info.arch,
-              "precision": info.precision, "seconds": time.perf_counter() - start,
-              "targets_met": met, "rows": rows}
-    _write_study(args, record, text, figure, rows)
+    _write_study(args, info, start, text, figure, rows, targets_met=met)
     if met is None:
         print(f"curvature: R/dx = {TARGET_RESOLUTION} is not among the resolutions, so "
               f"the target was not checked", file=sys.stderr)
@@ -446,10 +438,7 @@ def channel_command(args):
     text = table(rows)
     print(text)
     met = targets_met(rows)
-    record = {"command": "fpm-taichi " + " ".join(sys.argv[1:]), "arch": info.arch,
-              "precision": info.precision, "seconds": time.perf_counter() - start,
-              "targets_met": met, "rows": rows}
-    _write_study(args, record, text, figure, rows)
+    _write_study(args, info, start, text, figure, rows, targets_met=met)
     if not met:
         print("channel: the error of u exceeds 1 % at the finest resolution (see the "
               "table)", file=sys.stderr)

@@ -16,6 +16,8 @@ from .domain import Box
 from .state import FLUID, WALL
 
 LEFT, RIGHT, BOTTOM, TOP = 1, 2, 4, 8
+FREE, FIXED = 0, 1  # a wall particle's velocity component: free-slip tangential
+# (Neumann) or Dirichlet
 
 
 @dataclass

@@ -55,7 +55,6 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -375,7 +374,7 @@ def figure(rows, path):
     along the interface at TARGET_RESOLUTION (or the finest) for each perturbed circle
     and the ellipse: exact, raw and default, on the particles within dx/2 of the
     curve."""
-    from .plotting import pyplot
+    from .plotting import pyplot, save
 
     plt = pyplot()
     moded = [r for r in rows if r["mode"] is not None]
@@ -420,9 +419,4 @@ def figure(rows, path):
         ax.set_ylabel("kappa R")
         ax.legend(fontsize=7)
         ax.grid(True, alpha=0.3)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save(fig, path, dpi=110)

@@ -6,7 +6,9 @@ With l_ij and d_ij the Laplacian and gradient stencils of the difference fit
 (:class:`~fpm_taichi.operators.DerivativeOperators` with ``fit="difference"``, as in
 :mod:`fpm_taichi.flux_pressure`) and the pair viscosity
 
-    mu_ij = 2 mu_i mu_j / (mu_i + mu_j)      (the harmonic mean; 0 where both are 0),
+    mu_ij = 2 mu_i mu_j / (mu_i + mu_j)      (the harmonic mean; 0 where both are 0)
+
+of the smoothed viscosities mu_i (:func:`fpm_taichi.interface.smooth_phase_fields`),
 
 each velocity component k solves, at fluid particles,
 
@@ -44,12 +46,16 @@ stress mu dv/dn is not continuous across the band: in the two-layer channel of
 docs/validation.md at viscosity ratio 100 the low-viscosity fluid's u dips just above
 the band and the profile is 20 % off at 64 particles across, converging at order 0.5.
 In flux form each pair exchanges momentum through mu_ij (l_ij (v_j - v_i) is a
-pairwise flux, as in finite volumes with face viscosities), so the stress carried
-across the band is the same on both sides of it.  The harmonic mean is the face
-viscosity of layered media (it makes a uniform stress give the exact velocity jump
-across a pair: the conductances of two half-gaps in series); with the arithmetic mean
-a pair that straddles the jump carries the stress of the high viscosity, which
-over-couples the low-viscosity side (measured: docs/validation.md).
+pairwise flux, as in finite volumes with face viscosities), so the stress that leaves
+the high-viscosity side arrives on the other: measured, the channel's lower layer is
+then on the exact profile, the dip is gone, and the error at ratio 100, 64 across
+falls from 23.6 % to 10.1 % (ratio 10: 0.59 % to 0.14 %).  The harmonic mean is the
+face viscosity of layered media (the conductances of two half-gaps in series); with
+the arithmetic mean a pair that straddles the jump carries the high viscosity, which
+over-couples the low-viscosity side (measured 13.8 % at ratio 100, equal at ratio 10;
+docs/validation.md).  What is left is the smoothing of mu itself (the Shepard average,
+high well into the low-viscosity side), not the operator.  mu_ij from the particles'
+own phase viscosities (a sharp jump) was tried and drifts (not steady at ratio 100).
 
 The system is nonsymmetric (l_ij != l_ji on scattered points), with the diagonal
 1 + (dt/rho_i) sum_j mu_ij l_ij >= 1 at fluid rows and 1 at wall rows; it is solved by
@@ -58,12 +64,11 @@ the Jacobi-preconditioned BiCGSTAB of :mod:`fpm_taichi.krylov` from v^n.
 
 import taichi as ti
 
+from .clouds import FREE
 from .interface import fluid_average
 from .krylov import KrylovSolver, SolveInfo
 from .operators import DerivativeOperators
-from .state import FLUID
 
-FREE = 0  # wall component: free-slip tangential (Neumann); as fpm_taichi.projection
 HARMONIC, ARITHMETIC = 0, 1
 MEANS = {"harmonic": HARMONIC, "arithmetic": ARITHMETIC}
 

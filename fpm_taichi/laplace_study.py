@@ -115,7 +115,7 @@ def table(rows) -> str:
 
 def figure(rows, path):
     """|jump error| against particles per radius, one line per (R, sigma, ratio)."""
-    from .plotting import pyplot
+    from .plotting import pyplot, save
 
     plt = pyplot()
     import matplotlib.ticker
@@ -139,10 +139,5 @@ def figure(rows, path):
     ax.set_ylabel("|relative pressure-jump error|")
     ax.legend(fontsize=7)
     ax.grid(True, which="both", alpha=0.3)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save(fig, path)
 

@@ -82,7 +82,7 @@ import numpy as np
 import taichi as ti
 
 from . import interface
-from .clouds import BOTTOM, LEFT, RIGHT, TOP
+from .clouds import BOTTOM, FIXED, FREE, LEFT, RIGHT, TOP
 from .diagnostics import Diagnostics
 from .elliptic import DIRICHLET, INTERIOR, NEUMANN, EllipticSolver
 from .flux_pressure import FluxPressure
@@ -95,8 +95,6 @@ from .scene import InitialParticles, Scene, pressure_form, wall_components
 from .state import FLUID, ParticleState, numpy_dtype
 from .timestep import TimeStepLimits
 
-FREE = 0  # velocity component of a wall particle: free-slip tangential (Neumann)
-FIXED = 1  # Dirichlet
 
 
 def gravity_parts(scene: Scene) -> tuple[tuple, tuple]:

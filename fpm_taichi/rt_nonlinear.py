@@ -90,7 +90,7 @@ def run_long(divisions: int = 64, amplitude: float = 0.002, t_end: float = 1.0,
 def amplitude_figure(t, a, spike, bubble, amp_grow, rate, scene, path):
     """a(t) and half the bubble-to-spike height, with A exp(n t) of linear theory (when
     ``amp_grow``, the fitted A, is known)."""
-    from .plotting import pyplot
+    from .plotting import pyplot, save
 
     plt = pyplot()
 
@@ -111,7 +111,4 @@ def amplitude_figure(t, a, spike, bubble, amp_grow, rate, scene, path):
     ax.set_ylabel("amplitude")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save(fig, path)

@@ -168,7 +168,7 @@ def table(rows) -> str:
 
 def figure(rows, path):
     """a / a0 against time for every case, with exp(n t) of theory for growing ones."""
-    from .plotting import pyplot
+    from .plotting import pyplot, save
 
     plt = pyplot()
 
@@ -190,9 +190,4 @@ def figure(rows, path):
         ax.set_ylabel("a / a0")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save(fig, path)

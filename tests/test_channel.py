@@ -119,10 +119,10 @@ def test_coarse_two_layer_channel_against_the_exact_profile():
 
     row = run_steady_case(10.0, 16, viscosity=1.0, progress=False)
     assert row["steady"] and row["max_abs_v"] < 1e-3
-    assert row["error_dt0"] < 0.08
+    assert row["error"] < 0.08
     p = row["profile"]
     peak = int(np.argmax(p["exact"]))
-    assert p["u_dt0"][peak] == pytest.approx(p["exact"][peak], rel=0.08)
+    assert p["u"][peak] == pytest.approx(p["exact"][peak], rel=0.08)
 
 
 def test_viscous_form_is_checked():
@@ -156,8 +156,13 @@ def test_channel_validation_converges():
     rows = validate((16, 32, 64), progress=False)
     steady = [r for r in rows if r["case"] == "two-layer"]
     assert all(r["steady"] for r in steady)
-    for (ratio, n), (order, order_dt0) in observed_orders(rows).items():
-        assert order_dt0 > 0.3, (ratio, n, order_dt0)
+    for (ratio, n), order in observed_orders(rows).items():
+        assert order > 0.3, (ratio, n, order)
     startup = [r for r in rows if r["case"] == "start-up"]
-    halved = np.array(startup[0]["errors"]) / np.array(startup[1]["errors"])
-    assert np.all(halved > 1.6)
+    times = np.array(startup[0]["times"])
+    coarse, fine = (np.array(r["errors"]) for r in startup)
+    # while the flow starts (t <= 2 s) the backward-Euler error falls with dt (with a
+    # part left that is spatial: 0.61 % and 0.39 % at t = 0.25 s); once steady, the
+    # profile is exact whatever dt (the body force is in the viscous solve)
+    assert np.all(coarse[times <= 2] > 1.3 * fine[times <= 2])
+    assert coarse[-1] < 1e-3 and fine[-1] < 1e-3

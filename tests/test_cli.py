@@ -32,6 +32,10 @@ def _run(*args, timeout=300):
     (["validate", "rising-bubble", "--resolutions", "40,x"], "whole numbers of particles"),
     (["run", "rising-bubble", "--radius", "0.6"], "at least 2 dx"),
     (["run", "rising-bubble", "--dx", "0.03"], "dx must be 1/N"),
+    (["run", "rising-bubble", "--set", "pressure_form=mac"],
+     "Numerics.pressure_form must be one of auto, fpm, flux; got 'mac'"),
+    (["run", "rayleigh-taylor", "--set", "cfl=x"], "--set cfl takes a number"),
+    (["validate", "channel", "--set", "viscous_form=mac"], "Numerics.viscous_form"),
 ])
 def test_bad_arguments_give_one_clear_line(capsys, args, message):
     try:
