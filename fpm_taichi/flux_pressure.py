@@ -1,5 +1,6 @@
 """The pressure projection in flux form, for any density ratio
-(``Numerics.pressure_form = "flux"``; the default ``"fpm"`` is :mod:`fpm_taichi.elliptic`).
+(``Numerics.pressure_form = "flux"``, and what ``"auto"``, the default, picks from a
+density ratio of 100 up; the FPM form is :mod:`fpm_taichi.elliptic`).
 
 With g_ij and l_ij the gradient and Laplacian stencils of the difference fit
 (:class:`~fpm_taichi.operators.DerivativeOperators` with ``fit="difference"``) and the
@@ -17,19 +18,23 @@ Both are consistent because the stencils reproduce quadratics: with k_ij = (k_i 
     v^{n+1}_i = v*_i - dt G_k(q)_i + dt s_i G_k(c~)_i,
 
 with div the difference-fit divergence, s the interface-force strength and g_b the
-body-force gravity (:mod:`fpm_taichi.projection`).  The source s_i L_k(c~)_i is the
-divergence of the interface acceleration s G_k(c~) with s frozen at particle i, as in
-the FPM form.  (Adding the rest of that divergence, sum_j (s_j - s_i) d_ij . G_k(c~)_j
-with d_ij the divergence stencil, changed the rising bubble of docs/validation.md at
-dx = 1/40 from an area change of 8.0 % to 8.7 %: it is left out.)  <a>_i is the Shepard average over
-the fluid neighbours of wall particle i (:func:`fpm_taichi.interface.fluid_average`):
-the wall row is the Neumann condition dq/dn = rho g_b . n for a q linear along the
-normal, exact where the fluid neighbours sit symmetrically along the wall.  (A row from
-the one-sided quadratic fit, n . G_k(q) = g_b . n, has weights of both signs whose sum,
-the diagonal, came out negative at free-slip walls during a rising-bubble run; this
-closure always has the diagonal 1.)  Where s is constant, q = q' + s c~
+body-force gravity (:mod:`fpm_taichi.projection`).  Where s is constant, q = q' + s c~
 solves the system exactly and the interface force cancels in the correction (the
 balanced force, as for the FPM form).
+
+The source s_i L_k(c~)_i is the divergence of the interface acceleration s G_k(c~)
+with s frozen at particle i, as in the FPM form.  (Adding the rest of that
+divergence, sum_j (s_j - s_i) d_ij . G_k(c~)_j with d_ij the divergence stencil, took
+the area change of the rising bubble of docs/validation.md at dx = 1/40 from 8.0 % to
+8.7 %: it is left out.)
+
+<a>_i is the Shepard average over the fluid neighbours of wall particle i
+(:func:`fpm_taichi.interface.fluid_average`): the wall row is the Neumann condition
+dq/dn = rho g_b . n for a q linear along the normal, exact where the fluid neighbours
+sit symmetrically along the wall.  A row from the one-sided quadratic fit,
+n . G_k(q) = g_b . n, has weights of both signs, and their sum (the diagonal) came out
+negative at a free-slip wall during a rising-bubble run; this closure always has the
+diagonal 1.
 
 *Why.*  The FPM form solves lap p - (grad rho / rho) . grad p = (rho / dt) div v* and
 corrects with (1/rho_i) times the least-squares gradient of p.  Across a density jump
@@ -37,10 +42,10 @@ of 1000 smoothed over a band about h wide, grad rho / rho is of order 1000 / h a
 light edge of the band, p has a kink there (grad p / rho is what is continuous), and the
 smooth quadratic fit of p over a stencil that straddles the kink gives light particles
 the heavy side's pressure gradient, divided by their own small density.  The discrete
-projection then adds energy: applied repeatedly to a random velocity field it grows
-the kinetic energy by about 1.3x per application at density ratio 1000 (and reduces it
-at ratio 1; ``tests/test_flux_pressure.py``), so every flow with such a ratio blows up
-within tens of steps.  In flux form each pair exchanges pressure through k_ij: a light
+projection then adds energy: applied six times to a random velocity field it grows
+the kinetic energy 1.8-fold at density ratio 1000 and 122-fold at 1/1000, and reduces
+it at ratios from 1/100 to 100 (``tests/test_flux_pressure.py``), so every flow with
+such a ratio blows up within tens of steps.  In flux form each pair exchanges pressure through k_ij: a light
 particle feels a heavy neighbour's pressure with weight 2 / (rho_l + rho_h) ~ 2 / rho_h,
 as in finite volumes with harmonic face densities, and the interface force acts
 through the same pairs, so it lands mostly on the heavy side.
