@@ -87,6 +87,11 @@ def test_scene_parameters_are_checked():
         exact_velocity(two_layer_channel_scene(divisions=16), np.zeros(2), t=1.0)
 
 
+# The steady state does not depend on dt (the body force is in the viscous solve):
+# 3 times the study's dt takes a third of the steps to the same error (measured:
+# 6.40 % against 6.36 %, and 17.98 % against 17.98 %), still below the advection limit.
+STEADY_DT = 0.03
+
 @pytest.mark.parametrize("form", ["fpm", "flux"])
 def test_single_fluid_channel_reaches_the_exact_poiseuille_profile(form):
     """From rest to steady state (nu = 1: 15 decay times of the slowest mode), in either
@@ -117,7 +122,7 @@ def test_coarse_two_layer_channel_against_the_exact_profile():
     gravity ignored or a layer at the wrong speed is far outside these bounds."""
     from fpm_taichi.channel_study import run_steady_case
 
-    row = run_steady_case(10.0, 16, viscosity=1.0, progress=False)
+    row = run_steady_case(10.0, 16, viscosity=1.0, dt=STEADY_DT, progress=False)
     assert row["steady"] and row["max_abs_v"] < 1e-3
     assert row["error"] < 0.08
     p = row["profile"]
@@ -139,7 +144,7 @@ def test_flux_viscous_form_carries_the_stress_across_a_viscosity_ratio_of_100():
     from fpm_taichi.channel_study import run_steady_case
 
     row = run_steady_case(100.0, 32, numerics=Numerics(viscous_form="flux"),
-                          progress=False)
+                          dt=STEADY_DT, progress=False)
     assert row["steady"] and row["max_abs_v"] < 1e-3
     assert row["error"] < 0.22  # the FPM form: 0.354
     u, y = np.array(row["profile"]["u"]), np.array(row["profile"]["y"])
