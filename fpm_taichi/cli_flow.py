@@ -118,7 +118,6 @@ def add_commands(commands):
     sweep.add_argument("--out", type=Path, default=Path("out/laplace_sweep"),
                        help="directory of the runs (default out/laplace_sweep)")
     _study_outputs(sweep, "the error figure")
-    runtime_options(sweep)
 
     growth = vkinds.add_parser(
         "rt-growth", help="Rayleigh-Taylor growth rates against exact linear theory",
@@ -134,8 +133,6 @@ def add_commands(commands):
     growth.add_argument("--out", type=Path, default=None, metavar="DIR",
                         help="write each run's diagnostics.csv and amplitude.csv here")
     _study_outputs(growth, "the amplitude figure")
-    growth.add_argument("--quiet", action="store_true", help="no progress lines")
-    runtime_options(growth)
 
     rising = vkinds.add_parser(
         "rising-bubble", help="the rising bubble against Hysing et al. (2009), case 1",
@@ -150,8 +147,6 @@ def add_commands(commands):
                         help="write each run's diagnostics.csv, series.csv and "
                              "summary.json here")
     _study_outputs(rising, "the curves and shapes against the reference")
-    rising.add_argument("--quiet", action="store_true", help="no progress lines")
-    runtime_options(rising)
 
     curvature = vkinds.add_parser(
         "curvature", help="normal and curvature of varying-curvature shapes, static",
@@ -166,8 +161,6 @@ def add_commands(commands):
     curvature.add_argument("--resolutions", type=number_list, default=[12.0, 25.0, 50.0],
                            help="particles per radius R/dx (default 12,25,50; at least 6)")
     _study_outputs(curvature, "the mode-ratio and profile figure")
-    curvature.add_argument("--quiet", action="store_true", help="no progress lines")
-    runtime_options(curvature)
 
     channel = vkinds.add_parser(
         "channel", help="two-layer channel flow (viscosity jumps) against the exact "
@@ -184,18 +177,19 @@ def add_commands(commands):
                          help="a Numerics choice for every run, e.g. --set "
                               "viscous_form=flux (repeatable; dt_max is the study's)")
     _study_outputs(channel, "the profile and convergence figure")
-    channel.add_argument("--quiet", action="store_true", help="no progress lines")
-    runtime_options(channel)
 
 
 def _study_outputs(parser, figure):
-    """--json, --table and --figure of a validation study."""
+    """--json, --table, --figure, --quiet and the runtime options of a validation
+    study."""
     parser.add_argument("--json", type=Path, default=None, metavar="FILE",
                         help="write every run's numbers here")
     parser.add_argument("--table", type=Path, default=None, metavar="FILE",
                         help="write the Markdown table here")
     parser.add_argument("--figure", type=Path, default=None, metavar="FILE",
                         help=f"write {figure} (PNG) here")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    runtime_options(parser)
 
 
 def _output_options(parser, default_out):
@@ -325,7 +319,7 @@ def laplace_sweep_command(args):
     info = _init(args)
     start = time.perf_counter()
     rows = sweep(args.radii, args.sigmas, args.density_ratios, args.resolutions, args.out,
-                 max_steps=args.steps)
+                 max_steps=args.steps, progress=not args.quiet)
     text = table(rows)
     print(text)
     _write_study(args, info, start, text, figure, rows)

@@ -8,7 +8,8 @@ or g_x e_x along a periodic x axis, or all of g with three or more phases):
 1. **move**: x^{n+1} = x^n + dt v^n for fluid particles; put back those that left
    the domain; rebuild the neighbour lists; manage particles (:mod:`.management`).
 2. **stencils**: least-squares gradient, divergence and Laplacian at the new positions.
-3. **interface** (:mod:`.interface`): rho, mu, c~, normal, curvature, F_s.
+3. **interface** (:mod:`.interface`): rho, mu, c~, normal, curvature, the strength s of
+   F_s (F_s itself is formed where the correction uses it).
 4. **viscous** (implicit, per velocity component k):
 
        v~_k - (dt/rho) (mu lap v~_k + grad mu . grad v~_k)
@@ -530,7 +531,6 @@ class Stepper:
             self._band_average(f.phi_raw, f.phi, num.potential_passes, True, True)
         interface.interface_coefficient(s.n, self.scene.sigma, f.kappa, self._drho,
                                         f.phi, f.coef)
-        interface.interface_force(s.n, s.kind, f.coef, f.grad_c, f.fs)
 
     def _band_average(self, raw, out, passes, smooth, along_normal):
         """``passes`` band averages of ``raw`` into ``out``, alternating between ``out``
@@ -612,6 +612,8 @@ class Stepper:
     def _correct(self):
         s, f = self.state, self.fields
         self.ops.gradient(self.pressure.psi, f.grad_p)
+        if self.features.interface_force:  # F_s = s grad c~ (the flux form has its own)
+            interface.interface_force(s.n, s.kind, f.coef, f.grad_c, f.fs)
         _correct(s.n, self.n_walls, self._dt, f.vstar, f.rho, f.grad_p, f.fs,
                  int(self.features.interface_force), s.v)
         self._finish_correction()
