@@ -33,7 +33,7 @@ by ``ti.sync()``:
 * ``neighbors_ms``: ``NeighborList.build`` (cell list, counting sort, fill);
 * ``stencil_ms``: ``EllipticSolver.assemble`` (6x6 weighted least squares per particle,
   with the PDE row); ``derivative_stencil_ms``: ``DerivativeOperators.build``;
-* ``matvec_ms``: one application of (I - beta), ``solver.operator.matvec(psi, out)``.
+* ``matvec_ms``: one application of (I - beta), ``solver.apply_stencil(psi, out)``.
   One call is far shorter than the timer's resolution is useful for, so a timed sample
   is a batch of calls (enough for about 30 ms) divided by the batch length: the
   throughput cost of a call as the Krylov loop pays it, launch included.
@@ -74,8 +74,8 @@ SciPy, same run, same system
 ----------------------------
 The Taichi stencils are copied into a ``scipy.sparse.csr_matrix`` in the precision's
 dtype (float32 or float64): Dirichlet rows are identity rows; other rows have 1 on the
-diagonal and -beta_ij at the neighbour columns (``solver.beta.field()``, ``nl.index``,
-``nl.count``, ``solver.bc``; right-hand side ``solver.rhs``).  ``csr_matvec_diff`` =
+diagonal and -beta_ij at the neighbour columns (``solver.matrix().to_scipy(dtype)``;
+right-hand side ``solver.rhs``).  ``csr_matvec_diff`` =
 max |A_csr psi - matvec(psi)| checks the copy.  Then
 
 * ``scipy.sparse.linalg.spsolve`` on the CSC form (SuperLU, COLAMD ordering; factor
@@ -113,7 +113,7 @@ import taichi as ti
 
 from . import runtime
 from .clouds import jittered_box
-from .elliptic import DIRICHLET, EllipticSolver
+from .elliptic import EllipticSolver
 from .neighbors import NeighborList
 from .operators import DerivativeOperators
 from .state import ParticleState
@@ -280,27 +280,6 @@ class _BlasThreads:
         return False
 
 
-def _csr(solver, nl, n, dtype):
-    """The assembled system (I - beta) as a SciPy CSR matrix of ``dtype``."""
-    import scipy.sparse as sp
-
-    count = nl.count.to_numpy()[:n].astype(np.int64)
-    bc = solver.bc.to_numpy()[:n]
-    index = nl.index.to_numpy()[:n]
-    beta = solver.beta.field().to_numpy()[:n]
-    count = np.where(bc == DIRICHLET, 0, count)
-    slot = np.arange(index.shape[1])[None, :] < count[:, None]
-    rows = np.repeat(np.arange(n), count)
-    cols = index[slot].astype(np.int64)
-    vals = -beta[slot].astype(dtype)
-    rows = np.concatenate([np.arange(n), rows])
-    cols = np.concatenate([np.arange(n), cols])
-    vals = np.concatenate([np.ones(n, dtype), vals])
-    A = sp.csr_matrix((vals, (rows, cols)), shape=(n, n), dtype=dtype)
-    A.sum_duplicates()
-    return A, int(count.sum())
-
-
 def kernel_benchmark(sizes, precisions=("f32", "f64"), arch="cpu", h_factor=3.0,
                      repeats=5, rtol=1e-8, scipy_direct_max=None, threads=None,
                      progress=None, maxiter=None, measure_budget_s=30.0,
@@ -395,10 +374,10 @@ def kernel_benchmark(sizes, precisions=("f32", "f64"), arch="cpu", h_factor=3.0,
             say(f"{tag} elliptic stencils (assemble) {row['stencil_ms']:.2f} ms")
 
             # -- matvec -----------------------------------------------------------------
-            A_csr, nnz = _csr(es, nl, n, fdt)
+            A_csr, nnz = es.matrix(null_space_term=False).to_scipy(fdt)
             vin.from_numpy(pad_to(u.astype(fdt), cap))
             t_mv, t_single, batch, t_mv_min = _timed_batch(
-                lambda: es.operator.matvec(vin, vout), repeats)
+                lambda: es.apply_stencil(vin, vout), repeats)
             mv_bytes = n * (4 + 4 + 2 * fp) + nnz * (4 + 2 * fp)
             row.update(nnz=nnz, matvec_ms=1e3 * t_mv, matvec_min_ms=1e3 * t_mv_min,
                        matvec_single_ms=1e3 * t_single,

@@ -103,8 +103,10 @@ def run_bubble(dx: float = 1 / 40, out_dir=None, *, t_end: float = 3.0,
 
     record(stepper)
     start = time.perf_counter()
+    # the benchmark quantities are volume averages: a full measurement every step
     result = run_scene(scene, out_dir, frame_every=frame_every, max_steps=max_steps,
-                       progress=progress, stepper=stepper, on_step=record)
+                       progress=progress, stepper=stepper, on_step=record,
+                       measure_every=1)
     series = {key: np.array([r[key] for r in records])
               for key in ("t", "y_c", "V_c", "circularity", "area")}
     summary = {"dx": scene.dx, "divisions": int(round(1 / scene.dx)), "t_end": scene.t_end,

@@ -1,5 +1,5 @@
-"""Command line: ``fpm-taichi verify poisson``, ``bench kernels``, and the flow
-commands of :mod:`fpm_taichi.cli_flow` (``run laplace``, ``run scene``, ``render``,
+"""Command line: ``fpm-taichi verify poisson``, ``bench kernels|stages|step``, and the
+flow commands of :mod:`fpm_taichi.cli_flow` (``run laplace``, ``run scene``, ``render``,
 ``validate laplace-sweep``).
 
 Every command takes ``--arch cpu|cuda|gpu|auto`` and ``--precision f32|f64``.  Bad
@@ -14,7 +14,8 @@ import time
 from pathlib import Path
 
 from . import __version__, cli_flow
-from .cli_args import positive_float, positive_int, runtime_options, size_list
+from .cli_args import divisions_list, positive_float, positive_int, runtime_options, \
+    size_list
 from .runtime import RuntimeNotAvailable
 
 
@@ -92,6 +93,31 @@ def build_parser() -> argparse.ArgumentParser:
                         help="timed steps per case (default 20)")
     stages.add_argument("--json", type=Path, default=None, metavar="FILE")
     runtime_options(stages)
+    step = bench_kinds.add_parser(
+        "step", help="time per step and per particle-step against the particle count",
+        description="Step a scene at several resolutions and report ms/step, "
+                    "microseconds per particle-step, the stages' shares and the solve "
+                    "iterations (docs/benchmarks.md).")
+    step.add_argument("--scene", choices=("laplace", "rayleigh-taylor"), default="laplace",
+                      help="laplace: static drop, size = particles per radius; "
+                           "rayleigh-taylor: size = particles per wavelength "
+                           "(default laplace)")
+    step.add_argument("--sizes", type=divisions_list, default=[12, 24, 48],
+                      help="comma-separated resolutions (default 12,24,48)")
+    step.add_argument("--steps", type=positive_int, default=10,
+                      help="timed steps per size (default 10: one full measurement of "
+                           "the diagnostics among them)")
+    step.add_argument("--warmup", type=positive_int, default=2,
+                      help="untimed steps first (default 2)")
+    step.add_argument("--serial-below", type=int, default=None, metavar="N",
+                      help="run the Krylov iterations serially below N unknowns on the "
+                           "CPU (default 40000; 0: always parallel)")
+    step.add_argument("--json", type=Path, default=None, metavar="FILE")
+    step.add_argument("--table", type=Path, default=None, metavar="FILE",
+                      help="write the Markdown table here")
+    step.add_argument("--figure", type=Path, default=None, metavar="FILE",
+                      help="write the log-log figure (PNG) here")
+    runtime_options(step)
     cli_flow.add_commands(commands)
     return parser
 
@@ -167,8 +193,30 @@ def _bench_stages(args):
     return 0
 
 
+def _bench_step(args):
+    from . import runtime
+    from .krylov import set_serial_below
+    from .step_bench import format_step_table, step_benchmark, step_figure
+
+    set_serial_below(args.serial_below)
+    info = runtime.init(args.arch, args.precision, threads=args.threads)
+    result = step_benchmark(args.scene, args.sizes, steps=args.steps, warmup=args.warmup,
+                            progress=_progress)
+    result.update(command="fpm-taichi " + " ".join(sys.argv[1:]), arch=info.arch,
+                  precision=info.precision, version=__version__)
+    table = format_step_table(result)
+    print(table)
+    _write_json(args.json, result)
+    if args.table:
+        args.table.parent.mkdir(parents=True, exist_ok=True)
+        args.table.write_text(table + "\n")
+    if args.figure:
+        print(f"wrote {step_figure(result, args.figure)}", file=sys.stderr)
+    return 0
+
+
 HANDLERS = {("verify", "poisson"): _verify_poisson, ("bench", "kernels"): _bench_kernels,
-            ("bench", "stages"): _bench_stages,
+            ("bench", "stages"): _bench_stages, ("bench", "step"): _bench_step,
             **cli_flow.HANDLERS}
 
 

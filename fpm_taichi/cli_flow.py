@@ -11,6 +11,7 @@ from pathlib import Path
 
 from .cli_args import divisions_list, number_list, positive_float, positive_int, \
     runtime_options
+from .output import MEASURE_EVERY
 
 
 def add_commands(commands):
@@ -201,6 +202,10 @@ def _output_options(parser, default_out):
                         + (f" (default {default_out})" if default_out else ""))
     parser.add_argument("--frame-every", type=positive_int, default=100,
                         help="write a frame every this many steps (default 100)")
+    parser.add_argument("--measure-every", type=positive_int, default=MEASURE_EVERY,
+                        metavar="K", help="measure areas and centroids (the k-d tree "
+                        "part of diagnostics.csv) every K steps as well as at frames "
+                        f"(default {MEASURE_EVERY})")
     parser.add_argument("--png", choices=("none", "phase", "pressure", "speed"),
                         default="phase", help="render the frames to PNG at the end, "
                                               "coloured by this (default phase)")
@@ -257,7 +262,8 @@ def run_laplace_command(args):
     summary = run_laplace(args.radius, args.sigma, args.density_ratio, args.dx, args.out,
                           viscosity=args.viscosity, t_end=args.t_end,
                           max_steps=args.steps, frame_every=args.frame_every,
-                          numerics=numerics, progress=not args.quiet)
+                          numerics=numerics, progress=not args.quiet,
+                          measure_every=args.measure_every)
     _render_if_asked(args)
     print(f"pressure jump {summary['jump']:.6g} (exact {summary['exact']:.6g}, error "
           f"{100 * summary['relative_error']:+.2f} %), max|u| {summary['max_speed']:.3g}, "
@@ -279,7 +285,8 @@ def run_scene_command(args):
         scene = replace(scene, numerics=_numerics(args.set, scene.numerics))
     _init(args)
     result = run_scene(scene, args.out, frame_every=args.frame_every,
-                       max_steps=args.steps, progress=not args.quiet)
+                       max_steps=args.steps, progress=not args.quiet,
+                       measure_every=args.measure_every)
     _render_if_asked(args)
     print(f"{result.steps} steps to t = {result.stepper.t:.6g} in {result.seconds:.1f} s; "
           f"frames and diagnostics.csv in {args.out}")
@@ -297,7 +304,8 @@ def run_rayleigh_taylor_command(args):
         numerics=_numerics(args.set))
     _init(args)
     result = run_scene(scene, args.out, frame_every=args.frame_every,
-                       max_steps=args.steps, progress=not args.quiet)
+                       max_steps=args.steps, progress=not args.quiet,
+                       measure_every=args.measure_every)
     _render_if_asked(args)
     print(f"{result.steps} steps to t = {result.stepper.t:.6g} in {result.seconds:.1f} s "
           f"(linear theory: growth rate {linear_growth_rate(scene, args.wavelength):.4g} "

@@ -22,9 +22,11 @@ first unknown of the fit is
     beta_ij = w_ij m_j . s,   c_i = w_pde (r . s) f_i / |r| (+ w_n (q . s) h phi_i),
 
 which for all particles together is the sparse, nonsymmetric system
-(I - beta) psi = c, with unit rows psi_i = g_i at Dirichlet particles.  Its diagonal is
-exactly one (the fit leaves particle i out), so the Jacobi preconditioner is the identity
-for this form; it is applied all the same, through the generic Krylov interface.
+(I - beta) psi = c, with unit rows psi_i = g_i at Dirichlet particles: a
+:class:`~fpm_taichi.krylov.SlotMatrix` with d_i = 1 and a_ik = -beta_ik (zero on
+Dirichlet rows).  Its diagonal is exactly one (the fit leaves particle i out), so the
+Jacobi preconditioner is the identity for this form; it is applied all the same,
+through the generic Krylov interface.
 
 **Pure Neumann problems.**  With A = 0 and no Dirichlet particle, constants solve the
 homogeneous system: (I - beta) 1 = 0.  The discrete right-hand side is in general not
@@ -36,6 +38,7 @@ which is nonsingular whenever 1 is not in the range of I - beta (the generic cas
 solution satisfies (I - beta) psi = c - mean(psi) 1: the incompatibility is spread as a
 uniform shift of the right-hand side, the discrete analogue of adjusting f by a
 constant.  psi is then shifted to zero mean, which leaves (I - beta) psi unchanged.
+(The rank-one term is the matrix's ``shift`` = 1/n.)
 ``null_space="auto"`` detects this case (no Dirichlet particle and A = 0 everywhere).
 """
 
@@ -43,13 +46,13 @@ import numpy as np
 import taichi as ti
 
 from .domain import displacement
-from .krylov import KrylovSolver, SolveInfo
+from .krylov import KrylovSolver, SlotMatrix, SolveInfo, matvec
 from .lsq import StencilGuard, cholesky, cholesky_solve, guard_check, taylor_row, unit, \
     weight, zeros66
 from .neighbors import NeighborList, SlotTable
 from .operators import DEFAULT_ALPHA
 from .runtime import epsilon
-from .vectors import Reducer, add_scalar_slot, fill
+from .vectors import Reducer, add_scalar_slot
 
 INTERIOR = 0
 DIRICHLET = 1
@@ -61,13 +64,17 @@ NULL_SPACE_CHOICES = ("auto", "constant", "none")
 def _assemble(x: ti.template(), normal: ti.template(), n: ti.i32, index: ti.template(),
               count: ti.template(), A: ti.template(), B: ti.template(), C: ti.template(),
               f: ti.template(), bc: ti.template(), bval: ti.template(),
-              beta: ti.template(), rhs: ti.template(), h: float, alpha: float,
+              diag: ti.template(), off: ti.template(), rhs: ti.template(), h: float,
+              alpha: float,
               period_x: float, w_pde: float, w_neu: float, rcond_min: float,
               first_bad: ti.template(), rcond: ti.template(), stats: ti.template()):
     for i in range(n):
+        diag[i] = 1.0
         if bc[i] == DIRICHLET:
             rhs[i] = bval[i]
             rcond[i] = 1.0
+            for k in range(count[i]):
+                off[i, k] = 0.0
             ti.atomic_add(stats[0], 1)
         else:
             if A[i] != 0.0:
@@ -95,46 +102,13 @@ def _assemble(x: ti.template(), normal: ti.template(), n: ti.i32, index: ti.temp
                 sol = cholesky_solve(L, unit(0))
                 for k in range(c):
                     d = displacement(x[i], x[index[i, k]], period_x)
-                    beta[i, k] = weight(d, h, alpha) * taylor_row(d, h).dot(sol)
+                    off[i, k] = -weight(d, h, alpha) * taylor_row(d, h).dot(sol)
                 value = w_pde * r.dot(sol) * f[i] / r_norm
                 if bc[i] == NEUMANN:
                     value += w_neu * q.dot(sol) * h * bval[i]
                 rhs[i] = value
             elif r_norm == 0.0:
                 ti.atomic_min(first_bad[None], i)
-
-
-@ti.kernel
-def _matvec(psi: ti.template(), out: ti.template(), n: ti.i32, index: ti.template(),
-            count: ti.template(), beta: ti.template(), bc: ti.template()):
-    for i in range(n):
-        value = psi[i]
-        if bc[i] != DIRICHLET:
-            for k in range(count[i]):
-                value -= beta[i, k] * psi[index[i, k]]
-        out[i] = value
-
-
-class EllipticOperator:
-    """The assembled FPM system (I - beta) psi = c as a matrix-free operator."""
-
-    def __init__(self, solver: "EllipticSolver"):
-        self._s = solver
-
-    @property
-    def n(self) -> int:
-        return self._s.n
-
-    def matvec(self, psi, out):
-        s = self._s
-        nl = s.neighbors
-        _matvec(psi, out, s.n, nl.index, nl.count, s.beta.field(), s.bc)
-        if s.constant_null_space:
-            s.reducer.sum(psi, s.n, s.scalars, 0)
-            add_scalar_slot(out, s.scalars, 0, 1.0 / s.n, s.n)
-
-    def diagonal(self, d):
-        fill(d, 1.0, self._s.n)
 
 
 class EllipticSolver:
@@ -180,13 +154,13 @@ class EllipticSolver:
         self.bval = ti.field(float, cap)
         self.rhs = ti.field(float, cap)
         self.psi = ti.field(float, cap)
-        self.beta = SlotTable(neighbors, float)
+        self.diag = ti.field(float, cap)
+        self.off = SlotTable(neighbors, float)  # -beta
         self.guard = StencilGuard(cap)
         self.krylov = KrylovSolver(cap)
         self.reducer = Reducer(cap)
-        self.scalars = ti.field(float, 2)
+        self.scalars = ti.field(float, 1)
         self._stats = ti.field(ti.i32, 2)  # Dirichlet rows, rows with A != 0
-        self.operator = EllipticOperator(self)
         self.constant_null_space = False
         self.n = 0
 
@@ -197,7 +171,8 @@ class EllipticSolver:
         self.guard.reset()
         self._stats.fill(0)
         _assemble(x, normal, nl.n, nl.index, nl.count, self.A, self.B, self.C, self.f,
-                  self.bc, self.bval, self.beta.field(), self.rhs, nl.h, self.alpha,
+                  self.bc, self.bval, self.diag, self.off.field(), self.rhs, nl.h,
+                  self.alpha,
                   nl.box.period, self.pde_weight, self.neumann_weight, self.rcond_min,
                   self.guard.first_bad, self.guard.rcond, self._stats)
         self.guard.raise_if_bad(x, nl.count, "elliptic stencil (or a row with "
@@ -208,20 +183,26 @@ class EllipticSolver:
         else:
             self.constant_null_space = self.null_space == "constant"
 
+    def matrix(self, null_space_term: bool = True) -> SlotMatrix:
+        """The assembled I - beta (with the rank-one term of a pure Neumann problem
+        unless ``null_space_term`` is false)."""
+        nl = self.neighbors
+        shift = 1.0 / self.n if self.constant_null_space and null_space_term else 0.0
+        return SlotMatrix(self.n, self.diag, self.off.field(), nl.index, nl.count, shift)
+
     def apply_stencil(self, psi, out):
         """out = (I - beta) psi with the assembled stencils (no null-space term): the
         discrete operator applied to any field, e.g. to build a source term."""
-        nl = self.neighbors
-        _matvec(psi, out, self.n, nl.index, nl.count, self.beta.field(), self.bc)
+        matvec(self.matrix(null_space_term=False), psi, out, self.reducer)
 
     def solve(self, method: str = "bicgstab", rtol: float = 1e-10,
               maxiter: int | None = None, check_every: int = 10) -> SolveInfo:
         """Solve the assembled system into ``psi`` (its current values are the guess)."""
         if self.n == 0:
             raise RuntimeError("assemble() must be called before solve()")
-        info = self.krylov.solve(self.operator, self.rhs, self.psi, method=method,
+        info = self.krylov.solve(self.matrix(), self.rhs, self.psi, method=method,
                                  rtol=rtol, maxiter=maxiter, check_every=check_every)
         if self.constant_null_space:
-            self.reducer.sum(self.psi, self.n, self.scalars, 1)
-            add_scalar_slot(self.psi, self.scalars, 1, -1.0 / self.n, self.n)
+            self.reducer.sum(self.psi, self.n, self.scalars, 0)
+            add_scalar_slot(self.psi, self.scalars, 0, -1.0 / self.n, self.n)
         return info

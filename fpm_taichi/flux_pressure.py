@@ -54,14 +54,18 @@ The system is nonsymmetric with diagonal sum_j k_ij l_ij at fluid rows (from abo
 1 / (rho_h h^2) to 1 / (rho_l h^2)), so the Jacobi preconditioner matters here.  It is
 pure Neumann: the constant null space is handled as in :mod:`fpm_taichi.elliptic`
 (a rank-one term d_mean/n 1 1^T, here scaled by the mean diagonal, then zero mean).
+The rows are assembled once per step into a :class:`~fpm_taichi.krylov.SlotMatrix`
+(fluid rows: a_ij = -k_ij l_ij, d_i = sum_j k_ij l_ij; wall rows: d_i = 1,
+a_ij = -w_ij / sum_j w_ij over the fluid neighbours).
 """
 
 import taichi as ti
 
 from .domain import displacement
-from .interface import fluid_average
-from .krylov import KrylovSolver, SolveInfo
+from .interface import fluid_average_row
+from .krylov import KrylovSolver, SlotMatrix, SolveInfo
 from .lsq import weight
+from .neighbors import SlotTable
 from .operators import DerivativeOperators
 from .state import FLUID
 from .vectors import Reducer, add_scalar_slot
@@ -88,46 +92,26 @@ def _gradient_k(f: ti.template(), n: ti.i32, index: ti.template(), count: ti.tem
         out[i] = g
 
 
-@ti.func
-def _fluid_row(f, i, index, count, coef, rho):
-    """-(L_k f)_i = sum_k k_ij (-l_ij) (f_j - f_i), and its diagonal sum_k k_ij l_ij."""
-    value = 0.0
-    diag = 0.0
-    for k in range(count[i]):
-        j = index[i, k]
-        w = -pair_coefficient(rho, i, j) * coef[i, k][2]
-        value += w * (f[j] - f[i])
-        diag -= w
-    return value, diag
-
-
 @ti.kernel
-def _matvec(f: ti.template(), out: ti.template(), n: ti.i32, n_walls: ti.i32,
-            index: ti.template(), count: ti.template(), coef: ti.template(),
-            rho: ti.template(), x: ti.template(), kind: ti.template(), h: float,
-            alpha: float, period_x: float):
-    for i in range(n):
-        if i < n_walls:
-            out[i] = f[i] - fluid_average(x, i, index, count, kind, f, h, alpha,
-                                          period_x)
-        else:
-            value, _ = _fluid_row(f, i, index, count, coef, rho)
-            out[i] = value
-
-
-@ti.kernel
-def _diagonal(d: ti.template(), n: ti.i32, n_walls: ti.i32, index: ti.template(),
-              count: ti.template(), coef: ti.template(), rho: ti.template(),
-              first_bad: ti.template()):
-    """The diagonal (1 at walls); the lowest fluid row whose diagonal is not positive
+def _assemble_rows(n: ti.i32, n_walls: ti.i32, index: ti.template(), count: ti.template(),
+                   coef: ti.template(), rho: ti.template(), x: ti.template(),
+                   kind: ti.template(), h: float, alpha: float, period_x: float,
+                   diag: ti.template(), off: ti.template(), first_bad: ti.template()):
+    """The rows of the module doc; the lowest fluid row whose diagonal is not positive
     goes to first_bad."""
     for i in range(n):
-        diag = 1.0
-        if i >= n_walls:
-            _, diag = _fluid_row(d, i, index, count, coef, rho)
-            if not diag > 0.0:
+        d = 0.0
+        if i < n_walls:
+            d = 1.0
+            fluid_average_row(x, i, index, count, kind, h, alpha, period_x, True, off)
+        else:
+            for k in range(count[i]):
+                w = -pair_coefficient(rho, i, index[i, k]) * coef[i, k][2]
+                off[i, k] = w
+                d -= w
+            if not d > 0.0:
                 ti.atomic_min(first_bad[None], i)
-        d[i] = diag
+        diag[i] = d
 
 
 @ti.kernel
@@ -193,29 +177,6 @@ def _correct(n: ti.i32, n_walls: ti.i32, dt: float, vstar: ti.template(),
         v[i] = u
 
 
-class _FluxOperator:
-    """The assembled rows as a matrix-free operator with the rank-one null-space term."""
-
-    def __init__(self, solver: "FluxPressure"):
-        self._s = solver
-
-    @property
-    def n(self) -> int:
-        return self._s.ops.n
-
-    def matvec(self, q, out):
-        s = self._s
-        n, index, count, coef = s.ops.stencil_args()
-        nl = s.ops.neighbors
-        _matvec(q, out, n, s.n_walls, index, count, coef, s.rho, s.x, s.kind, nl.h,
-                s.ops.alpha, nl.box.period)
-        s.reducer.sum(q, n, s.scalars, 0)
-        add_scalar_slot(out, s.scalars, 0, s.mean_diagonal / n, n)
-
-    def diagonal(self, d):
-        d.copy_from(self._s.diag)
-
-
 class FluxPressure:
     """Flux-form pressure solve and correction (module doc) on a neighbour list.
 
@@ -232,6 +193,7 @@ class FluxPressure:
         self.psi = ti.field(float, cap)
         self.rhs = ti.field(float, cap)
         self.diag = ti.field(float, cap)
+        self.off = SlotTable(neighbors, float)
         self.lap_c = ti.field(float, cap)
         self.grad_q = ti.Vector.field(2, float, cap)
         self.grad_c = ti.Vector.field(2, float, cap)
@@ -253,7 +215,9 @@ class FluxPressure:
         nl = self.ops.neighbors
         none = 2**31 - 1
         self._first_bad[None] = none
-        _diagonal(self.diag, n, self.n_walls, index, count, coef, rho, self._first_bad)
+        _assemble_rows(n, self.n_walls, index, count, coef, rho, x, kind, nl.h,
+                       self.ops.alpha, nl.box.period, self.diag, self.off.field(),
+                       self._first_bad)
         _wall_offset(self.n_walls, x, index, count, kind, normal, nl.h, self.ops.alpha,
                      nl.box.period, self.wall_offset)
         bad = self._first_bad[None]
@@ -275,7 +239,10 @@ class FluxPressure:
             self.gradient_k(colour, self.kind, self.grad_c)
         _rhs(n, self.n_walls, dt, div_vstar, coef_s, self.lap_c, int(use_source),
              g_body[0], g_body[1], self.normal, self.rho, self.wall_offset, self.rhs)
-        info = self.krylov.solve(_FluxOperator(self), self.rhs, self.psi, rtol=rtol)
+        _, index, count, _ = self.ops.stencil_args()
+        matrix = SlotMatrix(n, self.diag, self.off.field(), index, count,
+                            self.mean_diagonal / n)
+        info = self.krylov.solve(matrix, self.rhs, self.psi, rtol=rtol)
         self.reducer.sum(self.psi, n, self.scalars, 1)
         add_scalar_slot(self.psi, self.scalars, 1, -1.0 / n, n)
         return info

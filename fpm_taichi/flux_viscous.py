@@ -59,14 +59,18 @@ own phase viscosities (a sharp jump) was tried and drifts (not steady at ratio 1
 
 The system is nonsymmetric (l_ij != l_ji on scattered points), with the diagonal
 1 + (dt/rho_i) sum_j mu_ij l_ij >= 1 at fluid rows and 1 at wall rows; it is solved by
-the Jacobi-preconditioned BiCGSTAB of :mod:`fpm_taichi.krylov` from v^n.
+the Jacobi-preconditioned BiCGSTAB of :mod:`fpm_taichi.krylov` from v^n, as a
+:class:`~fpm_taichi.krylov.SlotMatrix` assembled per component (fluid rows:
+a_ij = -(dt/rho_i) mu_ij l_ij; wall rows: d_i = 1 and, on a free-slip tangential
+component, a_ij = -w_ij / sum_j w_ij over the fluid neighbours).
 """
 
 import taichi as ti
 
 from .clouds import FREE
-from .interface import fluid_average
-from .krylov import KrylovSolver, SolveInfo
+from .interface import fluid_average_row
+from .krylov import KrylovSolver, SlotMatrix, SolveInfo
+from .neighbors import SlotTable
 from .operators import DerivativeOperators
 
 HARMONIC, ARITHMETIC = 0, 1
@@ -86,45 +90,25 @@ def pair_viscosity(mu: ti.template(), i, j, mean: ti.template()):
     return value
 
 
-@ti.func
-def _fluid_row(f, i, index, count, coef, mu, scale, mean: ti.template()):
-    """(v - scale L_mu v)_i and its diagonal 1 + scale sum_j mu_ij l_ij."""
-    lap = 0.0
-    diag = 1.0
-    for k in range(count[i]):
-        j = index[i, k]
-        w = pair_viscosity(mu, i, j, mean) * coef[i, k][2]
-        lap += w * (f[j] - f[i])
-        diag += scale * w
-    return f[i] - scale * lap, diag
-
-
 @ti.kernel
-def _matvec(f: ti.template(), out: ti.template(), n: ti.i32, n_walls: ti.i32,
-            index: ti.template(), count: ti.template(), coef: ti.template(),
-            mu: ti.template(), rho: ti.template(), dt: float, x: ti.template(),
-            kind: ti.template(), fixed: ti.template(), component: ti.template(),
-            h: float, alpha: float, period_x: float, mean: ti.template()):
+def _assemble_rows(n: ti.i32, n_walls: ti.i32, index: ti.template(), count: ti.template(),
+                   coef: ti.template(), mu: ti.template(), rho: ti.template(), dt: float,
+                   x: ti.template(), kind: ti.template(), fixed: ti.template(),
+                   component: ti.template(), h: float, alpha: float, period_x: float,
+                   mean: ti.template(), diag: ti.template(), off: ti.template()):
+    """The rows of one component (module doc)."""
     for i in range(n):
+        d = 1.0
         if i < n_walls:
-            value = f[i]
-            if fixed[i][component] == FREE:
-                value -= fluid_average(x, i, index, count, kind, f, h, alpha, period_x)
-            out[i] = value
+            fluid_average_row(x, i, index, count, kind, h, alpha, period_x,
+                              fixed[i][component] == FREE, off)
         else:
-            value, _ = _fluid_row(f, i, index, count, coef, mu, dt / rho[i], mean)
-            out[i] = value
-
-
-@ti.kernel
-def _diagonal(d: ti.template(), n: ti.i32, n_walls: ti.i32, index: ti.template(),
-              count: ti.template(), coef: ti.template(), mu: ti.template(),
-              rho: ti.template(), dt: float, mean: ti.template()):
-    for i in range(n):
-        diag = 1.0
-        if i >= n_walls:
-            _, diag = _fluid_row(d, i, index, count, coef, mu, dt / rho[i], mean)
-        d[i] = diag
+            scale = dt / rho[i]
+            for k in range(count[i]):
+                w = scale * pair_viscosity(mu, i, index[i, k], mean) * coef[i, k][2]
+                off[i, k] = -w
+                d += w
+        diag[i] = d
 
 
 @ti.kernel
@@ -153,29 +137,6 @@ def _rhs(n: ti.i32, n_walls: ti.i32, dt: float, v_comp: ti.template(),
             if use_transpose:
                 value += dt / rho[i] * transpose[i]
             rhs[i] = value
-
-
-class _ViscousOperator:
-    """The rows of one component as a matrix-free operator (for KrylovSolver)."""
-
-    def __init__(self, solver: "FluxViscous", component: int):
-        self._s, self._c = solver, component
-
-    @property
-    def n(self) -> int:
-        return self._s.ops.n
-
-    def matvec(self, f, out):
-        s = self._s
-        n, index, count, coef = s.ops.stencil_args()
-        nl = s.ops.neighbors
-        _matvec(f, out, n, s.n_walls, index, count, coef, s.mu, s.rho, s.dt, s.x,
-                s.kind, s.fixed, self._c, nl.h, s.ops.alpha, nl.box.period, s.mean)
-
-    def diagonal(self, d):
-        s = self._s
-        n, index, count, coef = s.ops.stencil_args()
-        _diagonal(d, n, s.n_walls, index, count, coef, s.mu, s.rho, s.dt, s.mean)
 
 
 class FluxViscous:
@@ -207,8 +168,8 @@ class FluxViscous:
         self.flux = ti.Vector.field(2, float, cap)
         self.grad = [ti.Vector.field(2, float, cap) for _ in range(2)]
         self.krylov = KrylovSolver(cap)
-        self.mu = self.rho = self.x = self.kind = None
-        self.dt = 0.0
+        self.diag = ti.field(float, cap)
+        self.off = SlotTable(neighbors, float)
 
     def build(self, x):
         """Difference-fit stencils at the current positions (unless shared)."""
@@ -220,8 +181,9 @@ class FluxViscous:
         """Solve both components from v^n = (vx, vy) with the body force ``force``
         (vec2 field, dt g_b) and the smoothed rho, mu; returns
         {"viscous_x": SolveInfo, "viscous_y": SolveInfo}."""
-        n = self.ops.n
-        self.dt, self.rho, self.mu, self.x, self.kind = float(dt), rho, mu, x, kind
+        n, index, count, coef = self.ops.stencil_args()
+        nl = self.ops.neighbors
+        dt = float(dt)
         if use_transpose:
             for comp, grad in zip((vx, vy), self.grad):
                 self.ops.gradient(comp, grad)
@@ -230,9 +192,12 @@ class FluxViscous:
             if use_transpose:
                 _flux_of_transpose(n, mu, self.grad[0], self.grad[1], k, self.flux)
                 self.ops.divergence(self.flux, self.transpose)
-            _rhs(n, self.n_walls, self.dt, comp, force, rho, self.transpose,
+            _rhs(n, self.n_walls, dt, comp, force, rho, self.transpose,
                  int(use_transpose), self.fixed, k, self.rhs, psi)
-            info: SolveInfo = self.krylov.solve(_ViscousOperator(self, k), self.rhs, psi,
-                                                rtol=rtol)
+            _assemble_rows(n, self.n_walls, index, count, coef, mu, rho, dt, x, kind,
+                           self.fixed, k, nl.h, self.ops.alpha, nl.box.period, self.mean,
+                           self.diag, self.off.field())
+            matrix = SlotMatrix(n, self.diag, self.off.field(), index, count)
+            info: SolveInfo = self.krylov.solve(matrix, self.rhs, psi, rtol=rtol)
             infos["viscous_" + "xy"[k]] = info
         return infos

@@ -1,17 +1,28 @@
-"""Matrix-free, Jacobi-preconditioned Krylov solvers for A x = b on particle fields.
+"""Jacobi-preconditioned Krylov solvers for A x = b on particle fields.
 
-An operator is any object with
+The matrix is a :class:`SlotMatrix`: one row per particle with its off-diagonal
+entries on the particle's neighbour slots,
 
-* ``n``: the number of unknowns (the first n entries of the fields),
-* ``matvec(x, y)``: y = A x, launching kernels only,
-* ``diagonal(d)``: d_i = A_ii.
+    (A x)_i = d_i x_i + sum_{k < count_i} a_ik x_{index_ik} + gamma sum_j x_j,
 
-No global matrix is assembled.  The solvers own their work fields (allocated once for a
-capacity), keep every Krylov scalar in a small Taichi field so the iteration never
-waits for the host, and read the residual back only every ``check_every`` iterations.  Each dot product is
-fused with the scalar and vector updates that use it: a BiCGSTAB iteration is two
-operator applications and three more kernel launches, a CG iteration one and one.
-All reductions are deterministic (:mod:`fpm_taichi.vectors`).
+where the rank-one term gamma 1 1^T (gamma = 0 unless set) removes the constant null
+space of a pure Neumann problem (:mod:`fpm_taichi.elliptic`).  Every solver of the
+package fills one: the FPM elliptic rows, the flux-form pressure and viscous rows.
+
+The solvers own their work fields (allocated once for a capacity), keep every Krylov
+scalar in a small Taichi field so the iteration never waits for the host, and read the
+residual back only every ``check_every`` iterations.  Two ways to run the same
+iterations, with bitwise-identical results (every sum is blocked in the same fixed
+order, :mod:`fpm_taichi.vectors`):
+
+* **parallel**: each dot product is fused with the scalar and vector updates that use
+  it: a BiCGSTAB iteration is two matrix applications and three more kernel launches,
+  a CG iteration one and one;
+* **serial**: ``check_every`` whole iterations in one kernel launch whose loops run on
+  one thread.  On the CPU a parallel loop costs a thread-pool dispatch (about 0.1 ms
+  measured on the 2-core machine, whatever its length: docs/benchmarks.md), which
+  dominates below tens of thousands of unknowns; :func:`serial_below` gives the size
+  under which the serial way is used (never on a GPU).
 
 Stopping rule (one function, :func:`converged`): ||b - A x||_2 <= rtol ||b||_2.  The
 recurrence residual decides when to stop iterating; the true residual is then computed
@@ -31,12 +42,67 @@ from dataclasses import dataclass
 
 import taichi as ti
 
-from .vectors import Reducer, blocked_dot, copy, fill
+from .runtime import current
+from .vectors import BLOCK, Reducer, blocked_dot, blocked_sum, copy, fill
 
 # slots of the scalar field
 RHO, RHO_OLD, ALPHA, OMEGA, BETA, R0V, TS, TT, RR, BB, PQ, RZ, RZ_NEW, FLAG = range(14)
 NSLOTS = 16
 METHODS = ("bicgstab", "cg")
+# below this many unknowns the CPU runs the serial iterations (module doc): on the
+# 2-core machine serial was faster at 37,632 unknowns and parallel at 148,992
+# (``fpm-taichi bench step --serial-below``, docs/benchmarks.md)
+SERIAL_BELOW_CPU = 40_000
+_serial_below_cpu = SERIAL_BELOW_CPU
+
+
+def serial_below() -> int:
+    """Systems smaller than this run the serial iterations (0 on a GPU)."""
+    info = current()
+    return 0 if info is not None and info.arch != "cpu" else _serial_below_cpu
+
+
+def set_serial_below(n: int | None):
+    """Set the CPU size limit of the serial iterations for the solvers made from now on
+    and those made with the default (``None`` restores :data:`SERIAL_BELOW_CPU`)."""
+    global _serial_below_cpu
+    if n is not None and (isinstance(n, bool) or not isinstance(n, int) or n < 0):
+        raise ValueError(f"serial_below must be an integer >= 0; got {n!r}")
+    _serial_below_cpu = SERIAL_BELOW_CPU if n is None else n
+
+
+@dataclass
+class SlotMatrix:
+    """The matrix of the module doc: ``diag`` (d_i), ``off`` (a_ik, shape capacity x
+    width), the neighbour table ``index``/``count`` it is laid on, the size ``n`` and
+    the rank-one coefficient ``shift`` (gamma)."""
+
+    n: int
+    diag: object
+    off: object
+    index: object
+    count: object
+    shift: float = 0.0
+
+    def to_scipy(self, dtype=None):
+        """(CSR copy of the sparse part, without the rank-one term and with explicit
+        zeros dropped; its number of stored entries)."""
+        import numpy as np
+        import scipy.sparse as sp
+
+        n = self.n
+        count = self.count.to_numpy()[:n].astype(np.int64)
+        index = self.index.to_numpy()[:n]
+        off = self.off.to_numpy()[:n]
+        slot = np.arange(index.shape[1])[None, :] < count[:, None]
+        rows = np.concatenate([np.arange(n), np.repeat(np.arange(n), count)])
+        cols = np.concatenate([np.arange(n), index[slot].astype(np.int64)])
+        vals = np.concatenate([self.diag.to_numpy()[:n], off[slot]])
+        dtype = dtype or vals.dtype
+        A = sp.csr_matrix((vals.astype(dtype), (rows, cols)), shape=(n, n), dtype=dtype)
+        A.sum_duplicates()
+        A.eliminate_zeros()
+        return A, int(A.nnz)
 
 
 @dataclass
@@ -67,6 +133,83 @@ def converged(residual_norm: float, b_norm: float, rtol: float) -> bool:
     return residual_norm <= rtol * b_norm
 
 
+# ------------------------------------------------------------------ the matrix
+@ti.func
+def _row(x: ti.template(), i, diag: ti.template(), off: ti.template(),
+         index: ti.template(), count: ti.template()):
+    """d_i x_i + sum_k a_ik x_{index_ik}."""
+    value = diag[i] * x[i]
+    for k in range(count[i]):
+        value += off[i, k] * x[index[i, k]]
+    return value
+
+
+@ti.kernel
+def _matvec(x: ti.template(), y: ti.template(), n: ti.i32, diag: ti.template(),
+            off: ti.template(), index: ti.template(), count: ti.template()):
+    for i in range(n):
+        y[i] = _row(x, i, diag, off, index, count)
+
+
+@ti.kernel
+def _matvec_shifted(x: ti.template(), y: ti.template(), n: ti.i32, diag: ti.template(),
+                    off: ti.template(), index: ti.template(), count: ti.template(),
+                    shift: float, partial: ti.template(), total: ti.template()):
+    """y = A x with the rank-one term (sum_j x_j blocked into total[0] first)."""
+    blocked_sum(x, n, partial, total, 0)
+    for i in range(n):
+        y[i] = _row(x, i, diag, off, index, count) + shift * total[0]
+
+
+def matvec(A: SlotMatrix, x, y, reducer: Reducer):
+    """y = A x with parallel loops (the reducer sums x for the rank-one term)."""
+    if A.shift != 0.0:
+        _matvec_shifted(x, y, A.n, A.diag, A.off, A.index, A.count, A.shift,
+                        reducer.partial, reducer.scratch)
+    else:
+        _matvec(x, y, A.n, A.diag, A.off, A.index, A.count)
+
+
+@ti.func
+def _sum_serial(a: ti.template(), n):
+    """sum_{i<n} a_i in the block order of blocked_sum (inside a serial loop)."""
+    total = 0.0
+    for blk in range((n + BLOCK - 1) // BLOCK):
+        part = 0.0
+        for i in range(blk * BLOCK, ti.min(n, (blk + 1) * BLOCK)):
+            part += a[i]
+        total += part
+    return total
+
+
+@ti.func
+def _dot_serial(a: ti.template(), b: ti.template(), n):
+    """sum_{i<n} a_i b_i in the block order of blocked_dot (inside a serial loop)."""
+    total = 0.0
+    for blk in range((n + BLOCK - 1) // BLOCK):
+        part = 0.0
+        for i in range(blk * BLOCK, ti.min(n, (blk + 1) * BLOCK)):
+            part += a[i] * b[i]
+        total += part
+    return total
+
+
+@ti.func
+def _matvec_serial(x: ti.template(), y: ti.template(), n, diag: ti.template(),
+                   off: ti.template(), index: ti.template(), count: ti.template(),
+                   shift):
+    """y = A x as :func:`matvec` computes it, on one thread."""
+    total = 0.0
+    if shift != 0.0:
+        total = _sum_serial(x, n)
+    for i in range(n):
+        value = _row(x, i, diag, off, index, count)
+        if shift != 0.0:
+            value += shift * total
+        y[i] = value
+
+
+# ------------------------------------------------------------------ small kernels
 @ti.kernel
 def _residual(b: ti.template(), ax: ti.template(), r: ti.template(), n: ti.i32):
     for i in range(n):
@@ -91,18 +234,46 @@ def _bicg_reset(s: ti.template()):
     s[FLAG] = 0.0
 
 
-@ti.kernel
-def _bicg_direction(r0: ti.template(), r: ti.template(), p: ti.template(),
-                    v: ti.template(), phat: ti.template(), inv: ti.template(),
-                    n: ti.i32, partial: ti.template(), s: ti.template()):
-    """rho = (r0, r); beta = (rho / rho_old)(alpha / omega); p = r + beta (p - omega v);
-    phat = M^-1 p."""
-    blocked_dot(r0, r, n, partial, s, RHO)
+# ------------------------------------------------------------------ BiCGSTAB steps
+# The scalar updates are ti.funcs shared by the parallel kernels and the serial one,
+# so that both do the same arithmetic in the same order.
+@ti.func
+def _bicg_beta(s: ti.template()):
+    """beta = (rho / rho_old)(alpha / omega), or a breakdown flag."""
     if s[RHO_OLD] == 0.0 or s[OMEGA] == 0.0:
         s[BETA] = 0.0
         s[FLAG] = 1.0
     else:
         s[BETA] = (s[RHO] / s[RHO_OLD]) * (s[ALPHA] / s[OMEGA])
+
+
+@ti.func
+def _bicg_alpha(s: ti.template()):
+    """alpha = rho / (r0, v), or a breakdown flag."""
+    if s[R0V] == 0.0:
+        s[ALPHA] = 0.0
+        s[FLAG] = 1.0
+    else:
+        s[ALPHA] = s[RHO] / s[R0V]
+
+
+@ti.func
+def _bicg_omega(s: ti.template()):
+    """omega = (t, s) / (t, t); rho_old = rho."""
+    if s[TT] == 0.0:
+        s[OMEGA] = 0.0
+    else:
+        s[OMEGA] = s[TS] / s[TT]
+    s[RHO_OLD] = s[RHO]
+
+
+@ti.kernel
+def _bicg_direction(r0: ti.template(), r: ti.template(), p: ti.template(),
+                    v: ti.template(), phat: ti.template(), inv: ti.template(),
+                    n: ti.i32, partial: ti.template(), s: ti.template()):
+    """rho = (r0, r); beta; p = r + beta (p - omega v); phat = M^-1 p."""
+    blocked_dot(r0, r, n, partial, s, RHO)
+    _bicg_beta(s)
     for i in range(n):
         p[i] = r[i] + s[BETA] * (p[i] - s[OMEGA] * v[i])
         phat[i] = inv[i] * p[i]
@@ -114,11 +285,7 @@ def _bicg_half(r0: ti.template(), v: ti.template(), r: ti.template(), sv: ti.tem
                s: ti.template()):
     """alpha = rho / (r0, v); s = r - alpha v; shat = M^-1 s."""
     blocked_dot(r0, v, n, partial, s, R0V)
-    if s[R0V] == 0.0:
-        s[ALPHA] = 0.0
-        s[FLAG] = 1.0
-    else:
-        s[ALPHA] = s[RHO] / s[R0V]
+    _bicg_alpha(s)
     for i in range(n):
         sv[i] = r[i] - s[ALPHA] * v[i]
         shat[i] = inv[i] * sv[i]
@@ -131,15 +298,64 @@ def _bicg_update(t: ti.template(), sv: ti.template(), x: ti.template(), r: ti.te
     """omega = (t, s) / (t, t); x += alpha phat + omega shat; r = s - omega t; ||r||^2."""
     blocked_dot(t, sv, n, partial, s, TS)
     blocked_dot(t, t, n, partial, s, TT)
-    if s[TT] == 0.0:
-        s[OMEGA] = 0.0
-    else:
-        s[OMEGA] = s[TS] / s[TT]
-    s[RHO_OLD] = s[RHO]
+    _bicg_omega(s)
     for i in range(n):
         x[i] += s[ALPHA] * phat[i] + s[OMEGA] * shat[i]
         r[i] = sv[i] - s[OMEGA] * t[i]
     blocked_dot(r, r, n, partial, s, RR)
+
+
+@ti.kernel
+def _bicg_serial(iterations: ti.i32, r0: ti.template(), r: ti.template(),
+                 p: ti.template(), v: ti.template(), phat: ti.template(),
+                 sv: ti.template(), shat: ti.template(), t: ti.template(),
+                 x: ti.template(), inv: ti.template(), n: ti.i32, diag: ti.template(),
+                 off: ti.template(), index: ti.template(), count: ti.template(),
+                 shift: float, s: ti.template()):
+    """``iterations`` BiCGSTAB iterations on one thread: the parallel kernels' steps
+    (direction, A phat, half, A shat, update) in the same order."""
+    ti.loop_config(serialize=True)
+    for _ in range(iterations):
+        s[RHO] = _dot_serial(r0, r, n)
+        _bicg_beta(s)
+        for i in range(n):
+            p[i] = r[i] + s[BETA] * (p[i] - s[OMEGA] * v[i])
+            phat[i] = inv[i] * p[i]
+        _matvec_serial(phat, v, n, diag, off, index, count, shift)
+        s[R0V] = _dot_serial(r0, v, n)
+        _bicg_alpha(s)
+        for i in range(n):
+            sv[i] = r[i] - s[ALPHA] * v[i]
+            shat[i] = inv[i] * sv[i]
+        _matvec_serial(shat, t, n, diag, off, index, count, shift)
+        s[TS] = _dot_serial(t, sv, n)
+        s[TT] = _dot_serial(t, t, n)
+        _bicg_omega(s)
+        for i in range(n):
+            x[i] += s[ALPHA] * phat[i] + s[OMEGA] * shat[i]
+            r[i] = sv[i] - s[OMEGA] * t[i]
+        s[RR] = _dot_serial(r, r, n)
+
+
+# ------------------------------------------------------------------ CG steps
+@ti.func
+def _cg_alpha(s: ti.template()):
+    """alpha = rz / (p, q), or a flag where A is not positive definite along p."""
+    if s[PQ] <= 0.0:
+        s[ALPHA] = 0.0
+        s[FLAG] = 1.0
+    else:
+        s[ALPHA] = s[RZ] / s[PQ]
+
+
+@ti.func
+def _cg_beta(s: ti.template()):
+    """beta = (r, z)_new / rz; rz = (r, z)_new."""
+    if s[RZ] == 0.0:
+        s[BETA] = 0.0
+    else:
+        s[BETA] = s[RZ_NEW] / s[RZ]
+    s[RZ] = s[RZ_NEW]
 
 
 @ti.kernel
@@ -157,33 +373,51 @@ def _cg_start(r: ti.template(), z: ti.template(), p: ti.template(), inv: ti.temp
 def _cg_update(p: ti.template(), q: ti.template(), x: ti.template(), r: ti.template(),
                z: ti.template(), inv: ti.template(), n: ti.i32, partial: ti.template(),
                s: ti.template()):
-    """alpha = rz / (p, q); x += alpha p; r -= alpha q; z = M^-1 r;
-    beta = (r, z)_new / rz; p = z + beta p; ||r||^2."""
+    """alpha; x += alpha p; r -= alpha q; z = M^-1 r; beta; p = z + beta p; ||r||^2."""
     blocked_dot(p, q, n, partial, s, PQ)
-    if s[PQ] <= 0.0:  # not positive definite along p
-        s[ALPHA] = 0.0
-        s[FLAG] = 1.0
-    else:
-        s[ALPHA] = s[RZ] / s[PQ]
+    _cg_alpha(s)
     for i in range(n):
         x[i] += s[ALPHA] * p[i]
         r[i] -= s[ALPHA] * q[i]
         z[i] = inv[i] * r[i]
     blocked_dot(r, z, n, partial, s, RZ_NEW)
-    if s[RZ] == 0.0:
-        s[BETA] = 0.0
-    else:
-        s[BETA] = s[RZ_NEW] / s[RZ]
-    s[RZ] = s[RZ_NEW]
+    _cg_beta(s)
     for i in range(n):
         p[i] = z[i] + s[BETA] * p[i]
     blocked_dot(r, r, n, partial, s, RR)
 
 
-class KrylovSolver:
-    """Work fields and the CG / BiCGSTAB iterations for up to ``capacity`` unknowns."""
+@ti.kernel
+def _cg_serial(iterations: ti.i32, p: ti.template(), q: ti.template(), x: ti.template(),
+               r: ti.template(), z: ti.template(), inv: ti.template(), n: ti.i32,
+               diag: ti.template(), off: ti.template(), index: ti.template(),
+               count: ti.template(), shift: float, s: ti.template()):
+    """``iterations`` CG iterations on one thread (q = A p, then :func:`_cg_update`'s
+    steps in the same order)."""
+    ti.loop_config(serialize=True)
+    for _ in range(iterations):
+        _matvec_serial(p, q, n, diag, off, index, count, shift)
+        s[PQ] = _dot_serial(p, q, n)
+        _cg_alpha(s)
+        for i in range(n):
+            x[i] += s[ALPHA] * p[i]
+            r[i] -= s[ALPHA] * q[i]
+            z[i] = inv[i] * r[i]
+        s[RZ_NEW] = _dot_serial(r, z, n)
+        _cg_beta(s)
+        for i in range(n):
+            p[i] = z[i] + s[BETA] * p[i]
+        s[RR] = _dot_serial(r, r, n)
 
-    def __init__(self, capacity: int):
+
+class KrylovSolver:
+    """Work fields and the CG / BiCGSTAB iterations for up to ``capacity`` unknowns.
+
+    ``serial_below`` (default :func:`serial_below`) is the size under which the
+    serial iterations run (module doc); 0 always runs the parallel ones.
+    """
+
+    def __init__(self, capacity: int, serial_below: int | None = None):
         self.capacity = int(capacity)
         names = ("r", "r0", "p", "v", "sv", "t", "phat", "shat", "tmp", "inv_diag")
         for name in names:
@@ -191,53 +425,62 @@ class KrylovSolver:
         self.s = ti.field(float, NSLOTS)
         self._first_zero = ti.field(ti.i32, ())
         self.reducer = Reducer(self.capacity)
+        self.serial_below = serial_below
 
     # -- helpers ---------------------------------------------------------------------
     def _norm(self, a, n, slot=RR) -> float:
         self.reducer.dot(a, a, n, self.s, slot)
         return math.sqrt(max(self.s[slot], 0.0))
 
-    def _jacobi(self, op):
+    def _jacobi(self, A: SlotMatrix):
         """inv_diag = 1 / diag(A); a zero diagonal is an error."""
-        op.diagonal(self.tmp)
         big = 2**31 - 1
         self._first_zero[None] = big
-        _invert(self.tmp, self.inv_diag, op.n, self._first_zero)
+        _invert(A.diag, self.inv_diag, A.n, self._first_zero)
         if self._first_zero[None] != big:
             raise ZeroDivisionError(
                 f"Jacobi preconditioner: row {self._first_zero[None]} has a zero diagonal")
 
-    def _true_residual(self, op, b, x, b_norm):
-        op.matvec(x, self.tmp)
-        _residual(b, self.tmp, self.r, op.n)
-        return self._norm(self.r, op.n) / b_norm if b_norm > 0 else self._norm(self.r, op.n)
+    def _apply(self, A, x, y):
+        matvec(A, x, y, self.reducer)
 
-    def solve(self, op, b, x, method="bicgstab", rtol=1e-10, maxiter=None,
+    def _true_residual(self, A, b, x, b_norm):
+        self._apply(A, x, self.tmp)
+        _residual(b, self.tmp, self.r, A.n)
+        return self._norm(self.r, A.n) / b_norm if b_norm > 0 else self._norm(self.r, A.n)
+
+    def is_serial(self, n: int) -> bool:
+        """Whether a system of n unknowns runs the serial iterations."""
+        limit = serial_below() if self.serial_below is None else self.serial_below
+        return n < limit
+
+    def solve(self, A: SlotMatrix, b, x, method="bicgstab", rtol=1e-10, maxiter=None,
               check_every=10):
         """Solve A x = b, starting from the values in ``x`` (warm start)."""
         if method not in METHODS:
             raise ValueError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
         if not 0 < rtol < 1:
             raise ValueError(f"rtol must be in (0, 1); got {rtol!r}")
-        if op.n > self.capacity:
-            raise ValueError(f"operator size {op.n} exceeds solver capacity {self.capacity}")
+        if A.n > self.capacity:
+            raise ValueError(f"operator size {A.n} exceeds solver capacity {self.capacity}")
         if check_every < 1:
             raise ValueError(f"check_every must be >= 1; got {check_every!r}")
-        maxiter = default_maxiter(op.n) if maxiter is None else int(maxiter)
+        maxiter = default_maxiter(A.n) if maxiter is None else int(maxiter)
         if maxiter < 1:
             raise ValueError(f"maxiter must be >= 1; got {maxiter!r}")
         start = time.perf_counter()
-        self._jacobi(op)
-        b_norm = self._norm(b, op.n, BB)
+        self._jacobi(A)
+        b_norm = self._norm(b, A.n, BB)
         if b_norm == 0.0:
-            fill(x, 0.0, op.n)
-            return SolveInfo(method, True, 0, 0.0, "converged", 0, time.perf_counter() - start)
+            fill(x, 0.0, A.n)
+            return SolveInfo(method, True, 0, 0.0, "converged", 0,
+                             time.perf_counter() - start)
         iterate = self._bicgstab_cycle if method == "bicgstab" else self._cg_cycle
         iterations, restarts = 0, 0
         while True:
-            used, reason = iterate(op, b, x, b_norm, rtol, maxiter - iterations, check_every)
+            used, reason = iterate(A, b, x, b_norm, rtol, maxiter - iterations, check_every)
             iterations += used
-            residual = self._true_residual(op, b, x, b_norm)
+            residual = self._true_residual(A, b, x, b_norm)
             if converged(residual * b_norm, b_norm, rtol):
                 reason = "converged"
                 break
@@ -249,10 +492,8 @@ class KrylovSolver:
         return SolveInfo(method, reason == "converged", iterations, residual, reason,
                          restarts, time.perf_counter() - start)
 
-    def _check(self, it, budget, check_every, b_norm, rtol, initial):
-        """Every ``check_every`` iterations: read ||r|| back and decide whether to stop."""
-        if it % check_every and it != budget:
-            return None
+    def _check(self, b_norm, rtol, initial):
+        """At a check point: read ||r|| back and decide whether to stop."""
         norm = math.sqrt(max(self.s[RR], 0.0))
         if converged(norm, b_norm, rtol):
             return "converged"
@@ -262,10 +503,29 @@ class KrylovSolver:
             return "breakdown"
         return None
 
+    def _iterate(self, A, budget, check_every, b_norm, rtol, initial, parallel_step,
+                 serial_block):
+        """Run up to ``budget`` iterations, checking every ``check_every`` (and at the
+        last): one parallel iteration at a time, or serial blocks of ``check_every``."""
+        serial = self.is_serial(A.n)
+        it = 0
+        while it < budget:
+            block = min(check_every - it % check_every, budget - it)
+            if serial:
+                serial_block(block)
+            else:
+                for _ in range(block):
+                    parallel_step()
+            it += block
+            reason = self._check(b_norm, rtol, initial)
+            if reason:
+                return it, reason
+        return budget, "max_iterations"
+
     # -- BiCGSTAB --------------------------------------------------------------------
-    def _bicgstab_cycle(self, op, b, x, b_norm, rtol, budget, check_every):
-        n, s, part = op.n, self.s, self.reducer.partial
-        op.matvec(x, self.tmp)
+    def _bicgstab_cycle(self, A, b, x, b_norm, rtol, budget, check_every):
+        n, s, part = A.n, self.s, self.reducer.partial
+        self._apply(A, x, self.tmp)
         _residual(b, self.tmp, self.r, n)
         copy(self.r, self.r0, n)
         fill(self.p, 0.0, n)
@@ -274,32 +534,41 @@ class KrylovSolver:
         initial = self._norm(self.r, n)
         if converged(initial, b_norm, rtol):
             return 0, "converged"
-        for it in range(1, budget + 1):
+
+        def parallel_step():
             _bicg_direction(self.r0, self.r, self.p, self.v, self.phat, self.inv_diag, n,
                             part, s)
-            op.matvec(self.phat, self.v)
+            self._apply(A, self.phat, self.v)
             _bicg_half(self.r0, self.v, self.r, self.sv, self.shat, self.inv_diag, n,
                        part, s)
-            op.matvec(self.shat, self.t)
+            self._apply(A, self.shat, self.t)
             _bicg_update(self.t, self.sv, x, self.r, self.phat, self.shat, n, part, s)
-            reason = self._check(it, budget, check_every, b_norm, rtol, initial)
-            if reason:
-                return it, reason
-        return budget, "max_iterations"
+
+        def serial_block(iterations):
+            _bicg_serial(iterations, self.r0, self.r, self.p, self.v, self.phat, self.sv,
+                         self.shat, self.t, x, self.inv_diag, n, A.diag, A.off, A.index,
+                         A.count, A.shift, s)
+
+        return self._iterate(A, budget, check_every, b_norm, rtol, initial, parallel_step,
+                             serial_block)
 
     # -- CG --------------------------------------------------------------------------
-    def _cg_cycle(self, op, b, x, b_norm, rtol, budget, check_every):
-        n, s, part = op.n, self.s, self.reducer.partial
-        op.matvec(x, self.tmp)
+    def _cg_cycle(self, A, b, x, b_norm, rtol, budget, check_every):
+        n, s, part = A.n, self.s, self.reducer.partial
+        self._apply(A, x, self.tmp)
         _residual(b, self.tmp, self.r, n)
         initial = self._norm(self.r, n)
         if converged(initial, b_norm, rtol):
             return 0, "converged"
         _cg_start(self.r, self.shat, self.p, self.inv_diag, n, part, s)
-        for it in range(1, budget + 1):
-            op.matvec(self.p, self.v)
+
+        def parallel_step():
+            self._apply(A, self.p, self.v)
             _cg_update(self.p, self.v, x, self.r, self.shat, self.inv_diag, n, part, s)
-            reason = self._check(it, budget, check_every, b_norm, rtol, initial)
-            if reason:
-                return it, reason
-        return budget, "max_iterations"
+
+        def serial_block(iterations):
+            _cg_serial(iterations, self.p, self.v, x, self.r, self.shat, self.inv_diag, n,
+                       A.diag, A.off, A.index, A.count, A.shift, s)
+
+        return self._iterate(A, budget, check_every, b_norm, rtol, initial, parallel_step,
+                             serial_block)

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .output import MEASURE_EVERY
 from .scene import Numerics
 from .scenes.laplace import laplace_scene, measure_jump
 from .simulation import SimulationUnstable, run_scene
@@ -33,13 +34,13 @@ def run_laplace(radius: float = 0.25, sigma: float = 1.0, density_ratio: float =
                 dx: float | None = None, out_dir=None, *, viscosity: float = 0.1,
                 t_end: float | None = None, max_steps: int | None = None,
                 frame_every: int = 100, numerics: Numerics | None = None,
-                progress: bool = True) -> dict:
+                progress: bool = True, measure_every: int = MEASURE_EVERY) -> dict:
     """Run one static drop and return (and write, with ``out_dir``) its summary."""
     scene = laplace_scene(radius=radius, sigma=sigma, density_ratio=density_ratio, dx=dx,
                           viscosity=viscosity, t_end=t_end, numerics=numerics)
     start = time.perf_counter()
     result = run_scene(scene, out_dir, frame_every=frame_every, max_steps=max_steps,
-                       progress=progress)
+                       progress=progress, measure_every=measure_every)
     seconds = time.perf_counter() - start
     stepper = result.stepper
     particles = stepper.state.to_numpy()
@@ -60,7 +61,7 @@ def run_laplace(radius: float = 0.25, sigma: float = 1.0, density_ratio: float =
         "max_capillary_number_last_half": float(viscosity * speed[len(speed) // 2:].max()
                                                 / sigma),
         "speed_trend": float(speed[-q:].mean() / third.mean()) if third.mean() > 0 else 1.0,
-        "area_change": float(np.abs(area / area0 - 1).max()),
+        "area_change": float(np.nanmax(np.abs(area / area0 - 1))),  # measured rows
         "inserted": int(sum(r["inserted"] for r in result.rows)),
         "merged": int(sum(r["merged"] for r in result.rows)),
     }

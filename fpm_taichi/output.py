@@ -5,6 +5,8 @@ A frame holds the particles at one instant: ``x`` (n, 2), ``v`` (n, 2), ``p`` (n
 a JSON string with the scene's parameters, the package version, arch and precision.
 Frames are written as ``frames/frame_000123.npz`` (the number is the step).
 The CSV is flushed after every row, so a run that stops keeps what it measured.
+Its area and centroid columns are filled every :data:`MEASURE_EVERY` steps by default
+(and at frames), NaN in between (:func:`fpm_taichi.simulation.run_scene`).
 """
 
 import csv
@@ -12,6 +14,8 @@ import json
 from pathlib import Path
 
 import numpy as np
+
+MEASURE_EVERY = 10  # default steps between full measurements (areas, centroids)
 
 
 def frame_path(out_dir, step: int) -> Path:

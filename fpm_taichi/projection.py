@@ -91,6 +91,7 @@ from .flux_viscous import FluxViscous
 from .management import ParticleManager, keep_inside, move_fluid
 from .neighbors import NeighborList
 from .operators import DerivativeOperators
+from .output import MEASURE_EVERY
 from .runtime import epsilon
 from .scene import InitialParticles, Scene, pressure_form, wall_components
 from .state import FLUID, ParticleState, numpy_dtype
@@ -316,6 +317,10 @@ class Stepper:
     ``stepper.state`` holds the particles (wall particles first, then fluid),
     ``stepper.fields`` the derived per-particle fields (rho, mu, colour, kappa, ...).
     ``stage_seconds`` accumulates the wall-clock time of each stage.
+    ``measure_every`` (default :data:`~fpm_taichi.output.MEASURE_EVERY`) sets how
+    often a step's diagnostics are a full measurement with areas and centroids (0: only
+    when :meth:`step` is asked to or must); the others are the quick reduction that the
+    time step needs.
     """
 
     def __init__(self, scene: Scene, particles: InitialParticles | None = None,
@@ -387,6 +392,7 @@ class Stepper:
         self.step_index = 0
         self.max_speed = float(np.abs(particles.v).max(initial=0.0))
         self.stage_seconds = {name: 0.0 for name in self.features.stage_names()}
+        self.measure_every = MEASURE_EVERY
         self._stages = self._compose()
         # boundary values and derived fields at t = 0 (for the first frame)
         self.neighbors.build(self.state.x, self.state.n)
@@ -412,8 +418,13 @@ class Stepper:
     def n(self) -> int:
         return self.state.n
 
-    def step(self, remaining: float = float("inf")) -> StepReport:
-        """Advance one step with the adaptive dt (at most ``remaining``)."""
+    def step(self, remaining: float = float("inf"), measure: bool = False) -> StepReport:
+        """Advance one step with the adaptive dt (at most ``remaining``).
+
+        The step's diagnostics are a full measurement (areas and centroids) when
+        ``measure`` is true, every ``measure_every`` steps, after particle management
+        changed the particles, and on the step that ends at ``remaining``; otherwise the
+        quick device reduction (:mod:`.diagnostics`)."""
         dt, limit = self.limits.dt(self.max_speed, remaining)
         self._dt = dt
         self._solves = {}
@@ -425,7 +436,9 @@ class Stepper:
             self.stage_seconds[name] += time.perf_counter() - start
         self.t += dt
         self.step_index += 1
-        self.last = self.diagnostics.measure()
+        full = measure or limit == "end" or self._inserted or self._merged or \
+            (self.measure_every and self.step_index % self.measure_every == 0)
+        self.last = self.diagnostics.measure() if full else self.diagnostics.quick()
         self.max_speed = self.last["max_speed"]
         return StepReport(self.step_index, self.t, dt, limit, self._solves,
                           self._inserted, self._merged, self._put_back, self.last)

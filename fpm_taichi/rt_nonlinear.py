@@ -76,8 +76,8 @@ def run_long(divisions: int = 64, amplitude: float = 0.002, t_end: float = 1.0,
     }
     for ph in scene.phases:
         area = np.array([r[f"area_{ph.name}"] for r in rows])
-        summary[f"area_change_{ph.name}"] = float(np.abs(area / stepper.initial
-                                                         [f"area_{ph.name}"] - 1).max())
+        summary[f"area_change_{ph.name}"] = float(np.nanmax(np.abs(  # measured rows
+            area / stepper.initial[f"area_{ph.name}"] - 1)))
     out = Path(out_dir)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     np.savetxt(out / "tracks.csv", np.column_stack([t, a, spike, bubble]), delimiter=",",

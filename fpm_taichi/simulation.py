@@ -6,6 +6,9 @@
 * ``diagnostics.csv``: one row per step (t, dt and the limit that set it, iterations,
   residual and convergence of every solve, max |u|, kinetic energy, each phase's area
   and centroid, particle and neighbour counts, particles inserted, merged, put back).
+  Areas and centroids need the particles on the host (:mod:`.diagnostics`), so they are
+  measured at each frame, every ``measure_every`` steps and on the last step, and are
+  NaN in the other rows; everything else is measured on every step.
 
 A run that goes unstable (a non-finite velocity, position or solve, a degenerate
 least-squares cloud, or a particle moving more than h in one step) stops with :class:`SimulationUnstable`, which names the step, the
@@ -26,7 +29,7 @@ import numpy as np
 from . import __version__
 from .lsq import IllConditionedStencil
 from .neighbors import NonFinitePosition
-from .output import DiagnosticsWriter, write_frame
+from .output import MEASURE_EVERY, DiagnosticsWriter, write_frame
 from .projection import Stepper
 from .runtime import current
 from .scene import Scene
@@ -55,7 +58,8 @@ def frame_meta(scene: Scene) -> dict:
 
 def run_scene(scene: Scene, out_dir=None, *, frame_every: int = 50,
               max_steps: int | None = None, progress: bool = True,
-              stepper: Stepper | None = None, on_step=None) -> RunResult:
+              stepper: Stepper | None = None, on_step=None,
+              measure_every: int = MEASURE_EVERY) -> RunResult:
     """Run ``scene`` to ``scene.t_end`` (or ``max_steps``); see the module doc.
 
     ``out_dir=None`` writes nothing (diagnostics rows are still returned).
@@ -66,8 +70,13 @@ def run_scene(scene: Scene, out_dir=None, *, frame_every: int = 50,
         raise ValueError(f"frame_every must be a positive integer; got {frame_every!r}")
     if max_steps is not None and (not isinstance(max_steps, int) or max_steps < 1):
         raise ValueError(f"max_steps must be a positive integer; got {max_steps!r}")
+    if isinstance(measure_every, bool) or not isinstance(measure_every, int) \
+            or measure_every < 1:
+        raise ValueError(f"measure_every must be a positive integer; got "
+                         f"{measure_every!r}")
     start = time.perf_counter()
     stepper = stepper or Stepper(scene)
+    stepper.measure_every = measure_every
     out = Path(out_dir) if out_dir is not None else None
     meta = {**frame_meta(scene), "pressure_form": stepper.pressure_form}
     writer = DiagnosticsWriter(out / "diagnostics.csv") if out else None
@@ -89,7 +98,9 @@ def run_scene(scene: Scene, out_dir=None, *, frame_every: int = 50,
             if max_steps is not None and stepper.step_index >= max_steps:
                 break
             try:
-                report = stepper.step(remaining=scene.t_end - stepper.t)
+                last = max_steps is not None and stepper.step_index + 1 >= max_steps
+                report = stepper.step(remaining=scene.t_end - stepper.t, measure=last or (
+                    (stepper.step_index + 1) % frame_every == 0))
             except (NonFinitePosition, IllConditionedStencil) as exc:
                 frame()
                 raise SimulationUnstable(

@@ -92,6 +92,7 @@ class Reducer:
 
     def __init__(self, capacity: int):
         self.partial = ti.field(float, max(1, (capacity + BLOCK - 1) // BLOCK))
+        self.scratch = ti.field(float, 1)  # a result that stays on the device
 
     def dot(self, a, b, n: int, out, slot: int):
         """out[slot] = sum_{i<n} a_i b_i."""

@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from fpm_taichi.cli import main
@@ -25,6 +26,9 @@ def _run(*args, timeout=300):
     (["verify", "poisson", "--precision", "f16"], "invalid choice: 'f16'"),
     (["bench", "kernels", "--sizes", "10k"], "comma-separated particle counts"),
     (["bench", "kernels", "--sizes", "50"], "every size must be >= 100"),
+    (["bench", "step", "--scene", "poisson"], "invalid choice: 'poisson'"),
+    (["bench", "step", "--sizes", "12,4"], "at least 8"),
+    (["bench", "step", "--serial-below", "-3"], "serial_below must be an integer >= 0"),
     (["validate", "rt-growth", "--resolutions", "32.5"], "whole numbers of particles"),
     (["validate", "rt-growth", "--resolutions", "4"], "at least 8"),
     (["validate", "curvature", "--resolutions", "25,4"], "R/dx must be at least 6; got 4"),
@@ -105,10 +109,13 @@ def test_run_scene_from_toml_and_bad_set(tmp_path, capsys):
 def test_run_rayleigh_taylor_short(tmp_path, capsys):
     from fpm_taichi.cli import main
 
-    assert main(["run", "rayleigh-taylor", "--steps", "2", "--dx", "0.0125", "--out",
-                 str(tmp_path), "--png", "none", "--quiet"]) == 0
+    from fpm_taichi.output import read_diagnostics
+
+    assert main(["run", "rayleigh-taylor", "--steps", "3", "--dx", "0.0125", "--out",
+                 str(tmp_path), "--png", "none", "--quiet", "--measure-every", "2"]) == 0
     assert "growth rate 8.372" in capsys.readouterr().out
-    assert (tmp_path / "diagnostics.csv").exists()
+    area = read_diagnostics(tmp_path / "diagnostics.csv")["area_heavy"]
+    assert np.isnan(area[0]) and np.isfinite(area[1:]).all()  # step 2 and the last
     assert main(["run", "rayleigh-taylor", "--rho-heavy", "0.5", "--out",
                  str(tmp_path)]) == 2
 
@@ -123,3 +130,19 @@ def test_run_rising_bubble_short(tmp_path, capsys):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["steps"] == 2 and set(summary["errors"]) == set(summary["reference"])
     assert list((tmp_path / "png").glob("*.png"))
+
+
+def test_bench_step_writes_json_table_and_figure(tmp_path, capsys):
+    paths = {k: tmp_path / f"step.{k}" for k in ("json", "md", "png")}
+    assert main(["bench", "step", "--scene", "rayleigh-taylor", "--sizes", "16",
+                 "--steps", "2", "--warmup", "1", "--json", str(paths["json"]),
+                 "--table", str(paths["md"]), "--figure", str(paths["png"])]) == 0
+    result = json.loads(paths["json"].read_text())
+    (row,) = result["rows"]
+    assert row["size"] == 16 and row["particles"] > 256 and row["ms_per_step"] > 0
+    assert row["us_per_particle_step"] == pytest.approx(
+        1e3 * row["ms_per_step"] / row["particles"])
+    assert row["iterations"]["pressure"] > 0 and row["serial_krylov"] is True
+    assert 0 < sum(row["stage_share"].values()) <= 1
+    assert result["machine"]["cpu_model"] and result["command"].startswith("fpm-taichi")
+    assert "| 16 |" in paths["md"].read_text() and paths["png"].stat().st_size > 0

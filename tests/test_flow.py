@@ -126,7 +126,8 @@ def test_laplace_small_drop_jump_within_two_percent():
     result = run_scene(scene, None, max_steps=60, progress=False, stepper=st)
     jump = measure_jump(scene, st.state.to_numpy(), 0.25)
     assert abs(jump["relative_error"]) <= 0.02, jump
-    area = [r["area_drop"] for r in result.rows]
+    area = [r["area_drop"] for r in result.rows if np.isfinite(r["area_drop"])]
+    assert len(area) == 6  # measured every 10 steps
     assert max(abs(a / st.initial["area_drop"] - 1) for a in area) < 0.01
     speeds = [r["max_speed"] for r in result.rows]
     assert speeds[-1] < speeds[5]  # the initial spurious currents decay
@@ -171,6 +172,27 @@ def test_run_writes_frames_and_diagnostics_and_renders(tmp_path):
 
     pngs = render_run(tmp_path, "pressure", width=64)
     assert len(pngs) == 3 and matplotlib.image.imread(pngs[0]).shape[:2] == (64, 64)
+
+
+def test_quick_measurement_matches_the_full_one_and_full_ones_come_when_due():
+    scene = two_phase()
+    st = Stepper(scene, capacity=CAP)
+    result = run_scene(scene, None, frame_every=4, max_steps=7, progress=False, stepper=st,
+                       measure_every=3)
+    measured = [r["step"] for r in result.rows if np.isfinite(r["area_b"])]
+    assert measured == [3, 4, 6, 7]  # every 3rd step, each frame and the last step
+    quick, full = st.diagnostics.quick(), st.diagnostics.measure()
+    assert np.isnan(quick["area_b"]) and full["area_b"] > 0
+    for key in ("max_speed", "kinetic_energy", "min_neighbours", "max_neighbours"):
+        assert quick[key] == full[key], key  # same particles, same volumes
+    n, fluid = st.n, st.state.kind.to_numpy()[:st.n] == 0
+    v = st.state.v.to_numpy()[:n][fluid]
+    rho = st.fields.rho.to_numpy()[:n][fluid]
+    energy = 0.5 * (rho * st.diagnostics.volumes[fluid] * (v ** 2).sum(axis=1)).sum()
+    assert full["max_speed"] == np.sqrt((v ** 2).sum(axis=1).max())
+    assert full["kinetic_energy"] == pytest.approx(energy, rel=1e-12)
+    with pytest.raises(ValueError, match="measure_every"):
+        run_scene(scene, None, progress=False, stepper=st, measure_every=0)
 
 
 def test_unstable_run_stops_with_step_time_and_place(tmp_path):

@@ -4,7 +4,7 @@ The test operator is a tridiagonal matrix with a strongly varying diagonal,
 
     (A x)_i = d_i x_i + lower x_{i-1} + upper x_{i+1},   d_i = 2.2 + 200 (i / n)^2,
 
-applied matrix-free by a Taichi kernel.  With lower = upper = -1 it is symmetric and
+held as a :class:`~fpm_taichi.krylov.SlotMatrix` (two neighbour slots per row).  With lower = upper = -1 it is symmetric and
 strictly diagonally dominant, hence SPD; lower != upper adds an advection-like skew
 part.  The dense copy is solved with numpy.linalg.solve for reference, and NumPy
 re-implementations of Jacobi-preconditioned CG / right-preconditioned BiCGSTAB give
@@ -21,45 +21,44 @@ import pytest
 import taichi as ti
 
 from fpm_taichi import vectors
-from fpm_taichi.krylov import KrylovSolver, SolveInfo
+from fpm_taichi.krylov import KrylovSolver, SlotMatrix, SolveInfo
 
 CAP = 4096
 N = 300
 
 
-@ti.kernel
-def _tridiag_matvec(x: ti.template(), y: ti.template(), diag: ti.template(),
-                    lower: float, upper: float, n: ti.i32):
-    for i in range(n):
-        s = diag[i] * x[i]
-        if i > 0:
-            s += lower * x[i - 1]
-        if i < n - 1:
-            s += upper * x[i + 1]
-        y[i] = s
+class Tridiagonal(SlotMatrix):
+    """The test matrix as a SlotMatrix on fields shared by every instance: slot 0
+    holds x_{i-1} (x_{i+1} on row 0), slot 1 x_{i+1}."""
 
-
-class Tridiagonal:
-    """Matrix-free tridiagonal operator with the interface KrylovSolver expects."""
-
-    def __init__(self, diag_field, d, lower, upper):
-        self.n = len(d)
+    def __init__(self, fields, d, lower, upper, shift=0.0):
+        super().__init__(len(d), fields["diag"], fields["off"], fields["index"],
+                         fields["count"], shift)
         self.d = np.asarray(d, np.float64)
-        self.lower = float(lower)
-        self.upper = float(upper)
-        self.diag_field = diag_field
-        diag_field.from_numpy(pad(self.d))
+        self.lower, self.upper = float(lower), float(upper)
+        self.load()
 
-    def matvec(self, x, y):
-        _tridiag_matvec(x, y, self.diag_field, self.lower, self.upper, self.n)
-
-    def diagonal(self, out):
-        vectors.copy(self.diag_field, out, self.n)
+    def load(self):
+        """Write this matrix into the shared fields."""
+        n = self.n
+        index = np.zeros((CAP, 2), np.int32)
+        off = np.zeros((CAP, 2))
+        count = np.zeros(CAP, np.int32)
+        rows = np.arange(1, n - 1)
+        index[rows, 0], index[rows, 1] = rows - 1, rows + 1
+        off[rows, 0], off[rows, 1] = self.lower, self.upper
+        count[rows] = 2
+        index[0, 0], off[0, 0], count[0] = 1, self.upper, 1
+        index[n - 1, 0], off[n - 1, 0], count[n - 1] = n - 2, self.lower, 1
+        self.index.from_numpy(index)
+        self.off.from_numpy(off)
+        self.count.from_numpy(count)
+        self.diag.from_numpy(pad(self.d))
 
     def dense(self):
         n = self.n
         return (np.diag(self.d) + self.lower * np.eye(n, k=-1)
-                + self.upper * np.eye(n, k=1))
+                + self.upper * np.eye(n, k=1) + self.shift * np.ones((n, n)))
 
 
 def pad(values, cap=CAP):
@@ -74,7 +73,11 @@ def diagonal_values(n=N):
 
 @pytest.fixture(scope="module")
 def fields():
-    return {name: ti.field(float, CAP) for name in ("x", "b", "diag")}
+    out = {name: ti.field(float, CAP) for name in ("x", "b", "diag")}
+    out["off"] = ti.field(float, (CAP, 2))
+    out["index"] = ti.field(ti.i32, (CAP, 2))
+    out["count"] = ti.field(ti.i32, CAP)
+    return out
 
 
 @pytest.fixture(scope="module")
@@ -84,14 +87,14 @@ def solver():
 
 @pytest.fixture(scope="module")
 def spd(fields):
-    return Tridiagonal(fields["diag"], diagonal_values(), -1.0, -1.0)
+    return Tridiagonal(fields, diagonal_values(), -1.0, -1.0)
 
 
 @pytest.fixture
 def nonsym(fields, spd):
-    op = Tridiagonal(fields["diag"], diagonal_values(), -1.6, -0.4)
+    op = Tridiagonal(fields, diagonal_values(), -1.6, -0.4)
     yield op
-    fields["diag"].from_numpy(pad(spd.d))  # the diagonal field is shared
+    spd.load()  # the fields are shared
 
 
 def rhs(seed, n=N):
@@ -234,6 +237,26 @@ def test_check_every_rounds_iterations_up(solver, fields, spd):
                     check_every=7)
     assert info7.converged and info7.iterations % 7 == 0
     assert info1.iterations <= info7.iterations < info1.iterations + 7
+
+
+@pytest.mark.parametrize("method", ["cg", "bicgstab"])
+@pytest.mark.parametrize("shift", [0.0, 0.05])
+def test_serial_and_parallel_iterations_are_bitwise_identical(fields, spd, method, shift):
+    """The serial blocks (one launch per check) and the parallel kernels do the same
+    arithmetic in the same order; with a shift the rank-one term is solved too."""
+    n = 3 * vectors.BLOCK + 17  # several blocks in every sum
+    op = Tridiagonal(fields, diagonal_values(n), -1.0, -1.0, shift=shift)
+    b, x0 = rhs(10, n), rhs(11, n)
+    results = []
+    for limit in (0, 10 ** 9):  # always parallel, always serial
+        solver = KrylovSolver(CAP, serial_below=limit)
+        assert solver.is_serial(n) == bool(limit)
+        results.append(run(solver, fields, op, b, x0, method=method, rtol=1e-10))
+    spd.load()
+    (info_p, x_p), (info_s, x_s) = results
+    assert info_p.converged and info_p.iterations == info_s.iterations
+    assert info_p.residual == info_s.residual and np.array_equal(x_p, x_s)
+    assert_solved(info_s, x_s, op, b, method, 1e-10)
 
 
 def test_solve_is_bitwise_reproducible(solver, fields, nonsym):

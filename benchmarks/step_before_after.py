@@ -1,0 +1,99 @@
+"""Time the same steps with two versions of the package, one after the other, in one run.
+
+    python benchmarks/step_before_after.py --before REV [--sizes 12,24,48] [--steps 6]
+
+``REV`` is any git revision of this repository; it is exported with ``git archive``
+into a temporary folder, and the working tree (or ``--after DIR``) is the "after".  Each version steps the
+static drop of ``fpm-taichi bench step --scene laplace`` (radius 0.25, sigma 1,
+density ratio 10, mu 0.1; size = particles per radius) in a child process of its own,
+with its own Taichi kernel cache, using only the API both share (``laplace_scene``,
+``Stepper``, ``step``); the table gives ms/step for both and their ratio.  Not part of
+the package: the step benchmark itself is ``fpm-taichi bench step``.
+"""
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+CHILD = """
+import json, sys, time
+import fpm_taichi as ft
+ft.init("cpu", "f64")
+from fpm_taichi.projection import Stepper
+from fpm_taichi.scenes.laplace import laplace_scene
+size, steps, warmup = (int(a) for a in sys.argv[1:4])
+st = Stepper(laplace_scene(radius=0.25, sigma=1.0, density_ratio=10.0, viscosity=0.1,
+                           dx=0.25 / size))
+for _ in range(warmup):
+    st.step()
+iterations = []
+start = time.perf_counter()
+for _ in range(steps):
+    iterations.append(st.step().solves["pressure"].iterations)
+seconds = time.perf_counter() - start
+print(json.dumps({"package": ft.__file__, "particles": st.n,
+                  "ms_per_step": 1e3 * seconds / steps,
+                  "pressure_iterations": sum(iterations) / steps}))
+"""
+
+
+def measure(tree: Path, cache: Path, size: int, steps: int, warmup: int) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(tree), FPM_TAICHI_CACHE=str(cache))
+    # run in the tree: "python -c" puts the working directory first on sys.path
+    out = subprocess.run([sys.executable, "-c", CHILD, str(size), str(steps), str(warmup)],
+                         env=env, capture_output=True, text=True, check=True, cwd=tree)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--before", required=True, help="git revision to compare with")
+    parser.add_argument("--after", type=Path, default=ROOT,
+                        help="folder holding the fpm_taichi package to compare (default: "
+                             "this working tree)")
+    parser.add_argument("--sizes", default="12,24,48")
+    parser.add_argument("--steps", type=int, default=10)
+    parser.add_argument("--warmup", type=int, default=2)
+    parser.add_argument("--json", type=Path, default=None)
+    args = parser.parse_args(argv)
+    sizes = [int(s) for s in args.sizes.split(",")]
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        before = Path(tmp) / "before"
+        before.mkdir()
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", args.before,
+                                  "fpm_taichi"], capture_output=True, check=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(before)], input=archive, check=True)
+        for size in sizes:
+            row = {"size": size}
+            for name, tree in (("before", before), ("after", args.after)):
+                start = time.perf_counter()
+                row[name] = measure(tree, Path(tmp) / f"cache_{name}", size, args.steps,
+                                    args.warmup)
+                print(f"size {size} {name} ({row[name]['package']}): "
+                      f"{row[name]['ms_per_step']:.1f} ms/step "
+                      f"({time.perf_counter() - start:.0f} s with compilation)",
+                      file=sys.stderr)
+            row["speedup"] = row["before"]["ms_per_step"] / row["after"]["ms_per_step"]
+            rows.append(row)
+    print(f"| size | particles | before ms/step ({args.before}) | after ms/step | "
+          f"speed-up | pressure iterations before / after |")
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        b, a = r["before"], r["after"]
+        print(f"| {r['size']} | {a['particles']:,} | {b['ms_per_step']:.1f} | "
+              f"{a['ms_per_step']:.1f} | {r['speedup']:.2f}x | "
+              f"{b['pressure_iterations']:.0f} / {a['pressure_iterations']:.0f} |")
+    if args.json:
+        args.json.write_text(json.dumps({"before": args.before, "rows": rows}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
