@@ -9,7 +9,7 @@ Two kinds of measurement, so that the one the next time step needs costs little:
 * :meth:`Diagnostics.measure`, when asked (frames, every ``measure_every`` steps, after
   particle management, the last step): all of that plus the areas and centroids below,
   which need the particles on the host and a k-d tree.  The columns it alone fills are
-  NaN in the rows of quick steps (:data:`FULL_ONLY`).
+  NaN in the rows of quick steps (:func:`full_only_columns`).
 
 **Areas** are those of the Voronoi cells of the fluid particles: the domain is sampled
 by a fixed lattice of points with spacing ``dx / SAMPLES_PER_DX`` and each sample is
@@ -110,7 +110,7 @@ class Diagnostics:
             tree = cKDTree(np.clip(pts, 0, None), boxsize=[box.width, 1e6 * box.height])
         else:
             tree = cKDTree(pts)
-        _, owner = tree.query(self.samples)
+        _, owner = tree.query(self.samples, workers=-1)  # all cores; same owners
         vol = np.zeros(len(x))
         vol[np.flatnonzero(fluid)] = np.bincount(owner, minlength=pts.shape[0]) \
             * self.sample_area

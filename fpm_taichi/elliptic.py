@@ -65,8 +65,7 @@ def _assemble(x: ti.template(), normal: ti.template(), n: ti.i32, index: ti.temp
               count: ti.template(), A: ti.template(), B: ti.template(), C: ti.template(),
               f: ti.template(), bc: ti.template(), bval: ti.template(),
               diag: ti.template(), off: ti.template(), rhs: ti.template(), h: float,
-              alpha: float,
-              period_x: float, w_pde: float, w_neu: float, rcond_min: float,
+              alpha: float, period_x: float, w_pde: float, w_neu: float, rcond_min: float,
               first_bad: ti.template(), rcond: ti.template(), stats: ti.template()):
     for i in range(n):
         diag[i] = 1.0
@@ -172,9 +171,8 @@ class EllipticSolver:
         self._stats.fill(0)
         _assemble(x, normal, nl.n, nl.index, nl.count, self.A, self.B, self.C, self.f,
                   self.bc, self.bval, self.diag, self.off.field(), self.rhs, nl.h,
-                  self.alpha,
-                  nl.box.period, self.pde_weight, self.neumann_weight, self.rcond_min,
-                  self.guard.first_bad, self.guard.rcond, self._stats)
+                  self.alpha, nl.box.period, self.pde_weight, self.neumann_weight,
+                  self.rcond_min, self.guard.first_bad, self.guard.rcond, self._stats)
         self.guard.raise_if_bad(x, nl.count, "elliptic stencil (or a row with "
                                 "A = B = C = 0)", self.rcond_min)
         dirichlet, with_a = self._stats[0], self._stats[1]

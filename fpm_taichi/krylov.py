@@ -63,8 +63,8 @@ def serial_below() -> int:
 
 
 def set_serial_below(n: int | None):
-    """Set the CPU size limit of the serial iterations for the solvers made from now on
-    and those made with the default (``None`` restores :data:`SERIAL_BELOW_CPU`)."""
+    """Set the CPU size limit of the serial iterations that every solver made without
+    its own ``serial_below`` uses (``None`` restores :data:`SERIAL_BELOW_CPU`)."""
     global _serial_below_cpu
     if n is not None and (isinstance(n, bool) or not isinstance(n, int) or n < 0):
         raise ValueError(f"serial_below must be an integer >= 0; got {n!r}")
