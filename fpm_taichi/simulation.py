@@ -29,6 +29,7 @@ import numpy as np
 from . import __version__
 from .lsq import IllConditionedStencil
 from .neighbors import NonFinitePosition
+from .krylov import serial_below
 from .output import MEASURE_EVERY, DiagnosticsWriter, write_frame
 from .projection import Stepper
 from .runtime import current
@@ -89,9 +90,11 @@ def run_scene(scene: Scene, out_dir=None, *, frame_every: int = 50,
 
     frame()
     if progress:
+        limit = serial_below()
+        krylov = f"serial (below {limit} particles)" if stepper.n < limit else "parallel"
         print(f"[{scene.name}] {stepper.n} particles; stages: "
               f"{', '.join(stepper.features.stage_names())}; pressure: "
-              f"{stepper.pressure_form} form", file=sys.stderr)
+              f"{stepper.pressure_form} form; Krylov iterations: {krylov}", file=sys.stderr)
     last_print = time.perf_counter()
     try:
         while stepper.t < scene.t_end * (1 - 1e-12):

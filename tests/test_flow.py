@@ -195,6 +195,21 @@ def test_quick_measurement_matches_the_full_one_and_full_ones_come_when_due():
         run_scene(scene, None, progress=False, stepper=st, measure_every=0)
 
 
+def test_progress_says_how_the_krylov_iterations_run(capsys):
+    from fpm_taichi import krylov
+
+    st = Stepper(two_phase(), capacity=CAP)
+    run_scene(st.scene, None, max_steps=1, progress=True, stepper=st)
+    assert f"Krylov iterations: serial (below {krylov.SERIAL_BELOW_CPU} particles)" \
+        in capsys.readouterr().err
+    try:
+        krylov.set_serial_below(0)
+        run_scene(st.scene, None, max_steps=2, progress=True, stepper=st)
+    finally:
+        krylov.set_serial_below(None)
+    assert "Krylov iterations: parallel" in capsys.readouterr().err
+
+
 def test_unstable_run_stops_with_step_time_and_place(tmp_path):
     scene = two_phase()
     st = Stepper(scene, capacity=CAP)
