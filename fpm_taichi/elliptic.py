@@ -60,54 +60,109 @@ NEUMANN = 2
 NULL_SPACE_CHOICES = ("auto", "constant", "none")
 
 
+@ti.func
+def _assemble_row(i, x: ti.template(), normal: ti.template(), index: ti.template(),
+                  count: ti.template(), A: ti.template(), B: ti.template(),
+                  C: ti.template(), f: ti.template(), bc: ti.template(),
+                  bval: ti.template(), diag: ti.template(), off: ti.template(),
+                  rhs: ti.template(), factors: ti.template(), h, alpha, period_x, w_pde,
+                  w_neu, rcond_min, first_bad: ti.template(), rcond: ti.template(),
+                  stats: ti.template()):
+    """Row i of the system (module doc); ``factors[i]`` keeps (w_pde (r . s), |r|,
+    w_n (q . s)), the right-hand side's coefficients, for :func:`_assemble_like`."""
+    diag[i] = 1.0
+    if bc[i] == DIRICHLET:
+        rhs[i] = bval[i]
+        rcond[i] = 1.0
+        for k in range(count[i]):
+            off[i, k] = 0.0
+        ti.atomic_add(stats[0], 1)
+    else:
+        if A[i] != 0.0:
+            ti.atomic_add(stats[1], 1)
+        c = count[i]
+        M = zeros66()
+        for k in range(c):
+            d = displacement(x[i], x[index[i, k]], period_x)
+            m = taylor_row(d, h)
+            M += weight(d, h, alpha) * m.outer_product(m)
+        r = ti.Vector([A[i], B[i][0] / h, B[i][1] / h, C[i] / (h * h), 0.0,
+                       C[i] / (h * h)], dt=float)
+        r_norm = r.norm()
+        rows = c
+        if r_norm > 0.0:
+            r /= r_norm
+            M += w_pde * r.outer_product(r)
+            rows += 1
+        q = ti.Vector([0.0, normal[i][0], normal[i][1], 0.0, 0.0, 0.0], dt=float)
+        if bc[i] == NEUMANN:
+            M += w_neu * q.outer_product(q)
+            rows += 1
+        L = cholesky(M)
+        if guard_check(first_bad, rcond, i, L, rows, rcond_min) and r_norm > 0.0:
+            sol = cholesky_solve(L, unit(0))
+            for k in range(c):
+                d = displacement(x[i], x[index[i, k]], period_x)
+                off[i, k] = -weight(d, h, alpha) * taylor_row(d, h).dot(sol)
+            factors[i] = ti.Vector([w_pde * r.dot(sol), r_norm, w_neu * q.dot(sol)])
+            rhs[i] = _row_rhs(i, factors, f, bc, bval, h)
+        elif r_norm == 0.0:
+            ti.atomic_min(first_bad[None], i)
+
+
+@ti.func
+def _row_rhs(i, factors: ti.template(), f: ti.template(), bc: ti.template(),
+             bval: ti.template(), h):
+    """c_i = w_pde (r . s) f_i / |r| (+ w_n (q . s) h phi_i at a Neumann row)."""
+    value = factors[i][0] * f[i] / factors[i][1]
+    if bc[i] == NEUMANN:
+        value += factors[i][2] * h * bval[i]
+    return value
+
+
 @ti.kernel
 def _assemble(x: ti.template(), normal: ti.template(), n: ti.i32, index: ti.template(),
               count: ti.template(), A: ti.template(), B: ti.template(), C: ti.template(),
               f: ti.template(), bc: ti.template(), bval: ti.template(),
-              diag: ti.template(), off: ti.template(), rhs: ti.template(), h: float,
-              alpha: float, period_x: float, w_pde: float, w_neu: float, rcond_min: float,
-              first_bad: ti.template(), rcond: ti.template(), stats: ti.template()):
+              diag: ti.template(), off: ti.template(), rhs: ti.template(),
+              factors: ti.template(), h: float, alpha: float, period_x: float,
+              w_pde: float, w_neu: float, rcond_min: float, first_bad: ti.template(),
+              rcond: ti.template(), stats: ti.template()):
     for i in range(n):
-        diag[i] = 1.0
-        if bc[i] == DIRICHLET:
-            rhs[i] = bval[i]
-            rcond[i] = 1.0
-            for k in range(count[i]):
-                off[i, k] = 0.0
-            ti.atomic_add(stats[0], 1)
-        else:
+        _assemble_row(i, x, normal, index, count, A, B, C, f, bc, bval, diag, off, rhs,
+                      factors, h, alpha, period_x, w_pde, w_neu, rcond_min, first_bad,
+                      rcond, stats)
+
+
+@ti.kernel
+def _assemble_like(x: ti.template(), normal: ti.template(), n: ti.i32,
+                   index: ti.template(), count: ti.template(), A: ti.template(),
+                   B: ti.template(), C: ti.template(), f: ti.template(), bc: ti.template(),
+                   bval: ti.template(), diag: ti.template(), off: ti.template(),
+                   rhs: ti.template(), factors: ti.template(), h: float, alpha: float,
+                   period_x: float, w_pde: float, w_neu: float, rcond_min: float,
+                   first_bad: ti.template(), rcond: ti.template(), stats: ti.template(),
+                   ref_A: ti.template(), ref_B: ti.template(), ref_C: ti.template(),
+                   ref_bc: ti.template(), ref_off: ti.template(),
+                   ref_factors: ti.template(), ref_rcond: ti.template()):
+    """As :func:`_assemble`, copying from a solver assembled at the same positions each
+    non-Dirichlet row whose A, B, C and boundary type are the same there; only the
+    right-hand side is recomputed for it (the same arithmetic as a fresh row)."""
+    for i in range(n):
+        if bc[i] != DIRICHLET and bc[i] == ref_bc[i] and A[i] == ref_A[i] \
+                and (B[i] == ref_B[i]).all() and C[i] == ref_C[i]:
+            diag[i] = 1.0
             if A[i] != 0.0:
                 ti.atomic_add(stats[1], 1)
-            c = count[i]
-            M = zeros66()
-            for k in range(c):
-                d = displacement(x[i], x[index[i, k]], period_x)
-                m = taylor_row(d, h)
-                M += weight(d, h, alpha) * m.outer_product(m)
-            r = ti.Vector([A[i], B[i][0] / h, B[i][1] / h, C[i] / (h * h), 0.0,
-                           C[i] / (h * h)], dt=float)
-            r_norm = r.norm()
-            rows = c
-            if r_norm > 0.0:
-                r /= r_norm
-                M += w_pde * r.outer_product(r)
-                rows += 1
-            q = ti.Vector([0.0, normal[i][0], normal[i][1], 0.0, 0.0, 0.0], dt=float)
-            if bc[i] == NEUMANN:
-                M += w_neu * q.outer_product(q)
-                rows += 1
-            L = cholesky(M)
-            if guard_check(first_bad, rcond, i, L, rows, rcond_min) and r_norm > 0.0:
-                sol = cholesky_solve(L, unit(0))
-                for k in range(c):
-                    d = displacement(x[i], x[index[i, k]], period_x)
-                    off[i, k] = -weight(d, h, alpha) * taylor_row(d, h).dot(sol)
-                value = w_pde * r.dot(sol) * f[i] / r_norm
-                if bc[i] == NEUMANN:
-                    value += w_neu * q.dot(sol) * h * bval[i]
-                rhs[i] = value
-            elif r_norm == 0.0:
-                ti.atomic_min(first_bad[None], i)
+            for k in range(count[i]):
+                off[i, k] = ref_off[i, k]
+            factors[i] = ref_factors[i]
+            rcond[i] = ref_rcond[i]
+            rhs[i] = _row_rhs(i, factors, f, bc, bval, h)
+        else:
+            _assemble_row(i, x, normal, index, count, A, B, C, f, bc, bval, diag, off,
+                          rhs, factors, h, alpha, period_x, w_pde, w_neu, rcond_min,
+                          first_bad, rcond, stats)
 
 
 class EllipticSolver:
@@ -155,6 +210,7 @@ class EllipticSolver:
         self.psi = ti.field(float, cap)
         self.diag = ti.field(float, cap)
         self.off = SlotTable(neighbors, float)  # -beta
+        self.factors = ti.Vector.field(3, float, cap)  # of c: see _assemble_row
         self.guard = StencilGuard(cap)
         self.krylov = KrylovSolver(cap)
         self.reducer = Reducer(cap)
@@ -163,16 +219,32 @@ class EllipticSolver:
         self.constant_null_space = False
         self.n = 0
 
-    def assemble(self, x, normal):
-        """Build the stencils beta and right-hand side c for positions ``x``."""
+    def assemble(self, x, normal, like: "EllipticSolver | None" = None):
+        """Build the stencils beta and right-hand side c for positions ``x``.
+
+        ``like``: a solver on the same neighbour list and weights, assembled at the
+        same positions; its rows are copied wherever A, B, C and the boundary type
+        agree (the two velocity components of the viscous step), bit for bit what a
+        fresh assembly gives, and only the right-hand side is recomputed there."""
         nl = self.neighbors
         self.n = nl.n
         self.guard.reset()
         self._stats.fill(0)
-        _assemble(x, normal, nl.n, nl.index, nl.count, self.A, self.B, self.C, self.f,
-                  self.bc, self.bval, self.diag, self.off.field(), self.rhs, nl.h,
-                  self.alpha, nl.box.period, self.pde_weight, self.neumann_weight,
-                  self.rcond_min, self.guard.first_bad, self.guard.rcond, self._stats)
+        args = (x, normal, nl.n, nl.index, nl.count, self.A, self.B, self.C, self.f,
+                self.bc, self.bval, self.diag, self.off.field(), self.rhs, self.factors,
+                nl.h, self.alpha, nl.box.period, self.pde_weight, self.neumann_weight,
+                self.rcond_min, self.guard.first_bad, self.guard.rcond, self._stats)
+        if like is None:
+            _assemble(*args)
+        else:
+            same = (like.neighbors is nl, like.n == nl.n, like.alpha == self.alpha,
+                    like.pde_weight == self.pde_weight,
+                    like.neumann_weight == self.neumann_weight)
+            if not all(same):
+                raise ValueError("assemble(like=...) needs a solver on the same "
+                                 "neighbour list, weights and size, assembled first")
+            _assemble_like(*args, like.A, like.B, like.C, like.bc, like.off.field(),
+                           like.factors, like.guard.rcond)
         self.guard.raise_if_bad(x, nl.count, "elliptic stencil (or a row with "
                                 "A = B = C = 0)", self.rcond_min)
         dirichlet, with_a = self._stats[0], self._stats[1]

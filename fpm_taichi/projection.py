@@ -578,7 +578,8 @@ class Stepper:
                              f.force, f.grad_vx, f.grad_vy, k, self.fixed, solver.A,
                              solver.B, solver.C, solver.f, solver.bc, solver.bval,
                              solver.psi)
-            solver.assemble(s.x, s.normal)
+            # the second component's rows are the first's except at some walls
+            solver.assemble(s.x, s.normal, like=self.viscous[0] if k else None)
             self._solves["viscous_" + "xy"[k]] = solver.solve(rtol=self.scene.numerics.rtol)
 
     def _viscous_flux(self):

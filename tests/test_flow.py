@@ -195,6 +195,24 @@ def test_quick_measurement_matches_the_full_one_and_full_ones_come_when_due():
         run_scene(scene, None, progress=False, stepper=st, measure_every=0)
 
 
+def test_second_viscous_component_copies_rows_bit_for_bit():
+    """assemble(like=...) gives the rows and right-hand side of a fresh assembly."""
+    st = Stepper(two_phase(), capacity=CAP)
+    st.step()
+    st.step()
+    first, second = st.viscous
+    x, normal = st.state.x, st.state.normal
+    second.assemble(x, normal, like=first)
+    copied = second.off.field().to_numpy(), second.rhs.to_numpy()
+    second.assemble(x, normal)
+    fresh = second.off.field().to_numpy(), second.rhs.to_numpy()
+    n = st.n
+    assert np.array_equal(copied[0][:n], fresh[0][:n])
+    assert np.array_equal(copied[1][:n], fresh[1][:n]) and np.abs(fresh[1][:n]).max() > 0
+    with pytest.raises(ValueError, match="same neighbour list"):
+        second.assemble(x, normal, like=st.pressure)
+
+
 def test_progress_says_how_the_krylov_iterations_run(capsys):
     from fpm_taichi import krylov
 
