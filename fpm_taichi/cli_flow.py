@@ -328,15 +328,18 @@ def laplace_sweep_command(args):
     start = time.perf_counter()
     rows = sweep(args.radii, args.sigmas, args.density_ratios, args.resolutions, args.out,
                  max_steps=args.steps, progress=not args.quiet)
-    text = table(rows)
-    print(text)
-    _write_study(args, info, start, text, figure, rows)
+    _report_study(args, info, start, rows, table, figure)
     return 0
 
 
-def _write_study(args, info, start, text, figure, rows, **extra):
-    """The --json record (the command as run, runtime, seconds since ``start``, the
-    ``extra`` items and the rows), the --table text and the --figure of a study."""
+def _report_study(args, info, start, rows, table, figure, targets_met=None):
+    """Print a study's table and write its --json record (the command as run, runtime,
+    seconds since ``start``, whether ``targets_met(rows)`` when given, and the rows),
+    --table text and --figure; returns targets_met(rows) (None without it)."""
+    text = table(rows)
+    print(text)
+    met = None if targets_met is None else targets_met(rows)
+    extra = {} if targets_met is None else {"targets_met": met}
     record = {"command": "fpm-taichi " + " ".join(sys.argv[1:]), "arch": info.arch,
               "precision": info.precision, "seconds": time.perf_counter() - start,
               **extra, "rows": rows}
@@ -347,6 +350,7 @@ def _write_study(args, info, start, text, figure, rows, **extra):
             path.write_text(content)
     if args.figure is not None:
         figure(rows, args.figure)
+    return met
 
 
 def rt_growth_command(args):
@@ -355,10 +359,7 @@ def rt_growth_command(args):
     info = _init(args)
     start = time.perf_counter()
     rows = validate(args.resolutions, args.out, sides=args.sides, progress=not args.quiet)
-    text = table(rows)
-    print(text)
-    met = targets_met(rows)
-    _write_study(args, info, start, text, figure, rows, targets_met=met)
+    met = _report_study(args, info, start, rows, table, figure, targets_met)
     if not met:
         print("rt-growth: a check at the finest resolution failed (see the table)",
               file=sys.stderr)
@@ -398,10 +399,7 @@ def rising_bubble_command(args):
     info = _init(args)
     start = time.perf_counter()
     rows = validate(args.resolutions, args.out, progress=not args.quiet)
-    text = table(rows)
-    print(text)
-    met = targets_met(rows)
-    _write_study(args, info, start, text, figure, rows, targets_met=met)
+    met = _report_study(args, info, start, rows, table, figure, targets_met)
     if not met:
         print("rising-bubble: a target at the finest resolution failed or it has none "
               "(see the table)", file=sys.stderr)
@@ -416,10 +414,7 @@ def curvature_command(args):
     info = _init(args)
     start = time.perf_counter()
     rows = study(resolutions, progress=not args.quiet)
-    text = table(rows)
-    print(text)
-    met = targets_met(rows)
-    _write_study(args, info, start, text, figure, rows, targets_met=met)
+    met = _report_study(args, info, start, rows, table, figure, targets_met)
     if met is None:
         print(f"curvature: R/dx = {TARGET_RESOLUTION} is not among the resolutions, so "
               f"the target was not checked", file=sys.stderr)
@@ -437,10 +432,7 @@ def channel_command(args):
     info = _init(args)
     start = time.perf_counter()
     rows = validate(args.resolutions, numerics=numerics, progress=not args.quiet)
-    text = table(rows)
-    print(text)
-    met = targets_met(rows)
-    _write_study(args, info, start, text, figure, rows, targets_met=met)
+    met = _report_study(args, info, start, rows, table, figure, targets_met)
     if not met:
         print("channel: the error of u exceeds 1 % at the finest resolution (see the "
               "table)", file=sys.stderr)

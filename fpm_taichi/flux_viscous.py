@@ -60,9 +60,9 @@ own phase viscosities (a sharp jump) was tried and drifts (not steady at ratio 1
 The system is nonsymmetric (l_ij != l_ji on scattered points), with the diagonal
 1 + (dt/rho_i) sum_j mu_ij l_ij >= 1 at fluid rows and 1 at wall rows; it is solved by
 the Jacobi-preconditioned BiCGSTAB of :mod:`fpm_taichi.krylov` from v^n, as a
-:class:`~fpm_taichi.krylov.SlotMatrix` assembled per component (fluid rows:
-a_ij = -(dt/rho_i) mu_ij l_ij; wall rows: d_i = 1 and, on a free-slip tangential
-component, a_ij = -w_ij / sum_j w_ij over the fluid neighbours).
+:class:`~fpm_taichi.krylov.SlotMatrix` (fluid rows, once for both components:
+a_ij = -(dt/rho_i) mu_ij l_ij; wall rows, per component: d_i = 1 and, on a free-slip
+tangential component, a_ij = -w_ij / sum_j w_ij over the fluid neighbours).
 """
 
 import taichi as ti
@@ -91,24 +91,30 @@ def pair_viscosity(mu: ti.template(), i, j, mean: ti.template()):
 
 
 @ti.kernel
-def _assemble_rows(n: ti.i32, n_walls: ti.i32, index: ti.template(), count: ti.template(),
-                   coef: ti.template(), mu: ti.template(), rho: ti.template(), dt: float,
-                   x: ti.template(), kind: ti.template(), fixed: ti.template(),
-                   component: ti.template(), h: float, alpha: float, period_x: float,
-                   mean: ti.template(), diag: ti.template(), off: ti.template()):
-    """The rows of one component (module doc)."""
-    for i in range(n):
+def _fluid_rows(n: ti.i32, n_walls: ti.i32, index: ti.template(), count: ti.template(),
+                coef: ti.template(), mu: ti.template(), rho: ti.template(), dt: float,
+                mean: ti.template(), diag: ti.template(), off: ti.template()):
+    """The fluid rows (module doc), the same for both components."""
+    for i in range(n_walls, n):
         d = 1.0
-        if i < n_walls:
-            fluid_average_row(x, i, index, count, kind, h, alpha, period_x,
-                              fixed[i][component] == FREE, off)
-        else:
-            scale = dt / rho[i]
-            for k in range(count[i]):
-                w = scale * pair_viscosity(mu, i, index[i, k], mean) * coef[i, k][2]
-                off[i, k] = -w
-                d += w
+        scale = dt / rho[i]
+        for k in range(count[i]):
+            w = scale * pair_viscosity(mu, i, index[i, k], mean) * coef[i, k][2]
+            off[i, k] = -w
+            d += w
         diag[i] = d
+
+
+@ti.kernel
+def _wall_rows(n_walls: ti.i32, index: ti.template(), count: ti.template(),
+               x: ti.template(), kind: ti.template(), fixed: ti.template(),
+               component: ti.template(), h: float, alpha: float, period_x: float,
+               diag: ti.template(), off: ti.template()):
+    """The wall rows of one component (module doc)."""
+    for i in range(n_walls):
+        fluid_average_row(x, i, index, count, kind, h, alpha, period_x,
+                          fixed[i][component] == FREE, off)
+        diag[i] = 1.0
 
 
 @ti.kernel
@@ -187,6 +193,8 @@ class FluxViscous:
         if use_transpose:
             for comp, grad in zip((vx, vy), self.grad):
                 self.ops.gradient(comp, grad)
+        _fluid_rows(n, self.n_walls, index, count, coef, mu, rho, dt, self.mean, self.diag,
+                    self.off.field())
         infos = {}
         for k, (comp, psi) in enumerate(zip((vx, vy), self.psi)):
             if use_transpose:
@@ -194,9 +202,8 @@ class FluxViscous:
                 self.ops.divergence(self.flux, self.transpose)
             _rhs(n, self.n_walls, dt, comp, force, rho, self.transpose,
                  int(use_transpose), self.fixed, k, self.rhs, psi)
-            _assemble_rows(n, self.n_walls, index, count, coef, mu, rho, dt, x, kind,
-                           self.fixed, k, nl.h, self.ops.alpha, nl.box.period, self.mean,
-                           self.diag, self.off.field())
+            _wall_rows(self.n_walls, index, count, x, kind, self.fixed, k, nl.h,
+                       self.ops.alpha, nl.box.period, self.diag, self.off.field())
             matrix = SlotMatrix(n, self.diag, self.off.field(), index, count)
             info: SolveInfo = self.krylov.solve(matrix, self.rhs, psi, rtol=rtol)
             infos["viscous_" + "xy"[k]] = info
