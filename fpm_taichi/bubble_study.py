@@ -154,15 +154,15 @@ def checks(row) -> dict:
     return {q: bool(abs(row["errors"][q]) <= limit) for q, limit in limits.items()}
 
 
-def validate(resolutions=(40, 80), out_dir=None, *, progress=True):
-    """A run to t = 3 at dx = 1 / N for every N of ``resolutions``; rows with their
-    checks."""
+def validate(resolutions=(40, 80), out_dir=None, *, numerics=None, progress=True):
+    """A run to t = 3 at dx = 1 / N for every N of ``resolutions`` (with ``numerics``,
+    default Numerics()); rows with their checks."""
     rows = []
     for k, n in enumerate(resolutions, start=1):
         if progress:
             print(f"[rising-bubble {k}/{len(resolutions)}] dx = 1/{n}", flush=True)
         row = run_bubble(1 / n, Path(out_dir) / f"n{n}" if out_dir is not None else None,
-                         progress=progress)
+                         progress=progress, numerics=numerics)
         row["checks"] = checks(row)
         rows.append(row)
     return rows

@@ -133,6 +133,8 @@ def add_commands(commands):
                         help="side boundaries (default periodic; see docs/validation.md)")
     growth.add_argument("--out", type=Path, default=None, metavar="DIR",
                         help="write each run's diagnostics.csv and amplitude.csv here")
+    _set_option(growth, "a Numerics choice for every run, e.g. --set "
+                        "mirror_walls=false (repeatable)")
     _study_outputs(growth, "the amplitude figure")
 
     rising = vkinds.add_parser(
@@ -147,6 +149,8 @@ def add_commands(commands):
     rising.add_argument("--out", type=Path, default=None, metavar="DIR",
                         help="write each run's diagnostics.csv, series.csv and "
                              "summary.json here")
+    _set_option(rising, "a Numerics choice for every run, e.g. --set "
+                        "pressure_form=flux (repeatable)")
     _study_outputs(rising, "the curves and shapes against the reference")
 
     curvature = vkinds.add_parser(
@@ -174,9 +178,8 @@ def add_commands(commands):
                     "of u exceeds 1 % at the finest resolution.")
     channel.add_argument("--resolutions", type=divisions_list, default=[16, 32, 64],
                          help="particles across the channel, even (default 16,32,64)")
-    channel.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                         help="a Numerics choice for every run, e.g. --set "
-                              "viscous_form=flux (repeatable; dt_max is the study's)")
+    _set_option(channel, "a Numerics choice for every run, e.g. --set "
+                         "viscous_form=flux (repeatable; dt_max is the study's)")
     _study_outputs(channel, "the profile and convergence figure")
 
 
@@ -193,10 +196,15 @@ def _study_outputs(parser, figure):
     runtime_options(parser)
 
 
-def _output_options(parser, default_out):
+def _set_option(parser, help_text):
+    """--set NAME=VALUE (repeatable): Numerics choices, read by :func:`_numerics`."""
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                        help="a Numerics choice, e.g. --set curvature_passes=8 or --set "
-                             "pressure_form=flux (repeatable; see docs/scenes.md)")
+                        help=help_text)
+
+
+def _output_options(parser, default_out):
+    _set_option(parser, "a Numerics choice, e.g. --set curvature_passes=8 or --set "
+                        "pressure_form=flux (repeatable; see docs/scenes.md)")
     parser.add_argument("--out", type=Path, default=default_out, required=default_out is None,
                         metavar="DIR", help="output directory"
                         + (f" (default {default_out})" if default_out else ""))
@@ -356,9 +364,11 @@ def _report_study(args, info, start, rows, table, figure, targets_met=None):
 def rt_growth_command(args):
     from .rt_study import figure, table, targets_met, validate
 
+    numerics = _numerics(args.set)
     info = _init(args)
     start = time.perf_counter()
-    rows = validate(args.resolutions, args.out, sides=args.sides, progress=not args.quiet)
+    rows = validate(args.resolutions, args.out, sides=args.sides, numerics=numerics,
+                    progress=not args.quiet)
     met = _report_study(args, info, start, rows, table, figure, targets_met)
     if not met:
         print("rt-growth: a check at the finest resolution failed (see the table)",
@@ -396,9 +406,11 @@ def run_rising_bubble_command(args):
 def rising_bubble_command(args):
     from .bubble_study import figure, table, targets_met, validate
 
+    numerics = _numerics(args.set)
     info = _init(args)
     start = time.perf_counter()
-    rows = validate(args.resolutions, args.out, progress=not args.quiet)
+    rows = validate(args.resolutions, args.out, numerics=numerics,
+                    progress=not args.quiet)
     met = _report_study(args, info, start, rows, table, figure, targets_met)
     if not met:
         print("rising-bubble: a target at the finest resolution failed or it has none "

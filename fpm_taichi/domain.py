@@ -56,3 +56,85 @@ def displacement(xi, xj, period_x):
     if period_x > 0.0:
         d[0] -= period_x * ti.round(d[0] / period_x)
     return d
+
+
+def wall_lines(box: Box) -> tuple:
+    """(x0, x1, y0, y1): the lines across which :func:`mirror_image` reflects (the
+    side lines are not used when the box is periodic in x)."""
+    return (box.x0, box.x1, box.y0, box.y1)
+
+
+@ti.func
+def mirror_image(p, centre, m, walls):
+    """The image of point p across the walls nearest to ``centre``: m = 0 is p itself,
+    m = 1 its image across the nearer side line (x = x0 or x1), m = 2 across the nearer
+    of y = y0 and y = y1, m = 3 across both (a corner).  ``walls`` = (x0, x1, y0, y1)."""
+    q = p
+    if m & 1:
+        xw = walls[0]
+        if walls[1] - centre[0] < centre[0] - walls[0]:
+            xw = walls[1]
+        q[0] = 2.0 * xw - p[0]
+    if m & 2:
+        yw = walls[2]
+        if walls[3] - centre[1] < centre[1] - walls[2]:
+            yw = walls[3]
+        q[1] = 2.0 * yw - p[1]
+    return q
+
+
+@ti.func
+def reflect(v, m):
+    """A vector as its image m under :func:`mirror_image` carries it (the x component
+    flipped for m = 1, y for m = 2, both for m = 3)."""
+    r = v
+    if m & 1:
+        r[0] = -v[0]
+    if m & 2:
+        r[1] = -v[1]
+    return r
+
+
+@ti.func
+def images_near(p, walls, period_x, h, mirror):
+    """How many of the images m = 0, 1, 2, 3 to visit around p: 4 when ``mirror`` is on
+    and p is within h of a wall line, else 1 (the particles themselves).  A side image
+    (m odd) must still be skipped where the box is periodic in x
+    (:func:`image_allowed`)."""
+    count = 1
+    if mirror and wall_distance(p, walls, period_x) < h:
+        count = 4
+    return count
+
+
+@ti.func
+def image_allowed(m, period_x):
+    """Images across a side line exist only where the box is not periodic in x."""
+    return (m & 1) == 0 or period_x <= 0.0
+
+
+@ti.func
+def wall_distance(p, walls, period_x):
+    """Distance from p to the nearest wall line (side lines only without period)."""
+    dist = ti.min(ti.abs(p[1] - walls[2]), ti.abs(walls[3] - p[1]))
+    if period_x <= 0.0:
+        dist = ti.min(dist, ti.min(ti.abs(p[0] - walls[0]), ti.abs(walls[1] - p[0])))
+    return dist
+
+
+@ti.func
+def mirror_point(p, walls, period_x):
+    """A point outside the box (a wall particle) reflected into it across the lines it
+    lies beyond; a point inside is returned as it is."""
+    q = p
+    if period_x <= 0.0:
+        if p[0] < walls[0]:
+            q[0] = 2.0 * walls[0] - p[0]
+        elif p[0] > walls[1]:
+            q[0] = 2.0 * walls[1] - p[0]
+    if p[1] < walls[2]:
+        q[1] = 2.0 * walls[2] - p[1]
+    elif p[1] > walls[3]:
+        q[1] = 2.0 * walls[3] - p[1]
+    return q
+

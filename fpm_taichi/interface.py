@@ -30,10 +30,53 @@ then averaged across the band (:func:`band_average` weighted towards the normal)
 
 import taichi as ti
 
-from .domain import displacement
+from .domain import displacement, image_allowed, images_near, mirror_image, \
+    mirror_point, reflect
 from .lsq import MIN_ROWS, cholesky, cholesky_solve, pivot_ratio, taylor_row, unit, \
     weight, zeros66
 from .state import FLUID
+
+
+@ti.func
+def neighbour_or_self(index: ti.template(), count: ti.template(), i, k):
+    """Slot k of particle i's neighbours, or i itself for k = count[i]."""
+    j = i
+    if k < count[i]:
+        j = index[i, k]
+    return j
+
+
+@ti.func
+def _phase_sums(x: ti.template(), i, centre, first_image, index: ti.template(),
+                count: ti.template(), kind: ti.template(), phase: ti.template(),
+                density: ti.template(), viscosity: ti.template(), h, alpha, period_x,
+                walls, images):
+    """[sum w, sum w c, sum w rho, sum w mu, lowest phase, highest phase] with
+    w = w(x_j - centre), over the fluid particles j among the neighbours of i and i
+    itself (w = 1 when centre = x_i), as seen in images ``first_image`` to
+    ``images - 1`` (:func:`fpm_taichi.domain.mirror_image`; 0 is the particles
+    themselves), those within h of centre."""
+    s = ti.Vector([0.0, 0.0, 0.0, 0.0, 1e9, -1e9])
+    if first_image == 0 and kind[i] == FLUID:
+        s = ti.Vector([1.0, ti.cast(phase[i], float), density[phase[i]],
+                       viscosity[phase[i]], ti.cast(phase[i], float),
+                       ti.cast(phase[i], float)])
+    for m in range(first_image, images):
+        if image_allowed(m, period_x):
+            for k in range(count[i] + ti.min(m, 1)):
+                j = neighbour_or_self(index, count, i, k)
+                if kind[j] == FLUID:
+                    d = displacement(centre, mirror_image(x[j], centre, m, walls), period_x)
+                    if d.dot(d) <= h * h:
+                        w = weight(d, h, alpha)
+                        p = ti.cast(phase[j], float)
+                        s[0] += w
+                        s[1] += w * p
+                        s[2] += w * density[phase[j]]
+                        s[3] += w * viscosity[phase[j]]
+                        s[4] = ti.min(s[4], p)
+                        s[5] = ti.max(s[5], p)
+    return s
 
 
 @ti.kernel
@@ -41,30 +84,29 @@ def smooth_phase_fields(x: ti.template(), n: ti.i32, index: ti.template(),
                         count: ti.template(), kind: ti.template(), phase: ti.template(),
                         density: ti.template(), viscosity: ti.template(),
                         colour: ti.template(), rho: ti.template(), mu: ti.template(),
-                        h: float, alpha: float, period_x: float):
-    """Shepard averages c~, rho, mu over the fluid particles around each particle."""
+                        h: float, alpha: float, period_x: float, walls: ti.math.vec4,
+                        mirror: ti.i32):
+    """Shepard averages c~, rho, mu over the fluid particles around each particle;
+    with ``mirror``, where both phases are present within h of a wall, over their
+    mirror images across it as well (module doc)."""
     for i in range(n):
-        sw = 0.0
-        sc = 0.0
-        sr = 0.0
-        sm = 0.0
-        if kind[i] == FLUID:
-            sw = 1.0
-            sc = ti.cast(phase[i], float)
-            sr = density[phase[i]]
-            sm = viscosity[phase[i]]
-        for k in range(count[i]):
-            j = index[i, k]
-            if kind[j] == FLUID:
-                w = weight(displacement(x[i], x[j], period_x), h, alpha)
-                sw += w
-                sc += w * ti.cast(phase[j], float)
-                sr += w * density[phase[j]]
-                sm += w * viscosity[phase[j]]
-        if sw > 0.0:
-            colour[i] = sc / sw
-            rho[i] = sr / sw
-            mu[i] = sm / sw
+        s = _phase_sums(x, i, x[i], 0, index, count, kind, phase, density, viscosity,
+                        h, alpha, period_x, walls, 1)
+        if s[4] < s[5]:
+            images = images_near(x[i], walls, period_x, h, mirror)
+            if images > 1:
+                centre = mirror_point(x[i], walls, period_x)
+                if kind[i] != FLUID:
+                    s = _phase_sums(x, i, centre, 0, index, count, kind, phase, density,
+                                    viscosity, h, alpha, period_x, walls, 1)
+                seen = _phase_sums(x, i, centre, 1, index, count, kind, phase, density,
+                                   viscosity, h, alpha, period_x, walls, images)
+                for q in ti.static(range(4)):
+                    s[q] += seen[q]
+        if s[0] > 0.0:
+            colour[i] = s[1] / s[0]
+            rho[i] = s[2] / s[0]
+            mu[i] = s[3] / s[0]
         else:  # a wall particle with no fluid near it
             colour[i] = 0.0
             rho[i] = density[0]
@@ -115,18 +157,90 @@ def fluid_average_row(x: ti.template(), i, index: ti.template(), count: ti.templ
 @ti.kernel
 def resmooth_colour(x: ti.template(), n: ti.i32, index: ti.template(),
                     count: ti.template(), kind: ti.template(), src: ti.template(),
-                    dst: ti.template(), h: float, alpha: float, period_x: float):
-    """One more Shepard pass over the fluid particles: dst_i = sum_j w_ij src_j / sum_j w_ij."""
+                    dst: ti.template(), h: float, alpha: float, period_x: float,
+                    walls: ti.math.vec4, mirror: ti.i32):
+    """One more Shepard pass over the fluid particles: dst_i = sum_j w_ij src_j /
+    sum_j w_ij; with ``mirror``, at band particles (0 < src_i < 1) within h of a wall,
+    over the mirror images of the fluid particles as well (at a wall particle: around
+    its mirror point)."""
     for i in range(n):
-        dst[i] = fluid_average(x, i, index, count, kind, src, h, alpha, period_x)
+        value = fluid_average(x, i, index, count, kind, src, h, alpha, period_x)
+        images = 1
+        if 0.0 < value < 1.0:
+            images = images_near(x[i], walls, period_x, h, mirror)
+        if images > 1:
+            centre = mirror_point(x[i], walls, period_x)
+            sw = 0.0
+            sc = 0.0
+            for m in range(images):
+                if image_allowed(m, period_x):
+                    for k in range(count[i] + 1):
+                        j = neighbour_or_self(index, count, i, k)
+                        if kind[j] == FLUID:
+                            d = displacement(centre, mirror_image(x[j], centre, m, walls),
+                                             period_x)
+                            if d.dot(d) <= h * h:
+                                w = weight(d, h, alpha)
+                                sw += w
+                                sc += w * src[j]
+            value = sc / sw
+        dst[i] = value
+
+
+@ti.func
+def _candidate(x: ti.template(), i, k, m, index: ti.template(), count: ti.template(),
+               kind: ti.template(), has_normal: ti.template(), need_normal: ti.template(),
+               h, period_x, walls):
+    """(j, d, ok) for slot k of image m around particle i: j the neighbour in slot k
+    (i itself for k = count[i], which only images use), d = x_j' - x_i with x_j' its
+    image m (:func:`fpm_taichi.domain.mirror_image`), ok when j is a fluid particle
+    (with a normal, if ``need_normal``) and 0 < |d| <= h."""
+    j = neighbour_or_self(index, count, i, k)
+    d = displacement(x[i], mirror_image(x[j], x[i], m, walls), period_x)
+    ok = kind[j] == FLUID and 0.0 < d.dot(d) <= h * h
+    if ti.static(need_normal):
+        ok = ok and has_normal[j] == 1
+    return j, d, ok
+
+
+@ti.func
+def _add_image_rows(M, rows, x: ti.template(), i, images, index: ti.template(),
+                    count: ti.template(), kind: ti.template(), has_normal: ti.template(),
+                    need_normal: ti.template(), h, alpha, period_x, walls):
+    """(M, rows) with the least-squares rows w m_j m_j^T of the candidates of
+    :func:`_candidate` in the mirror images 1 to ``images`` - 1 added, and their
+    count."""
+    for m in range(1, images):
+        if image_allowed(m, period_x):
+            for k in range(count[i] + 1):
+                _, d, ok = _candidate(x, i, k, m, index, count, kind, has_normal,
+                                      need_normal, h, period_x, walls)
+                if ok:
+                    mr = taylor_row(d, h)
+                    M += weight(d, h, alpha) * mr.outer_product(mr)
+                    rows += 1
+    return M, rows
 
 
 @ti.kernel
-def normals(grad_c: ti.template(), n: ti.i32, threshold: float, normal: ti.template(),
+def normals(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.template(),
+            kind: ti.template(), colour: ti.template(), grad_c: ti.template(),
+            threshold: float, h: float, alpha: float, period_x: float, rcond_min: float,
+            walls: ti.math.vec4, mirror: ti.i32, normal: ti.template(),
             has_normal: ti.template()):
-    """n = grad c~ / |grad c~| where |grad c~| > threshold (zero elsewhere)."""
+    """n = g / |g| where |g| > threshold (zero elsewhere), g = grad c~; with
+    ``mirror``, at band particles within h of a wall, g is the least-squares gradient
+    of c~ over the fluid neighbours and their mirror images instead (the gradient
+    whose stencil takes in the wall particles is one-sided there, and its normals
+    tilt towards the wall)."""
     for i in range(n):
         g = grad_c[i]
+        images = 1
+        if kind[i] == FLUID and (g.norm() > threshold or 0.0 < colour[i] < 1.0):
+            images = images_near(x[i], walls, period_x, h, mirror)
+        if images > 1:
+            g = _mirrored_gradient(x, i, images, index, count, kind, colour, h, alpha,
+                                   period_x, rcond_min, walls)
         mag = g.norm()
         if mag > threshold:
             normal[i] = g / mag
@@ -136,17 +250,55 @@ def normals(grad_c: ti.template(), n: ti.i32, threshold: float, normal: ti.templ
             has_normal[i] = 0
 
 
+@ti.func
+def _mirrored_gradient(x: ti.template(), i, images, index: ti.template(),
+                       count: ti.template(), kind: ti.template(), colour: ti.template(),
+                       h, alpha, period_x, rcond_min, walls):
+    """The least-squares gradient of c~ at particle i over its fluid neighbours and
+    their mirror images 1 to ``images`` - 1 (zero when the fit is singular)."""
+    # (no normal is needed of the neighbours: ``kind`` fills the has_normal slot)
+    M = zeros66()
+    rows = 0
+    for k in range(count[i]):
+        _, d, ok = _candidate(x, i, k, 0, index, count, kind, kind, False, h, period_x,
+                              walls)
+        if ok:
+            mr = taylor_row(d, h)
+            M += weight(d, h, alpha) * mr.outer_product(mr)
+            rows += 1
+    M, rows = _add_image_rows(M, rows, x, i, images, index, count, kind, kind, False, h,
+                              alpha, period_x, walls)
+    g = ti.Vector([0.0, 0.0])
+    if rows >= MIN_ROWS:
+        L = cholesky(M)
+        if pivot_ratio(L) >= rcond_min:
+            sx = cholesky_solve(L, unit(1))
+            sy = cholesky_solve(L, unit(2))
+            for m in range(images):
+                if image_allowed(m, period_x):
+                    for k in range(count[i] + ti.min(m, 1)):
+                        j, d, ok = _candidate(x, i, k, m, index, count, kind, kind,
+                                              False, h, period_x, walls)
+                        if ok:
+                            mr = taylor_row(d, h)
+                            dc = weight(d, h, alpha) * (colour[j] - colour[i])
+                            g += dc * ti.Vector([mr.dot(sx), mr.dot(sy)]) / h
+    return g
+
+
 @ti.kernel
 def curvature(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.template(),
               kind: ti.template(), normal: ti.template(), has_normal: ti.template(),
               kappa: ti.template(), h: float, alpha: float, period_x: float,
-              rcond_min: float):
+              rcond_min: float, walls: ti.math.vec4, mirror: ti.i32):
     """kappa = -div n at the fluid particles, by a least-squares fit over the fluid
     neighbours that have a normal (wall particles, whose c~ is an average of their
-    fluid neighbours', would flatten the normals near a wall)."""
+    fluid neighbours', would flatten the normals near a wall); with ``mirror``, within
+    h of a wall, over their mirror images too, each with its normal reflected."""
     for i in range(n):
         value = 0.0
         if has_normal[i] and kind[i] == FLUID:
+            images = images_near(x[i], walls, period_x, h, mirror)
             M = zeros66()
             rows = 0
             for k in range(count[i]):
@@ -156,6 +308,9 @@ def curvature(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.templ
                     m = taylor_row(d, h)
                     M += weight(d, h, alpha) * m.outer_product(m)
                     rows += 1
+            if images > 1:
+                M, rows = _add_image_rows(M, rows, x, i, images, index, count, kind,
+                                          has_normal, True, h, alpha, period_x, walls)
             if rows >= MIN_ROWS:
                 L = cholesky(M)
                 if pivot_ratio(L) >= rcond_min:
@@ -170,6 +325,16 @@ def curvature(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.templ
                             w = weight(d, h, alpha)
                             dn = normal[j] - normal[i]
                             div += w * (m.dot(sx) * dn[0] + m.dot(sy) * dn[1])
+                    for m in range(1, images):
+                        if image_allowed(m, period_x):
+                            for k in range(count[i] + 1):
+                                j, d, ok = _candidate(x, i, k, m, index, count, kind,
+                                                      has_normal, True, h, period_x, walls)
+                                if ok:
+                                    mr = taylor_row(d, h)
+                                    w = weight(d, h, alpha)
+                                    dn = reflect(normal[j], m) - normal[i]
+                                    div += w * (mr.dot(sx) * dn[0] + mr.dot(sy) * dn[1])
                     value = -div / h
         kappa[i] = value
 
@@ -179,14 +344,16 @@ def band_average(x: ti.template(), n: ti.i32, index: ti.template(),
                  count: ti.template(), kind: ti.template(), has_normal: ti.template(),
                  grad_c: ti.template(), normal: ti.template(), values: ti.template(),
                  out: ti.template(), smooth: ti.i32, along_normal: ti.i32, h: float,
-                 alpha: float, period_x: float):
+                 alpha: float, period_x: float, walls: ti.math.vec4, mirror: ti.i32):
     """a^_i = sum_j W_ij a_j / sum_j W_ij over the fluid neighbours j (and i) that have
     a normal, W_ij = w_ij |grad c~_j|, and with ``along_normal``
     W_ij = w_ij |grad c~_j| (n_i . e_ij)^4 (e_ij the unit vector from i to j): an
     average across the band more than along it (per pass, 5 times the variance across
     as along, against 1 for the plain weight).  ``values`` is the band field a
     (curvature, potential).  Wall particles take no part: their zero would pull the
-    band's values towards zero near every wall, more with every pass.
+    band's values towards zero near every wall, more with every pass.  With
+    ``mirror``, within h of a wall, the mirror images of those neighbours (and of i)
+    take part too, with their values: the band continued across the wall.
 
     With ``smooth`` this replaces a everywhere; without, only at fluid particles that
     have no normal of their own (the rim of the band), so that every particle whose
@@ -212,6 +379,20 @@ def band_average(x: ti.template(), n: ti.i32, index: ti.template(),
                             w *= (normal[i].dot(d) / d.norm()) ** 4
                         sw += w
                         sk += w * values[j]
+                images = 1
+                if sw > 0.0:  # an image can only be near where a neighbour has a normal
+                    images = images_near(x[i], walls, period_x, h, mirror)
+                for m in range(1, images):
+                    if image_allowed(m, period_x):
+                        for k in range(count[i] + 1):
+                            j, d, ok = _candidate(x, i, k, m, index, count, kind,
+                                                  has_normal, True, h, period_x, walls)
+                            if ok:
+                                w = weight(d, h, alpha) * grad_c[j].norm()
+                                if along_normal and has_normal[i]:
+                                    w *= (normal[i].dot(d) / d.norm()) ** 4
+                                sw += w
+                                sk += w * values[j]
                 if sw > 0.0:
                     value = sk / sw
         out[i] = value

@@ -85,6 +85,7 @@ import taichi as ti
 from . import interface
 from .clouds import BOTTOM, FIXED, FREE, LEFT, RIGHT, TOP
 from .diagnostics import Diagnostics
+from .domain import wall_lines
 from .elliptic import DIRICHLET, INTERIOR, NEUMANN, EllipticSolver
 from .flux_pressure import FluxPressure
 from .flux_viscous import FluxViscous
@@ -387,6 +388,8 @@ class Stepper:
         self._g_reduced, self._g_body = gravity_parts(scene)
         self._drho = float(scene.densities[1] - scene.densities[0]) \
             if len(scene.phases) == 2 else 0.0
+        # the wall lines and whether the interface fields see the fluid's mirror image
+        self._mirror = (ti.math.vec4(*wall_lines(box)), int(num.mirror_walls))
         self._counter = ti.field(ti.i32, ())
         self.t = 0.0
         self.step_index = 0
@@ -516,7 +519,8 @@ class Stepper:
         if self.features.interface:
             interface.smooth_phase_fields(s.x, s.n, nl.index, nl.count, s.kind, s.phase,
                                           self.density, self.viscosity, f.colour, f.rho,
-                                          f.mu, self.h, self.alpha, self.period)
+                                          f.mu, self.h, self.alpha, self.period,
+                                          *self._mirror)
         else:
             _uniform_properties(s.n, s.kind, s.phase, self.density, self.viscosity,
                                 f.rho, f.mu)
@@ -526,15 +530,17 @@ class Stepper:
         num = self.scene.numerics
         for _ in range(num.colour_passes - 1):
             interface.resmooth_colour(s.x, s.n, nl.index, nl.count, s.kind, f.colour,
-                                      f.scratch, self.h, self.alpha, self.period)
+                                      f.scratch, self.h, self.alpha, self.period,
+                                      *self._mirror)
             f.colour.copy_from(f.scratch)
         self.ops.gradient(f.colour, f.grad_c)
-        interface.normals(f.grad_c, s.n, num.normal_threshold / self.h, f.normal,
-                          f.has_normal)
+        interface.normals(s.x, s.n, nl.index, nl.count, s.kind, f.colour, f.grad_c,
+                          num.normal_threshold / self.h, self.h, self.alpha, self.period,
+                          self.rcond_min, *self._mirror, f.normal, f.has_normal)
         if feat.surface_tension:
             interface.curvature(s.x, s.n, nl.index, nl.count, s.kind, f.normal,
                                 f.has_normal, f.kappa_raw, self.h, self.alpha,
-                                self.period, self.rcond_min)
+                                self.period, self.rcond_min, *self._mirror)
             self._band_average(f.kappa_raw, f.kappa, num.curvature_passes,
                                num.smooth_curvature, False)
         if feat.buoyancy:
@@ -555,7 +561,8 @@ class Stepper:
             dst = out if (passes - 1 - k) % 2 == 0 else f.scratch
             interface.band_average(s.x, s.n, nl.index, nl.count, s.kind, f.has_normal,
                                    f.grad_c, f.normal, src, dst, int(smooth),
-                                   int(along_normal), self.h, self.alpha, self.period)
+                                   int(along_normal), self.h, self.alpha, self.period,
+                                   *self._mirror)
             src = dst
 
     def _body_force(self):

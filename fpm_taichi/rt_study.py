@@ -116,8 +116,10 @@ def run_growth_case(sigma_fraction: float, divisions: int, check: str, t_end: fl
     return row
 
 
-def validate(resolutions=(32, 64), out_dir=None, *, sides="periodic", progress=True):
-    """Every growth case at every resolution, and the bracket at the finest; rows."""
+def validate(resolutions=(32, 64), out_dir=None, *, sides="periodic",
+             numerics: Numerics | None = None, progress=True):
+    """Every growth case at every resolution, and the bracket at the finest (with
+    ``numerics``, default Numerics()); rows."""
     plan = [(f, check, t_end, n) for n in resolutions for f, check, t_end in GROWTH_CASES]
     plan += [(f, check, t_end, max(resolutions)) for f, check, t_end in BRACKET_CASES]
     rows = []
@@ -128,7 +130,8 @@ def validate(resolutions=(32, 64), out_dir=None, *, sides="periodic", progress=T
                   f"dx = wavelength/{n}", flush=True)
         case_dir = Path(out_dir) / tag if out_dir is not None else None
         rows.append(run_growth_case(fraction, n, check, t_end, sides=sides,
-                                    out_dir=case_dir, progress=progress))
+                                    numerics=numerics, out_dir=case_dir,
+                                    progress=progress))
     return rows
 
 

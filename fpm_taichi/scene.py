@@ -94,6 +94,11 @@ class Numerics:
         ``viscous_pde_weight``) or "flux" (pair viscosities 2 mu_i mu_j / (mu_i + mu_j)
         on difference stencils, a continuous shear stress across a viscosity jump;
         :mod:`fpm_taichi.flux_viscous`).
+    mirror_walls : the interface fields (c~, rho, mu, curvature and its band average)
+        see, within h of a wall, the mirror images of the fluid particles across it,
+        as if the fluid continued symmetrically beyond the wall: an interface meets a
+        wall at 90 degrees, as at a free-slip wall of a periodic flow (false: the
+        one-sided sums; docs/validation.md, "Side walls").
     manage_every : particle management (holes, merging) every this many steps; 0 = off.
     hole_radius : a hole is a disc of this radius (in units of h) with no particle.
     merge_radius : same-phase particles closer than this (in units of h) are merged.
@@ -113,6 +118,7 @@ class Numerics:
     viscous_pde_weight: float = 1e6
     pressure_form: str = "auto"
     viscous_form: str = "fpm"
+    mirror_walls: bool = True
     manage_every: int = 1
     hole_radius: float = 0.4
     merge_radius: float = 0.15
@@ -126,9 +132,10 @@ class Numerics:
             checked_number(o, "dt_max", self.dt_max, low=0.0, low_open=True)
         checked_number(o, "normal_threshold", self.normal_threshold, low=0.0, low_open=True,
                 high=1.0)
-        if not isinstance(self.smooth_curvature, bool):
-            raise ValueError(f"Numerics.smooth_curvature must be true or false; got "
-                             f"{self.smooth_curvature!r}")
+        for name in ("smooth_curvature", "mirror_walls"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"Numerics.{name} must be true or false; got "
+                                 f"{getattr(self, name)!r}")
         for name in ("colour_passes", "curvature_passes", "potential_passes"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 50:

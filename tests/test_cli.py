@@ -40,6 +40,9 @@ def _run(*args, timeout=300):
      "Numerics.pressure_form must be one of auto, fpm, flux; got 'mac'"),
     (["run", "rayleigh-taylor", "--set", "cfl=x"], "--set cfl takes a number"),
     (["validate", "channel", "--set", "viscous_form=mac"], "Numerics.viscous_form"),
+    (["validate", "rt-growth", "--set", "mirror_walls=maybe"],
+     "--set mirror_walls takes true or false"),
+    (["validate", "rising-bubble", "--set", "colour=1"], "--set takes NAME=VALUE"),
 ])
 def test_bad_arguments_give_one_clear_line(capsys, args, message):
     try:

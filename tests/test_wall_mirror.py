@@ -1,0 +1,68 @@
+"""Interfaces that meet a wall (``Numerics.mirror_walls``): the interface fields of a
+free-slip box of width lambda/2 are those of the periodic box of width lambda, whose
+fluid is the mirror image of the half box across its side walls."""
+
+import numpy as np
+import pytest
+
+from fpm_taichi.projection import Stepper
+from fpm_taichi.scene import Numerics
+from fpm_taichi.scenes.rayleigh_taylor import rayleigh_taylor_scene
+
+DX = 0.2 / 32
+
+
+def _interface_fields(sides, mirror):
+    """Fluid positions and interface fields of a Rayleigh-Taylor cosine interface."""
+    scene = rayleigh_taylor_scene(amplitude=0.02, sigma=0.02, sides=sides, dx=DX,
+                                  numerics=Numerics(mirror_walls=mirror))
+    stepper = Stepper(scene)
+    fields = stepper.interface_fields()
+    n = stepper.n
+    fluid = stepper.state.kind.to_numpy()[:n] == 0
+    x = stepper.state.x.to_numpy()[:n][fluid]
+    return x, {name: value[fluid] for name, value in fields.items()}
+
+
+def _lattice_key(p):
+    return tuple(np.round(p / DX * 1000).astype(int))
+
+
+@pytest.fixture(scope="module")
+def periodic():
+    x, fields = _interface_fields("periodic", True)
+    return {_lattice_key(p): i for i, p in enumerate(x)}, fields
+
+
+def _differences(periodic, mirror):
+    key, reference = periodic
+    x, fields = _interface_fields("free-slip", mirror)
+    same = np.array([key[_lattice_key(p)] for p in x])
+    return {name: float(np.abs(fields[name] - reference[name][same]).max())
+            for name in ("colour", "normal", "kappa_raw", "kappa")}, \
+        float(np.abs(reference["kappa"]).max())
+
+
+def test_mirror_walls_give_the_periodic_interface_fields(periodic):
+    """c~, the normals and the raw curvature agree to rounding; the band-averaged
+    curvature to 0.5 % (its weights |grad c~| come from the one-sided gradient that
+    the balanced force needs; measured 0.09 %)."""
+    diff, scale = _differences(periodic, True)
+    assert diff["colour"] < 1e-12
+    assert diff["normal"] < 1e-12
+    assert diff["kappa_raw"] < 1e-9 * scale
+    assert diff["kappa"] < 5e-3 * scale
+
+
+def test_one_sided_sums_at_walls_differ_from_the_periodic_fields(periodic):
+    """The control: without the mirror the normals next to the walls tilt and the
+    raw curvature there is off by more than the interface's own curvature."""
+    diff, scale = _differences(periodic, False)
+    assert diff["normal"] > 0.05
+    assert diff["kappa_raw"] > scale
+    assert diff["kappa"] > 0.05 * scale
+
+
+def test_mirror_walls_is_a_switch():
+    with pytest.raises(ValueError, match="mirror_walls"):
+        Numerics(mirror_walls=1)
