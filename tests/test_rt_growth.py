@@ -100,12 +100,14 @@ def test_short_run_grows_at_the_linear_rate():
 
 
 @pytest.mark.slow
-def test_rt_growth_validation():
+@pytest.mark.parametrize("sides", ["periodic", "free-slip"])
+def test_rt_growth_validation(sides):
     """The whole validation: rates within 5 % at the finer resolution, 1.5 sigma_c
-    bounded and oscillating, 0.9 sigma_c grows and 1.1 sigma_c does not."""
+    bounded and oscillating, 0.9 sigma_c grows and 1.1 sigma_c does not; with free-slip
+    sides too (the mirror treatment at walls, tests/test_wall_mirror.py)."""
     from fpm_taichi.rt_study import table, targets_met, validate
 
-    rows = validate((32, 64), progress=False)
+    rows = validate((32, 64), sides=sides, progress=False)
     assert targets_met(rows), table(rows)
 
 

@@ -66,3 +66,20 @@ def test_one_sided_sums_at_walls_differ_from_the_periodic_fields(periodic):
 def test_mirror_walls_is_a_switch():
     with pytest.raises(ValueError, match="mirror_walls"):
         Numerics(mirror_walls=1)
+
+
+@pytest.mark.slow
+def test_free_slip_box_grows_at_the_periodic_rate_with_surface_tension():
+    """Rayleigh-Taylor at 0.5 sigma_c, wavelength/32: the half box with free-slip
+    sides grows at the rate of the periodic box (measured +13.4 % and +13.2 % against
+    theory, so 0.2 % apart), and without the mirror it does not (+8.1 %, 4.5 % apart).
+    About a minute: slow."""
+    from fpm_taichi.rt_study import run_growth_case
+
+    def rate(sides, mirror=True):
+        return run_growth_case(0.5, 32, "rate", 1.5, sides=sides, progress=False,
+                               numerics=Numerics(mirror_walls=mirror))["rate"]
+
+    periodic = rate("periodic")
+    assert rate("free-slip") == pytest.approx(periodic, rel=0.01)
+    assert abs(rate("free-slip", mirror=False) / periodic - 1) > 0.03
