@@ -183,7 +183,8 @@ def resmooth_colour(x: ti.template(), n: ti.i32, index: ti.template(),
                                 w = weight(d, h, alpha)
                                 sw += w
                                 sc += w * src[j]
-            value = sc / sw
+            if sw > 0.0:
+                value = sc / sw
         dst[i] = value
 
 

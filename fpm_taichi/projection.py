@@ -552,18 +552,20 @@ class Stepper:
                                         f.phi, f.coef)
 
     def _band_average(self, raw, out, passes, smooth, along_normal):
-        """``passes`` band averages of ``raw`` into ``out``, alternating between ``out``
-        and the scratch field so that the last pass lands in ``out``."""
+        """``passes`` band averages of ``raw`` into ``out``.  The passes alternate
+        between two work fields, the same for every band field, so that the kernel is
+        compiled for those two (src, dst) pairs only."""
         s, f, nl = self.state, self.fields, self.neighbors
         passes = passes if smooth else 1
-        src = raw
-        for k in range(passes):
-            dst = out if (passes - 1 - k) % 2 == 0 else f.scratch
+        f.band_work.copy_from(raw)
+        src, dst = f.band_work, f.scratch
+        for _ in range(passes):
             interface.band_average(s.x, s.n, nl.index, nl.count, s.kind, f.has_normal,
                                    f.grad_c, f.normal, src, dst, int(smooth),
                                    int(along_normal), self.h, self.alpha, self.period,
                                    *self._mirror)
-            src = dst
+            src, dst = dst, src
+        out.copy_from(src)
 
     def _body_force(self):
         s, f = self.state, self.fields
@@ -670,6 +672,7 @@ class _Fields:
         self.kappa_raw, self.kappa = scalar(), scalar()
         self.phi_raw, self.phi, self.coef = scalar(), scalar(), scalar()
         self.vx, self.vy, self.scratch = scalar(), scalar(), scalar()
+        self.band_work = scalar()  # the band averages' second work field
         self.grad_c, self.normal, self.fs, self.force = vector(), vector(), vector(), \
             vector()
         self.grad_mu, self.grad_rho, self.grad_p = vector(), vector(), vector()

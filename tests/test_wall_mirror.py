@@ -12,10 +12,11 @@ from fpm_taichi.scenes.rayleigh_taylor import rayleigh_taylor_scene
 DX = 0.2 / 32
 
 
-def _interface_fields(sides, mirror):
+def _interface_fields(sides, mirror, colour_passes=1):
     """Fluid positions and interface fields of a Rayleigh-Taylor cosine interface."""
     scene = rayleigh_taylor_scene(amplitude=0.02, sigma=0.02, sides=sides, dx=DX,
-                                  numerics=Numerics(mirror_walls=mirror))
+                                  numerics=Numerics(mirror_walls=mirror,
+                                                    colour_passes=colour_passes))
     stepper = Stepper(scene)
     fields = stepper.interface_fields()
     n = stepper.n
@@ -61,6 +62,17 @@ def test_one_sided_sums_at_walls_differ_from_the_periodic_fields(periodic):
     assert diff["normal"] > 0.05
     assert diff["kappa_raw"] > scale
     assert diff["kappa"] > 0.05 * scale
+
+
+def test_mirror_walls_hold_for_more_colour_passes():
+    """A second Shepard pass of c~ sees the images too: c~ and the normals of the half
+    box still agree with the periodic box to rounding."""
+    x_p, periodic = _interface_fields("periodic", True, colour_passes=2)
+    key = {_lattice_key(p): i for i, p in enumerate(x_p)}
+    x, fields = _interface_fields("free-slip", True, colour_passes=2)
+    same = np.array([key[_lattice_key(p)] for p in x])
+    for name in ("colour", "normal"):
+        assert np.abs(fields[name] - periodic[name][same]).max() < 1e-12, name
 
 
 def test_mirror_walls_is_a_switch():
