@@ -96,13 +96,12 @@ def reflect(v, m):
 
 
 @ti.func
-def images_near(p, walls, period_x, h, mirror):
-    """How many of the images m = 0, 1, 2, 3 to visit around p: 4 when ``mirror`` is on
-    and p is within h of a wall line, else 1 (the particles themselves).  A side image
-    (m odd) must still be skipped where the box is periodic in x
-    (:func:`image_allowed`)."""
+def images_near(p, walls, period_x, h):
+    """How many of the images m = 0, 1, 2, 3 to visit around p: 4 when p is within h of
+    a wall line, else 1 (the particles themselves).  A side image (m odd) must still be
+    skipped where the box is periodic in x (:func:`image_allowed`)."""
     count = 1
-    if mirror and wall_distance(p, walls, period_x) < h:
+    if wall_distance(p, walls, period_x) < h:
         count = 4
     return count
 

@@ -31,7 +31,7 @@ then averaged across the band (:func:`band_average` weighted towards the normal)
 import taichi as ti
 
 from .domain import displacement, image_allowed, images_near, mirror_image, \
-    mirror_point, reflect
+    mirror_point, reflect, wall_distance
 from .lsq import MIN_ROWS, cholesky, cholesky_solve, pivot_ratio, taylor_row, unit, \
     weight, zeros66
 from .state import FLUID
@@ -85,15 +85,22 @@ def smooth_phase_fields(x: ti.template(), n: ti.i32, index: ti.template(),
                         density: ti.template(), viscosity: ti.template(),
                         colour: ti.template(), rho: ti.template(), mu: ti.template(),
                         h: float, alpha: float, period_x: float, walls: ti.math.vec4,
-                        mirror: ti.i32):
-    """Shepard averages c~, rho, mu over the fluid particles around each particle;
-    with ``mirror``, where both phases are present within h of a wall, over their
-    mirror images across it as well (module doc)."""
+                        mirror: ti.template(), contact: ti.template()):
+    """Shepard averages c~, rho, mu over the fluid particles around each particle.
+    Without ``mirror`` (a compile-time switch), ``contact`` counts the particles
+    within 3 h of a wall line that see both phases: where there is none, the mirror
+    changes nothing here or in the normals, curvature and band averages.  With ``mirror``, there the sums take in the mirror images of the
+    fluid particles across the wall as well (module doc)."""
     for i in range(n):
         s = _phase_sums(x, i, x[i], 0, index, count, kind, phase, density, viscosity,
                         h, alpha, period_x, walls, 1)
-        if s[4] < s[5]:
-            images = images_near(x[i], walls, period_x, h, mirror)
+        if ti.static(not mirror):
+            # 3 h: a normal, and a band value, can reach a particle within h of a wall
+            # from a particle that sees both phases up to 2 h further in
+            if s[4] < s[5] and wall_distance(x[i], walls, period_x) < 3.0 * h:
+                ti.atomic_add(contact[None], 1)
+        elif s[4] < s[5]:
+            images = images_near(x[i], walls, period_x, h)
             if images > 1:
                 centre = mirror_point(x[i], walls, period_x)
                 if kind[i] != FLUID:
@@ -158,33 +165,35 @@ def fluid_average_row(x: ti.template(), i, index: ti.template(), count: ti.templ
 def resmooth_colour(x: ti.template(), n: ti.i32, index: ti.template(),
                     count: ti.template(), kind: ti.template(), src: ti.template(),
                     dst: ti.template(), h: float, alpha: float, period_x: float,
-                    walls: ti.math.vec4, mirror: ti.i32):
+                    walls: ti.math.vec4, mirror: ti.template()):
     """One more Shepard pass over the fluid particles: dst_i = sum_j w_ij src_j /
-    sum_j w_ij; with ``mirror``, at band particles (0 < src_i < 1) within h of a wall,
-    over the mirror images of the fluid particles as well (at a wall particle: around
-    its mirror point)."""
+    sum_j w_ij; with ``mirror`` (compile-time), at band particles (0 < src_i < 1)
+    within h of a wall, over the mirror images of the fluid particles as well (at a
+    wall particle: around its mirror point)."""
     for i in range(n):
         value = fluid_average(x, i, index, count, kind, src, h, alpha, period_x)
         images = 1
-        if 0.0 < value < 1.0:
-            images = images_near(x[i], walls, period_x, h, mirror)
-        if images > 1:
-            centre = mirror_point(x[i], walls, period_x)
-            sw = 0.0
-            sc = 0.0
-            for m in range(images):
-                if image_allowed(m, period_x):
-                    for k in range(count[i] + 1):
-                        j = neighbour_or_self(index, count, i, k)
-                        if kind[j] == FLUID:
-                            d = displacement(centre, mirror_image(x[j], centre, m, walls),
-                                             period_x)
-                            if d.dot(d) <= h * h:
-                                w = weight(d, h, alpha)
-                                sw += w
-                                sc += w * src[j]
-            if sw > 0.0:
-                value = sc / sw
+        if ti.static(mirror):
+            if 0.0 < value < 1.0:
+                images = images_near(x[i], walls, period_x, h)
+            if images > 1:
+                centre = mirror_point(x[i], walls, period_x)
+                sw = 0.0
+                sc = 0.0
+                for m in range(images):
+                    if image_allowed(m, period_x):
+                        for k in range(count[i] + 1):
+                            j = neighbour_or_self(index, count, i, k)
+                            if kind[j] == FLUID:
+                                d = displacement(centre,
+                                                 mirror_image(x[j], centre, m, walls),
+                                                 period_x)
+                                if d.dot(d) <= h * h:
+                                    w = weight(d, h, alpha)
+                                    sw += w
+                                    sc += w * src[j]
+                if sw > 0.0:
+                    value = sc / sw
         dst[i] = value
 
 
@@ -227,21 +236,23 @@ def _add_image_rows(M, rows, x: ti.template(), i, images, index: ti.template(),
 def normals(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.template(),
             kind: ti.template(), colour: ti.template(), grad_c: ti.template(),
             threshold: float, h: float, alpha: float, period_x: float, rcond_min: float,
-            walls: ti.math.vec4, mirror: ti.i32, normal: ti.template(),
+            walls: ti.math.vec4, mirror: ti.template(), normal: ti.template(),
             has_normal: ti.template()):
     """n = g / |g| where |g| > threshold (zero elsewhere), g = grad c~; with
-    ``mirror``, at band particles within h of a wall, g is the least-squares gradient
+    ``mirror`` (compile-time), at band particles within h of a wall, g is the
+    least-squares gradient
     of c~ over the fluid neighbours and their mirror images instead (the gradient
     whose stencil takes in the wall particles is one-sided there, and its normals
     tilt towards the wall)."""
     for i in range(n):
         g = grad_c[i]
-        images = 1
-        if kind[i] == FLUID and (g.norm() > threshold or 0.0 < colour[i] < 1.0):
-            images = images_near(x[i], walls, period_x, h, mirror)
-        if images > 1:
-            g = _mirrored_gradient(x, i, images, index, count, kind, colour, h, alpha,
-                                   period_x, rcond_min, walls)
+        if ti.static(mirror):
+            images = 1
+            if kind[i] == FLUID and (g.norm() > threshold or 0.0 < colour[i] < 1.0):
+                images = images_near(x[i], walls, period_x, h)
+            if images > 1:
+                g = _mirrored_gradient(x, i, images, index, count, kind, colour, h,
+                                       alpha, period_x, rcond_min, walls)
         mag = g.norm()
         if mag > threshold:
             normal[i] = g / mag
@@ -291,15 +302,18 @@ def _mirrored_gradient(x: ti.template(), i, images, index: ti.template(),
 def curvature(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.template(),
               kind: ti.template(), normal: ti.template(), has_normal: ti.template(),
               kappa: ti.template(), h: float, alpha: float, period_x: float,
-              rcond_min: float, walls: ti.math.vec4, mirror: ti.i32):
+              rcond_min: float, walls: ti.math.vec4, mirror: ti.template()):
     """kappa = -div n at the fluid particles, by a least-squares fit over the fluid
     neighbours that have a normal (wall particles, whose c~ is an average of their
-    fluid neighbours', would flatten the normals near a wall); with ``mirror``, within
-    h of a wall, over their mirror images too, each with its normal reflected."""
+    fluid neighbours', would flatten the normals near a wall); with ``mirror``
+    (compile-time), within h of a wall, over their mirror images too, each with its
+    normal reflected."""
     for i in range(n):
         value = 0.0
         if has_normal[i] and kind[i] == FLUID:
-            images = images_near(x[i], walls, period_x, h, mirror)
+            images = 1
+            if ti.static(mirror):
+                images = images_near(x[i], walls, period_x, h)
             M = zeros66()
             rows = 0
             for k in range(count[i]):
@@ -309,9 +323,11 @@ def curvature(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.templ
                     m = taylor_row(d, h)
                     M += weight(d, h, alpha) * m.outer_product(m)
                     rows += 1
-            if images > 1:
-                M, rows = _add_image_rows(M, rows, x, i, images, index, count, kind,
-                                          has_normal, True, h, alpha, period_x, walls)
+            if ti.static(mirror):
+                if images > 1:
+                    M, rows = _add_image_rows(M, rows, x, i, images, index, count, kind,
+                                              has_normal, True, h, alpha, period_x,
+                                              walls)
             if rows >= MIN_ROWS:
                 L = cholesky(M)
                 if pivot_ratio(L) >= rcond_min:
@@ -326,16 +342,19 @@ def curvature(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.templ
                             w = weight(d, h, alpha)
                             dn = normal[j] - normal[i]
                             div += w * (m.dot(sx) * dn[0] + m.dot(sy) * dn[1])
-                    for m in range(1, images):
-                        if image_allowed(m, period_x):
-                            for k in range(count[i] + 1):
-                                j, d, ok = _candidate(x, i, k, m, index, count, kind,
-                                                      has_normal, True, h, period_x, walls)
-                                if ok:
-                                    mr = taylor_row(d, h)
-                                    w = weight(d, h, alpha)
-                                    dn = reflect(normal[j], m) - normal[i]
-                                    div += w * (mr.dot(sx) * dn[0] + mr.dot(sy) * dn[1])
+                    if ti.static(mirror):
+                        for m in range(1, images):
+                            if image_allowed(m, period_x):
+                                for k in range(count[i] + 1):
+                                    j, d, ok = _candidate(x, i, k, m, index, count, kind,
+                                                          has_normal, True, h, period_x,
+                                                          walls)
+                                    if ok:
+                                        mr = taylor_row(d, h)
+                                        w = weight(d, h, alpha)
+                                        dn = reflect(normal[j], m) - normal[i]
+                                        div += w * (mr.dot(sx) * dn[0]
+                                                    + mr.dot(sy) * dn[1])
                     value = -div / h
         kappa[i] = value
 
@@ -345,7 +364,8 @@ def band_average(x: ti.template(), n: ti.i32, index: ti.template(),
                  count: ti.template(), kind: ti.template(), has_normal: ti.template(),
                  grad_c: ti.template(), normal: ti.template(), values: ti.template(),
                  out: ti.template(), smooth: ti.i32, along_normal: ti.i32, h: float,
-                 alpha: float, period_x: float, walls: ti.math.vec4, mirror: ti.i32):
+                 alpha: float, period_x: float, walls: ti.math.vec4,
+                 mirror: ti.template()):
     """a^_i = sum_j W_ij a_j / sum_j W_ij over the fluid neighbours j (and i) that have
     a normal, W_ij = w_ij |grad c~_j|, and with ``along_normal``
     W_ij = w_ij |grad c~_j| (n_i . e_ij)^4 (e_ij the unit vector from i to j): an
@@ -353,7 +373,7 @@ def band_average(x: ti.template(), n: ti.i32, index: ti.template(),
     as along, against 1 for the plain weight).  ``values`` is the band field a
     (curvature, potential).  Wall particles take no part: their zero would pull the
     band's values towards zero near every wall, more with every pass.  With
-    ``mirror``, within h of a wall, the mirror images of those neighbours (and of i)
+    ``mirror`` (compile-time), within h of a wall, the mirror images of those neighbours (and of i)
     take part too, with their values: the band continued across the wall.
 
     With ``smooth`` this replaces a everywhere; without, only at fluid particles that
@@ -380,20 +400,22 @@ def band_average(x: ti.template(), n: ti.i32, index: ti.template(),
                             w *= (normal[i].dot(d) / d.norm()) ** 4
                         sw += w
                         sk += w * values[j]
-                images = 1
-                if sw > 0.0:  # an image can only be near where a neighbour has a normal
-                    images = images_near(x[i], walls, period_x, h, mirror)
-                for m in range(1, images):
-                    if image_allowed(m, period_x):
-                        for k in range(count[i] + 1):
-                            j, d, ok = _candidate(x, i, k, m, index, count, kind,
-                                                  has_normal, True, h, period_x, walls)
-                            if ok:
-                                w = weight(d, h, alpha) * grad_c[j].norm()
-                                if along_normal and has_normal[i]:
-                                    w *= (normal[i].dot(d) / d.norm()) ** 4
-                                sw += w
-                                sk += w * values[j]
+                if ti.static(mirror):
+                    images = 1
+                    if sw > 0.0:  # an image is only near where a neighbour has a normal
+                        images = images_near(x[i], walls, period_x, h)
+                    for m in range(1, images):
+                        if image_allowed(m, period_x):
+                            for k in range(count[i] + 1):
+                                j, d, ok = _candidate(x, i, k, m, index, count, kind,
+                                                      has_normal, True, h, period_x,
+                                                      walls)
+                                if ok:
+                                    w = weight(d, h, alpha) * grad_c[j].norm()
+                                    if along_normal and has_normal[i]:
+                                        w *= (normal[i].dot(d) / d.norm()) ** 4
+                                    sw += w
+                                    sk += w * values[j]
                 if sw > 0.0:
                     value = sk / sw
         out[i] = value

@@ -388,8 +388,13 @@ class Stepper:
         self._g_reduced, self._g_body = gravity_parts(scene)
         self._drho = float(scene.densities[1] - scene.densities[0]) \
             if len(scene.phases) == 2 else 0.0
-        # the wall lines and whether the interface fields see the fluid's mirror image
-        self._mirror = (ti.math.vec4(*wall_lines(box)), int(num.mirror_walls))
+        # the wall lines across which the interface fields see the fluid's mirror
+        # image (Numerics.mirror_walls); _mirror is set per step by _properties: on
+        # only while some particle within 3 h of a wall sees both phases (the mirror
+        # kernels are compiled only for scenes where that happens)
+        self._walls = ti.math.vec4(*wall_lines(box))
+        self._contact = ti.field(ti.i32, ())
+        self._mirror = (self._walls, 0)
         self._counter = ti.field(ti.i32, ())
         self.t = 0.0
         self.step_index = 0
@@ -517,10 +522,15 @@ class Stepper:
         """rho, mu (and c~) at the current positions."""
         s, f, nl = self.state, self.fields, self.neighbors
         if self.features.interface:
-            interface.smooth_phase_fields(s.x, s.n, nl.index, nl.count, s.kind, s.phase,
-                                          self.density, self.viscosity, f.colour, f.rho,
-                                          f.mu, self.h, self.alpha, self.period,
-                                          *self._mirror)
+            args = (s.x, s.n, nl.index, nl.count, s.kind, s.phase, self.density,
+                    self.viscosity, f.colour, f.rho, f.mu, self.h, self.alpha,
+                    self.period, self._walls)
+            self._contact[None] = 0
+            interface.smooth_phase_fields(*args, 0, self._contact)
+            mirror = int(self.scene.numerics.mirror_walls and self._contact[None] > 0)
+            if mirror:
+                interface.smooth_phase_fields(*args, 1, self._contact)
+            self._mirror = (self._walls, mirror)
         else:
             _uniform_properties(s.n, s.kind, s.phase, self.density, self.viscosity,
                                 f.rho, f.mu)
