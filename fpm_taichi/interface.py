@@ -251,8 +251,8 @@ def normals(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.templat
             if kind[i] == FLUID and (g.norm() > threshold or 0.0 < colour[i] < 1.0):
                 images = images_near(x[i], walls, period_x, h)
             if images > 1:
-                g = _mirrored_gradient(x, i, images, index, count, kind, colour, h,
-                                       alpha, period_x, rcond_min, walls)
+                g = _mirrored_gradient(x, i, images, index, count, kind, has_normal,
+                                       colour, h, alpha, period_x, rcond_min, walls)
         mag = g.norm()
         if mag > threshold:
             normal[i] = g / mag
@@ -264,21 +264,21 @@ def normals(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.templat
 
 @ti.func
 def _mirrored_gradient(x: ti.template(), i, images, index: ti.template(),
-                       count: ti.template(), kind: ti.template(), colour: ti.template(),
-                       h, alpha, period_x, rcond_min, walls):
+                       count: ti.template(), kind: ti.template(), has_normal: ti.template(),
+                       colour: ti.template(), h, alpha, period_x, rcond_min, walls):
     """The least-squares gradient of c~ at particle i over its fluid neighbours and
-    their mirror images 1 to ``images`` - 1 (zero when the fit is singular)."""
-    # (no normal is needed of the neighbours: ``kind`` fills the has_normal slot)
+    their mirror images 1 to ``images`` - 1 (zero when the fit is singular); every
+    fluid neighbour counts, with a normal or not."""
     M = zeros66()
     rows = 0
     for k in range(count[i]):
-        _, d, ok = _candidate(x, i, k, 0, index, count, kind, kind, False, h, period_x,
+        _, d, ok = _candidate(x, i, k, 0, index, count, kind, has_normal, False, h, period_x,
                               walls)
         if ok:
             mr = taylor_row(d, h)
             M += weight(d, h, alpha) * mr.outer_product(mr)
             rows += 1
-    M, rows = _add_image_rows(M, rows, x, i, images, index, count, kind, kind, False, h,
+    M, rows = _add_image_rows(M, rows, x, i, images, index, count, kind, has_normal, False, h,
                               alpha, period_x, walls)
     g = ti.Vector([0.0, 0.0])
     if rows >= MIN_ROWS:
@@ -289,7 +289,7 @@ def _mirrored_gradient(x: ti.template(), i, images, index: ti.template(),
             for m in range(images):
                 if image_allowed(m, period_x):
                     for k in range(count[i] + ti.min(m, 1)):
-                        j, d, ok = _candidate(x, i, k, m, index, count, kind, kind,
+                        j, d, ok = _candidate(x, i, k, m, index, count, kind, has_normal,
                                               False, h, period_x, walls)
                         if ok:
                             mr = taylor_row(d, h)
