@@ -40,6 +40,12 @@ or g_x e_x along a periodic x axis, or all of g with three or more phases):
    system exactly, so the least-squares gradient of p cancels F_s exactly (measured:
    1e-10 velocities; docs/validation.md).  The problem is pure Neumann: p is fixed to
    zero mean (:mod:`.elliptic`).
+   With ``Numerics.move_jacobian`` the constraint is div v^{n+1} = -dt J instead of 0,
+   J = det(grad v*) (least-squares gradients of the stencils of the form in use): the
+   next move x -> x + dt v has the Jacobian det(I + dt grad v) = 1 + dt div v
+   + dt^2 det(grad v) (exact in 2D), so with div v = 0 every step changes areas by
+   dt^2 det(grad v) (> 0 where the flow turns: a bubble's inner circulation grows the
+   bubble); with the constraint the change is O(dt^3), v* standing in for v^{n+1} in J.  The source's div v* becomes div v* + dt J (both forms).
    With ``Numerics.pressure_form = "flux"`` steps 5 and 6 use the flux form instead
    (:mod:`.flux_pressure`): L_k(q) = div v* / dt + s L_k(c~) with pair coefficients k_ij = 2 / (rho_i + rho_j), and v^{n+1} = v* - dt G_k(q)
    + dt s G_k(c~); it stays stable at density ratios where the form above gains
@@ -238,6 +244,15 @@ def _viscous_problem(n: ti.i32, n_walls: ti.i32, dt: float, rho: ti.template(),
             if fixed[i][component] == FREE:
                 bc[i] = NEUMANN
                 bval[i] = 0.0
+
+
+@ti.kernel
+def _add_move_jacobian(n: ti.i32, n_walls: ti.i32, dt: float, grad_ux: ti.template(),
+                       grad_uy: ti.template(), div: ti.template()):
+    """div_i += dt J_i, J = det(grad v*) = d_x u d_y v - d_y u d_x v, at fluid particles
+    (step 5: the constraint that keeps the next move's areas)."""
+    for i in range(n_walls, n):
+        div[i] += dt * (grad_ux[i][0] * grad_uy[i][1] - grad_ux[i][1] * grad_uy[i][0])
 
 
 @ti.kernel
@@ -481,10 +496,10 @@ class Stepper:
         self._properties()
         self.fields.vstar.copy_from(self.state.v)
         if self.flux:
-            self._solve_pressure_flux()
+            self._solve_pressure_flux(move_jacobian=False)
             self._correct_flux()
         else:
-            self._solve_pressure_fpm()
+            self._solve_pressure_fpm(move_jacobian=False)
             self._correct()
         return self._solves["pressure"]
 
@@ -614,14 +629,17 @@ class Stepper:
         vx, vy = self.viscous_velocity or (f.vx, f.vy)
         _vstar(s.n, self.n_walls, s.v, f.force, vx, vy,
                int(self.viscous_velocity is not None), f.vstar)
+        move_jacobian = self.scene.numerics.move_jacobian
         if self.flux:
-            self._solve_pressure_flux()
+            self._solve_pressure_flux(move_jacobian)
         else:
-            self._solve_pressure_fpm()
+            self._solve_pressure_fpm(move_jacobian)
 
-    def _solve_pressure_fpm(self):
+    def _solve_pressure_fpm(self, move_jacobian: bool):
         s, f, ops, solver = self.state, self.fields, self.ops, self.pressure
         ops.divergence(f.vstar, f.scratch)
+        if move_jacobian:
+            self._add_move_jacobian(ops)
         if self.features.variable_density:
             ops.gradient(f.rho, f.grad_rho)
         gx, gy = self._g_body
@@ -634,9 +652,19 @@ class Stepper:
             interface.add_interface_source(s.n, f.coef, f.scratch, solver.rhs)
         self._solves["pressure"] = solver.solve(rtol=self.scene.numerics.rtol)
 
-    def _solve_pressure_flux(self):
+    def _add_move_jacobian(self, ops):
+        """scratch (div v*) += dt det(grad v*), with the gradient of ``ops``."""
+        s, f = self.state, self.fields
+        _split(f.vstar, s.n, f.vx, f.vy)
+        ops.gradient(f.vx, f.grad_vx)
+        ops.gradient(f.vy, f.grad_vy)
+        _add_move_jacobian(s.n, self.n_walls, self._dt, f.grad_vx, f.grad_vy, f.scratch)
+
+    def _solve_pressure_flux(self, move_jacobian: bool):
         s, f, flux = self.state, self.fields, self.flux
         flux.divergence(f.vstar, f.scratch)
+        if move_jacobian:
+            self._add_move_jacobian(flux.ops)
         flux.assemble(f.rho, s.x, s.kind, s.normal)
         self._solves["pressure"] = flux.solve(
             f.scratch, self._dt, f.coef, f.colour, self.features.interface_force,

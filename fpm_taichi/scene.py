@@ -99,6 +99,11 @@ class Numerics:
         as if the fluid continued symmetrically beyond the wall: an interface meets a
         wall at 90 degrees, as at a free-slip wall of a periodic flow (false: the
         one-sided sums; docs/validation.md, "Side walls").
+    move_jacobian : the pressure source holds the second-order term of the next move's
+        Jacobian, div v^{n+1} = -dt det(grad v*), so that x + dt v keeps areas to
+        O(dt^3) per step; with div v^{n+1} = 0 (false) the move gains the area
+        dt^2 det(grad v) per step wherever the flow turns (docs/validation.md,
+        "Area drift of the move").
     manage_every : particle management (holes, merging) every this many steps; 0 = off.
     hole_radius : a hole is a disc of this radius (in units of h) with no particle.
     merge_radius : same-phase particles closer than this (in units of h) are merged.
@@ -119,6 +124,7 @@ class Numerics:
     pressure_form: str = "auto"
     viscous_form: str = "fpm"
     mirror_walls: bool = True
+    move_jacobian: bool = False
     manage_every: int = 1
     hole_radius: float = 0.4
     merge_radius: float = 0.15
@@ -132,7 +138,7 @@ class Numerics:
             checked_number(o, "dt_max", self.dt_max, low=0.0, low_open=True)
         checked_number(o, "normal_threshold", self.normal_threshold, low=0.0, low_open=True,
                 high=1.0)
-        for name in ("smooth_curvature", "mirror_walls"):
+        for name in ("smooth_curvature", "mirror_walls", "move_jacobian"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"Numerics.{name} must be true or false; got "
                                  f"{getattr(self, name)!r}")
