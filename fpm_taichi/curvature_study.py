@@ -58,6 +58,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import runtime
 from .scene import Numerics, Phase, Scene
 from .shapes import Function
 from .state import FLUID
@@ -266,7 +267,7 @@ def measure_shape(shape, resolution: float, radius: float = RADIUS,
     """Interface fields of ``shape`` at R/dx = ``resolution`` for every count of
     ``passes_list`` (one Stepper each, at t = 0; it must hold DEFAULT_PASSES) and their
     errors; a row of the study."""
-    from .projection import Stepper
+    from .projection import FIELD_TREES, Stepper
 
     if DEFAULT_PASSES not in passes_list:
         raise ValueError(f"passes_list must hold the default {DEFAULT_PASSES}; got "
@@ -274,6 +275,7 @@ def measure_shape(shape, resolution: float, radius: float = RADIUS,
     start = time.perf_counter()
     fields = {}
     for passes in passes_list:
+        runtime.make_room(FIELD_TREES)  # the clouds before hold no fields any more
         stepper = Stepper(curvature_scene(shape, resolution, radius, passes))
         fields[passes] = stepper.interface_fields()
     kind = stepper.state.kind.to_numpy()[:stepper.n]

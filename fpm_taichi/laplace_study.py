@@ -24,7 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
+from . import runtime
 from .output import MEASURE_EVERY
+from .projection import FIELD_TREES
 from .scene import Numerics
 from .scenes.laplace import laplace_scene, measure_jump
 from .simulation import SimulationUnstable, run_scene
@@ -80,6 +82,7 @@ def sweep(radii, sigmas, density_ratios, resolutions, out_dir, *, viscosity=0.1,
         tag = f"R{radius:g}_s{sigma:g}_q{ratio:g}_n{ppr:g}"
         if progress:
             print(f"[sweep {k}/{len(grid)}] {tag}", flush=True)
+        runtime.make_room(FIELD_TREES)  # the runs before hold no fields any more
         try:
             row = run_laplace(radius, sigma, ratio, radius / ppr, Path(out_dir) / tag,
                               viscosity=viscosity, max_steps=max_steps,

@@ -88,7 +88,7 @@ from dataclasses import dataclass
 import numpy as np
 import taichi as ti
 
-from . import interface
+from . import interface, runtime
 from .clouds import BOTTOM, FIXED, FREE, LEFT, RIGHT, TOP
 from .diagnostics import Diagnostics
 from .domain import wall_lines
@@ -326,6 +326,11 @@ class StepReport:
     measured: dict  # Diagnostics.measure() after the step
 
 
+# SNode trees a Stepper allocates (8 measured for the Laplace drop and for the rising
+# bubble in either pressure form), with a margin: runtime.check_room
+FIELD_TREES = 16
+
+
 class Stepper:
     """Advance a scene's particles in time.
 
@@ -341,6 +346,8 @@ class Stepper:
 
     def __init__(self, scene: Scene, particles: InitialParticles | None = None,
                  capacity: int | None = None, all_stages: bool = False):
+        runtime.ensure_initialized()
+        runtime.check_room(FIELD_TREES, "Stepper")
         self.scene = scene
         num = scene.numerics
         particles = scene.initial_particles() if particles is None else particles

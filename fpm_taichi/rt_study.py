@@ -35,8 +35,10 @@ from pathlib import Path
 
 import numpy as np
 
+from . import runtime
 from .interface_amplitude import LINEAR_LIMIT, fit_growth_rate, oscillation, \
     sample_interface
+from .projection import FIELD_TREES
 from .scene import Numerics
 from .scenes.rayleigh_taylor import critical_sigma, damped_mode, linear_growth_rate, \
     rayleigh_taylor_scene
@@ -129,6 +131,7 @@ def validate(resolutions=(32, 64), out_dir=None, *, sides="periodic",
             print(f"[rt-growth {j}/{len(plan)}] sigma = {fraction:g} sigma_c, "
                   f"dx = wavelength/{n}", flush=True)
         case_dir = Path(out_dir) / tag if out_dir is not None else None
+        runtime.make_room(FIELD_TREES)  # the runs before hold no fields any more
         rows.append(run_growth_case(fraction, n, check, t_end, sides=sides,
                                     numerics=numerics, out_dir=case_dir,
                                     progress=progress))

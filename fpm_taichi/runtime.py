@@ -17,6 +17,15 @@ Choices made here, and why:
   headless machines.
 * The offline kernel cache is pinned to one directory (``FPM_TAICHI_CACHE`` or
   ``~/.cache/fpm_taichi/kernels``) so that kernels compile once per machine.
+* Taichi's LLVM backends (CPU and CUDA) hold at most ``MAX_FIELD_TREES`` = 512 live
+  SNode trees (groups of fields; a Stepper takes about 8) and free none of them until
+  the runtime restarts.  Past that limit the runtime's memory is overwritten and a later
+  kernel launch crashes, or computes wrong numbers (taichi-dev/taichi#4033; measured
+  here: a segmentation fault in the test suite's 70th Stepper).  :func:`check_room`
+  turns that into a clear error before a new object allocates its fields, and
+  :func:`make_room` restarts the runtime, with the same settings, for a caller that
+  holds no fields of its own any more (a sweep between its runs, the test suite between
+  its modules).
 """
 
 from __future__ import annotations
@@ -26,6 +35,7 @@ import sys
 from dataclasses import dataclass
 
 ARCHES = ("cpu", "cuda", "gpu", "auto")
+MAX_FIELD_TREES = 512  # Taichi's kMaxNumSnodeTreesLlvm (module doc)
 PRECISIONS = ("f32", "f64")
 
 
@@ -41,6 +51,7 @@ class RuntimeInfo:
     precision: str  # "f32" or "f64"
     threads: int | None  # CPU thread count (None on CUDA)
     requested_arch: str
+    cache_dir: str | None = None  # as passed to init (None: default_cache_dir())
 
 
 _current: RuntimeInfo | None = None
@@ -124,7 +135,7 @@ def init(
               file=sys.stderr)
     cpu_threads = ti.lang.impl.current_cfg().cpu_max_num_threads if got == "cpu" else None
     _current = RuntimeInfo(arch=got, precision=precision, threads=cpu_threads,
-                           requested_arch=arch)
+                           requested_arch=arch, cache_dir=cache_dir)
     return _current
 
 
@@ -136,6 +147,39 @@ def current() -> RuntimeInfo | None:
 def ensure_initialized() -> RuntimeInfo:
     """Return the running runtime, starting the default one (CPU, f64) if none runs."""
     return _current if _current is not None else init()
+
+
+def field_trees() -> int:
+    """SNode trees (groups of fields) allocated since the runtime started (0 before)."""
+    if _current is None:
+        return 0
+    from taichi.lang import impl
+
+    return impl.get_runtime().prog.get_snode_tree_size()
+
+
+def check_room(trees: int, owner: str):
+    """Raise RuntimeError, naming ``owner``, when ``trees`` more SNode trees would pass
+    :data:`MAX_FIELD_TREES` (module doc)."""
+    held = field_trees()
+    if held + trees > MAX_FIELD_TREES:
+        raise RuntimeError(
+            f"{owner}: this process holds {held} of the {MAX_FIELD_TREES} groups of "
+            f"Taichi fields that the runtime can keep, and {owner} needs about {trees} "
+            f"more; call fpm_taichi.runtime.make_room() (or init) once the objects "
+            f"built so far are no longer needed: it frees every field")
+
+
+def make_room(trees: int = MAX_FIELD_TREES // 2) -> bool:
+    """Restart the runtime with its settings (arch, precision, threads) when fewer than
+    ``trees`` SNode trees are left; True if it restarted.  Every field and object built
+    before a restart is invalid afterwards."""
+    if _current is None or field_trees() + trees <= MAX_FIELD_TREES:
+        return False
+    info = _current
+    init(info.requested_arch, info.precision, threads=info.threads,
+         cache_dir=info.cache_dir, quiet=True)
+    return True
 
 
 def cuda_available() -> bool:

@@ -23,6 +23,8 @@ import time
 
 import numpy as np
 
+from . import runtime
+
 SCENES = ("laplace", "rayleigh-taylor")
 
 
@@ -64,10 +66,11 @@ def step_benchmark(scene: str, sizes, steps: int = 10, warmup: int = 2,
     """One row per size (module doc); ``progress(message)`` is told of each."""
     from .bench import machine_info
     from .krylov import KrylovSolver
-    from .projection import Stepper
+    from .projection import FIELD_TREES, Stepper
 
     rows = []
     for size in sizes:
+        runtime.make_room(FIELD_TREES)  # the sizes before hold no fields any more
         stepper = Stepper(step_scene(scene, size))
         row = {"size": size, **time_steps(stepper, steps, warmup),
                "serial_krylov": KrylovSolver(1).is_serial(stepper.n)}

@@ -4,6 +4,10 @@
 ``tests/test_cuda.py`` reruns the suite with ``cuda`` when a CUDA device is present.
 The offline kernel cache is pinned to ``.taichi_cache`` at the repository root (unless
 ``FPM_TAICHI_CACHE`` is already set), so kernels compile once per machine.
+Taichi keeps every field until the runtime restarts, and its LLVM backends hold at most
+512 groups of them (``fpm_taichi.runtime``): the suite builds more Steppers than fit, so
+the runtime restarts, with the same settings, before a module when more than a quarter
+of that room is taken.
 """
 
 import os
@@ -22,3 +26,12 @@ def taichi_runtime():
     from fpm_taichi import runtime
 
     return runtime.init(TEST_ARCH, "f64")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def room_for_fields(taichi_runtime):
+    """Free every field of the modules before when little room is left (module doc)."""
+    from fpm_taichi import runtime
+
+    runtime.make_room(runtime.MAX_FIELD_TREES * 3 // 4)
+

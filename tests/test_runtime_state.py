@@ -140,6 +140,43 @@ def test_auto_falls_back_to_cpu_and_f32_runtime():
     assert "no CUDA device found" not in quiet
 
 
+def test_make_room_restarts_with_the_same_settings_and_frees_every_field(tmp_path):
+    result, _ = run_python(f"""
+        import json
+        from fpm_taichi import runtime
+        from fpm_taichi.state import ParticleState
+        runtime.init("cpu", "f64", threads=1, cache_dir={str(tmp_path)!r})
+        out = {{"start": runtime.field_trees()}}
+        states = [ParticleState(16) for _ in range(3)]
+        states[-1].set_particles([[0.0, 0.0]])  # a launch: the fields are allocated
+        out["held"] = runtime.field_trees()
+        out["no_need"] = runtime.make_room(runtime.MAX_FIELD_TREES - out["held"])
+        try:
+            runtime.check_room(runtime.MAX_FIELD_TREES, "the probe")
+        except RuntimeError as error:
+            out["error"] = str(error)
+        out["restarted"] = runtime.make_room(runtime.MAX_FIELD_TREES - out["held"] + 1)
+        out["after"] = runtime.field_trees()
+        info = runtime.current()
+        out["settings"] = [info.arch, info.precision, info.threads, info.cache_dir]
+        print(json.dumps(out))
+    """)
+    assert result["start"] == 0 and result["held"] >= 1
+    assert result["no_need"] is False and result["restarted"] is True
+    assert result["after"] == 0
+    assert result["settings"] == ["cpu", "f64", 1, str(tmp_path)]
+    assert "the probe" in result["error"] and "make_room" in result["error"]
+
+
+def test_stepper_refuses_to_build_past_taichis_field_limit(monkeypatch):
+    from fpm_taichi.projection import Stepper
+    from fpm_taichi.scenes.laplace import laplace_scene
+
+    monkeypatch.setattr(runtime, "MAX_FIELD_TREES", runtime.field_trees() + 4)
+    with pytest.raises(RuntimeError, match="Stepper: this process holds"):
+        Stepper(laplace_scene())
+
+
 # -- ParticleState -----------------------------------------------------------------
 @pytest.fixture(scope="module")
 def state():
