@@ -20,8 +20,8 @@ Choices made here, and why:
 * Taichi's LLVM backends (CPU and CUDA) hold at most ``MAX_FIELD_TREES`` = 512 live
   SNode trees (groups of fields; a Stepper takes about 8) and free none of them until
   the runtime restarts.  Past that limit the runtime's memory is overwritten and a later
-  kernel launch crashes, or computes wrong numbers (taichi-dev/taichi#4033; measured
-  here: a segmentation fault in the test suite's 70th Stepper).  :func:`check_room`
+  kernel launch crashes, or computes wrong numbers (taichi-dev/taichi#4033; seen here
+  as a segmentation fault late in the test suite).  :func:`check_room`
   turns that into a clear error before a new object allocates its fields, and
   :func:`make_room` restarts the runtime, with the same settings, for a caller that
   holds no fields of its own any more (a sweep between its runs, the test suite between
@@ -35,8 +35,8 @@ import sys
 from dataclasses import dataclass
 
 ARCHES = ("cpu", "cuda", "gpu", "auto")
-MAX_FIELD_TREES = 512  # Taichi's kMaxNumSnodeTreesLlvm (module doc)
 PRECISIONS = ("f32", "f64")
+MAX_FIELD_TREES = 512  # Taichi's kMaxNumSnodeTreesLlvm (module doc)
 
 
 class RuntimeNotAvailable(RuntimeError):

@@ -75,12 +75,14 @@ def test_skipping_the_viscous_solve_matches_the_zero_viscosity_solve():
     """With mu = 0 the FPM viscous row is v*_i = v_i up to the least-squares fit of the
     neighbours, weighted 1 / viscous_pde_weight: the general path approaches the
     skipped one as that weight grows (by the factor of the weight)."""
+    def scene(weight):
+        return two_phase(sigma=0.0, rho=(1.0, 1.0), mu=(0.0, 0.0),
+                         numerics=Numerics(manage_every=0, viscous_pde_weight=weight))
+
+    skipped, _ = advance(scene(1e6), 3)  # no viscous solve: the weight plays no part
     diffs = []
     for weight in (1e4, 1e6):
-        scene = two_phase(sigma=0.0, rho=(1.0, 1.0), mu=(0.0, 0.0),
-                          numerics=Numerics(manage_every=0, viscous_pde_weight=weight))
-        skipped, _ = advance(scene, 3)
-        general, _ = advance(scene, 3, all_stages=True)
+        general, _ = advance(scene(weight), 3, all_stages=True)
         diffs.append(np.abs(skipped["v"] - general["v"]).max() / np.abs(skipped["v"]).max())
     assert diffs[1] < 1e-5
     assert diffs[0] / diffs[1] > 10
