@@ -266,7 +266,9 @@ def measure_shape(shape, resolution: float, radius: float = RADIUS,
                   passes_list=PASSES) -> dict:
     """Interface fields of ``shape`` at R/dx = ``resolution`` for every count of
     ``passes_list`` (one Stepper each, at t = 0; it must hold DEFAULT_PASSES) and their
-    errors; a row of the study."""
+    errors; a row of the study.  Between the clouds the Taichi runtime restarts when
+    its room for fields runs out (:func:`fpm_taichi.runtime.make_room`): objects built
+    before are invalid then."""
     from .projection import FIELD_TREES, Stepper
 
     if DEFAULT_PASSES not in passes_list:

@@ -75,7 +75,9 @@ def run_laplace(radius: float = 0.25, sigma: float = 1.0, density_ratio: float =
 
 def sweep(radii, sigmas, density_ratios, resolutions, out_dir, *, viscosity=0.1,
           max_steps=None, progress=True):
-    """Run every combination; ``resolutions`` are particles per radius.  Returns rows."""
+    """Run every combination; ``resolutions`` are particles per radius.  Returns rows.
+    Between runs the Taichi runtime restarts when its room for fields runs out
+    (:func:`fpm_taichi.runtime.make_room`): objects built before are invalid then."""
     rows = []
     grid = list(itertools.product(radii, sigmas, density_ratios, resolutions))
     for k, (radius, sigma, ratio, ppr) in enumerate(grid, start=1):

@@ -121,7 +121,9 @@ def run_growth_case(sigma_fraction: float, divisions: int, check: str, t_end: fl
 def validate(resolutions=(32, 64), out_dir=None, *, sides="periodic",
              numerics: Numerics | None = None, progress=True):
     """Every growth case at every resolution, and the bracket at the finest (with
-    ``numerics``, default Numerics()); rows."""
+    ``numerics``, default Numerics()); rows.
+    Between runs the Taichi runtime restarts when its room for fields runs out
+    (:func:`fpm_taichi.runtime.make_room`): objects built before are invalid then."""
     plan = [(f, check, t_end, n) for n in resolutions for f, check, t_end in GROWTH_CASES]
     plan += [(f, check, t_end, max(resolutions)) for f, check, t_end in BRACKET_CASES]
     rows = []

@@ -63,7 +63,9 @@ def time_steps(stepper, steps: int, warmup: int) -> dict:
 
 def step_benchmark(scene: str, sizes, steps: int = 10, warmup: int = 2,
                    progress=None) -> dict:
-    """One row per size (module doc); ``progress(message)`` is told of each."""
+    """One row per size (module doc); ``progress(message)`` is told of each.
+    Between runs the Taichi runtime restarts when its room for fields runs out
+    (:func:`fpm_taichi.runtime.make_room`): objects built before are invalid then."""
     from .bench import machine_info
     from .krylov import KrylovSolver
     from .projection import FIELD_TREES, Stepper
