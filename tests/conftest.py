@@ -6,8 +6,10 @@ The offline kernel cache is pinned to ``.taichi_cache`` at the repository root (
 ``FPM_TAICHI_CACHE`` is already set), so kernels compile once per machine.
 Taichi keeps every field until the runtime restarts, and its LLVM backends hold at most
 512 groups of them (``fpm_taichi.runtime``): the suite builds more Steppers than fit, so
-the runtime restarts, with the same settings, before a module when more than a quarter
-of that room is taken.
+the runtime restarts, with the same settings, before a module when more than half of
+that room is taken (the largest module, test_flow, takes about 200).  Not more often:
+a restart costs the kernels' reload (restarting before every module measured 599 s
+against 428 s for the suite with a warm kernel cache).
 """
 
 import os
@@ -33,5 +35,5 @@ def room_for_fields(taichi_runtime):
     """Free every field of the modules before when little room is left (module doc)."""
     from fpm_taichi import runtime
 
-    runtime.make_room(runtime.MAX_FIELD_TREES * 3 // 4)
+    runtime.make_room(runtime.MAX_FIELD_TREES // 2)
 
