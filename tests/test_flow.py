@@ -58,6 +58,9 @@ def test_skipping_surface_tension_changes_nothing():
         np.testing.assert_array_equal(skipped[key], general[key])
 
 
+# slow: 30-40 s each (all-stages Steppers); the default suite keeps
+# test_skipping_surface_tension_changes_nothing for the composition
+@pytest.mark.slow
 def test_skipping_density_and_viscosity_gradients_changes_nothing():
     """The general path computes grad rho and grad mu of constant fields, which are
     zero up to rounding; the solves (rtol 1e-8) then differ by rounding, so the two
@@ -71,6 +74,9 @@ def test_skipping_density_and_viscosity_gradients_changes_nothing():
         np.testing.assert_allclose(skipped[key], general[key], rtol=0, atol=tol * scale)
 
 
+# slow: 30-40 s each (all-stages Steppers); the default suite keeps
+# test_skipping_surface_tension_changes_nothing for the composition
+@pytest.mark.slow
 def test_skipping_the_viscous_solve_matches_the_zero_viscosity_solve():
     """With mu = 0 the FPM viscous row is v*_i = v_i up to the least-squares fit of the
     neighbours, weighted 1 / viscous_pde_weight: the general path approaches the
