@@ -6,7 +6,8 @@
 Runs the rising bubble of ``fpm-taichi run rising-bubble`` at dx = 1/40 (density ratio
 10: test case 1; 1000: bubble density 1, viscosity 0.1) with particle management off,
 for ``--steps`` steps, then takes three more steps, and for each splits the area change
-of the bubble's Voronoi cells (exact cells, SciPy) over the step, A(x + d) - A(x) with
+of the bubble's Voronoi cells (exact cells,
+:func:`fpm_taichi.bubble_metrics.voronoi_area`) over the step, A(x + d) - A(x) with
 d the particles' displacement, into its parts linear and quadratic in d, from
 A(x + d/2) and A(x + d):
 
@@ -20,20 +21,8 @@ div v = 0 leaves.  Numbers measured with it: docs/validation.md, "Area drift of 
 
 import argparse
 
-import numpy as np
-from scipy.spatial import Voronoi
-
 from fpm_taichi import runtime
-
-
-def bubble_area(x: np.ndarray, bubble: np.ndarray) -> float:
-    """Sum of the Voronoi cells of the particles where ``bubble`` holds."""
-    diagram = Voronoi(x)
-    area = 0.0
-    for i in np.nonzero(bubble)[0]:
-        p = diagram.vertices[diagram.regions[diagram.point_region[i]]]
-        area += 0.5 * abs(p[:, 0] @ np.roll(p[:, 1], 1) - p[:, 1] @ np.roll(p[:, 0], 1))
-    return area
+from fpm_taichi.bubble_metrics import voronoi_area
 
 
 def main():
@@ -65,7 +54,7 @@ def main():
             (stepper.state.phase.to_numpy()[:n] == 1)
         stepper.step()
         d = stepper.state.x.to_numpy()[:n] - x0
-        a0, a_half, a1 = (bubble_area(x0 + e * d, bubble) for e in (0.0, 0.5, 1.0))
+        a0, a_half, a1 = (voronoi_area(x0 + e * d, bubble) for e in (0.0, 0.5, 1.0))
         start = start or a0
         linear = 4 * a_half - a1 - 3 * a0
         quadratic = 2 * a1 - 4 * a_half + 2 * a0

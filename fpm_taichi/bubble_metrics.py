@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.spatial import cKDTree
+from scipy.spatial import Voronoi, cKDTree
 
 from .state import FLUID
 
@@ -95,6 +95,21 @@ def contour_measures(lines) -> tuple[float, float]:
         length += float(np.hypot(*(b - a).T).sum())
         signed += 0.5 * float((a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1]).sum())
     return length, abs(signed)
+
+
+def voronoi_area(x: np.ndarray, selected: np.ndarray) -> float:
+    """The exact area of the Voronoi cells of the points x[selected] in the diagram of
+    all of x (SciPy), each by the shoelace formula; the diagnostics' areas are sampled.
+    Raises ValueError if a selected cell is unbounded (a point on the hull of x)."""
+    diagram = Voronoi(x)
+    area = 0.0
+    for i in np.nonzero(selected)[0]:
+        region = diagram.regions[diagram.point_region[i]]
+        if not region or -1 in region:
+            raise ValueError(f"the Voronoi cell of point {i} at {tuple(x[i])} is unbounded")
+        p = diagram.vertices[region]
+        area += 0.5 * abs(p[:, 0] @ np.roll(p[:, 1], 1) - p[:, 1] @ np.roll(p[:, 0], 1))
+    return area
 
 
 def circularity(length: float, area: float) -> float:

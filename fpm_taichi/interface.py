@@ -359,6 +359,15 @@ def curvature(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.templ
         kappa[i] = value
 
 
+@ti.func
+def _band_weight(d, h, alpha, grad_c_j, normal_i, along_normal):
+    """W_ij of :func:`band_average` for the displacement d = x_j - x_i."""
+    w = weight(d, h, alpha) * grad_c_j.norm()
+    if along_normal:
+        w *= (normal_i.dot(d) / d.norm()) ** 4
+    return w
+
+
 @ti.kernel
 def band_average(x: ti.template(), n: ti.i32, index: ti.template(),
                  count: ti.template(), kind: ti.template(), has_normal: ti.template(),
@@ -395,9 +404,8 @@ def band_average(x: ti.template(), n: ti.i32, index: ti.template(),
                     j = index[i, k]
                     if has_normal[j] and kind[j] == FLUID:
                         d = displacement(x[i], x[j], period_x)
-                        w = weight(d, h, alpha) * grad_c[j].norm()
-                        if along_normal and has_normal[i]:
-                            w *= (normal[i].dot(d) / d.norm()) ** 4
+                        w = _band_weight(d, h, alpha, grad_c[j], normal[i],
+                                         along_normal and has_normal[i])
                         sw += w
                         sk += w * values[j]
                 if ti.static(mirror):
@@ -411,9 +419,8 @@ def band_average(x: ti.template(), n: ti.i32, index: ti.template(),
                                                       has_normal, True, h, period_x,
                                                       walls)
                                 if ok:
-                                    w = weight(d, h, alpha) * grad_c[j].norm()
-                                    if along_normal and has_normal[i]:
-                                        w *= (normal[i].dot(d) / d.norm()) ** 4
+                                    w = _band_weight(d, h, alpha, grad_c[j], normal[i],
+                                                     along_normal and has_normal[i])
                                     sw += w
                                     sk += w * values[j]
                 if sw > 0.0:

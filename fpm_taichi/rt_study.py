@@ -38,7 +38,6 @@ import numpy as np
 from . import runtime
 from .interface_amplitude import LINEAR_LIMIT, fit_growth_rate, oscillation, \
     sample_interface
-from .projection import FIELD_TREES
 from .scene import Numerics
 from .scenes.rayleigh_taylor import critical_sigma, damped_mode, linear_growth_rate, \
     rayleigh_taylor_scene
@@ -124,6 +123,8 @@ def validate(resolutions=(32, 64), out_dir=None, *, sides="periodic",
     ``numerics``, default Numerics()); rows.
     Between runs the Taichi runtime restarts when its room for fields runs out
     (:func:`fpm_taichi.runtime.make_room`): objects built before are invalid then."""
+    from .projection import FIELD_TREES
+
     plan = [(f, check, t_end, n) for n in resolutions for f, check, t_end in GROWTH_CASES]
     plan += [(f, check, t_end, max(resolutions)) for f, check, t_end in BRACKET_CASES]
     rows = []

@@ -10,8 +10,8 @@ flow keeps the disc's area; its particles' Voronoi area is measured.
 
 import numpy as np
 import pytest
-from scipy.spatial import Voronoi
 
+from fpm_taichi.bubble_metrics import voronoi_area
 from fpm_taichi.projection import Stepper
 from fpm_taichi.scene import Numerics, Phase, Scene
 from fpm_taichi.shapes import Circle
@@ -25,19 +25,12 @@ def _taylor_green(x, y):
 
 
 def _marked_area(stepper) -> float:
-    """Sum of the Voronoi cells of the marked (phase 1) fluid particles."""
+    """Sum of the Voronoi cells of the marked (phase 1) fluid particles (the disc is far
+    from the box's edge, so every cell is bounded)."""
     n = stepper.n
-    x = stepper.state.x.to_numpy()[:n]
     marked = (stepper.state.kind.to_numpy()[:n] == FLUID) & \
         (stepper.state.phase.to_numpy()[:n] == 1)
-    diagram = Voronoi(x)
-    area = 0.0
-    for i in np.nonzero(marked)[0]:
-        region = diagram.regions[diagram.point_region[i]]
-        assert region and -1 not in region  # the disc is far from the box's edge
-        p = diagram.vertices[region]
-        area += 0.5 * abs(p[:, 0] @ np.roll(p[:, 1], 1) - p[:, 1] @ np.roll(p[:, 0], 1))
-    return area
+    return voronoi_area(stepper.state.x.to_numpy()[:n], marked)
 
 
 def _area_change(move_jacobian: bool) -> float:

@@ -175,3 +175,14 @@ def test_rising_bubble_validation():
 
     rows = validate((40, 80, 160), progress=False)
     assert targets_met(rows), table(rows)
+
+
+def test_voronoi_area_of_lattice_cells_and_an_unbounded_cell():
+    from fpm_taichi.bubble_metrics import voronoi_area
+
+    g = np.arange(6) * 0.1
+    x = np.array([(a, b) for a in g for b in g])
+    inner = (x > 0.05).all(1) & (x < 0.45).all(1)  # the 4 x 4 inner points
+    assert voronoi_area(x, inner) == pytest.approx(16 * 0.01, rel=1e-12)
+    with pytest.raises(ValueError, match="unbounded"):
+        voronoi_area(x, ~inner)
