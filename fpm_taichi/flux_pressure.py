@@ -103,7 +103,7 @@ def _assemble_rows(n: ti.i32, n_walls: ti.i32, index: ti.template(), count: ti.t
         d = 0.0
         if i < n_walls:
             d = 1.0
-            fluid_average_row(x, i, index, count, kind, h, alpha, period_x, True, off)
+            fluid_average_row(x, i, index, count, kind, h, alpha, period_x, True, off, i)
         else:
             for k in range(count[i]):
                 w = -pair_coefficient(rho, i, index[i, k]) * coef[i, k][2]

@@ -8,7 +8,10 @@ With l_ij and d_ij the Laplacian and gradient stencils of the difference fit
 
     mu_ij = 2 mu_i mu_j / (mu_i + mu_j)      (the harmonic mean; 0 where both are 0)
 
-of the smoothed viscosities mu_i (:func:`fpm_taichi.interface.smooth_phase_fields`),
+of the smoothed viscosities mu_i (:func:`fpm_taichi.interface.smooth_phase_fields`;
+with ``Numerics.pair_viscosity = "phase"`` of each particle's own phase viscosity
+instead, a sharp jump: a pair of unlike particles then carries the harmonic mean, as a
+face between two layers in finite volumes),
 
 each velocity component k solves, at fluid particles,
 
@@ -35,6 +38,30 @@ flux mu d_k v, the second half of div(mu (grad v + grad v^T)) (equal to
 ((grad v)^T grad mu)_k when div v = 0, the FPM form's explicit term): it is kept in
 divergence form so that the whole viscous force is a difference of fluxes.  (It
 vanishes in a channel; it matters where the interface is not aligned with the flow.)
+*The transpose term implicit* (``Numerics.viscous_transpose = "implicit"``, where the
+viscosity varies).  With s^{ab}_ij the difference-fit stencils of d_a d_b
+(``DerivativeOperators(hessian=True)``), the whole stress goes into the operator, one
+system of 2 n unknowns that couples the components:
+
+    v~_i - (dt/rho_i) sum_j mu_ij [l_ij (v~_j - v~_i) + 2 S_ij (v~_j - v~_i)]
+        = v^n_i + F_i,          S_ij = (s^{ab}_ij)_{a,b = x,y}.
+
+For a smooth mu, sum_j mu_ij s^{ab}_ij (f_j - f_i) = mu d_a d_b f + (d_a mu d_b f +
+d_b mu d_a f) / 2 + O(h), so the pair sum is div(mu (grad v + grad v^T)) +
+grad(mu div v): the stress plus a bulk viscosity that vanishes where div v = 0 (the
+pairwise full-strain form of particle methods).  Each pair's coefficient matrix
+mu_ij (l_ij I + 2 S_ij) is close to positive semidefinite, like mu_ij w_ij
+(I + 2 e e^T) / d^2 with e = d / |d| (over the interior pairs of a regular lattice,
+h = 3 dx, its smallest eigenvalue is at least -0.3 % of its largest; with a 0.2 dx
+jitter, -19 %): no pair anti-diffuses much.  The measured consequence: it is stable
+with the sharp pair viscosity, where every explicit form of T tried drifted or blew
+up (docs/validation.md, two-layer channel).  The form 2 (mu_ij - mu_i) S_ij,
+which drops the bulk part and vanishes where mu is uniform, does not do: with a sharp
+jump mu_ij - mu_i is large and negative on the high-viscosity side, an
+anti-diffusion (measured: the channel at ratio 100, 16 across, blew up in 159 steps).  Wall rows
+are as above, per component (row k n + i).  Where the viscosity is uniform the
+transpose term is zero and the two component systems are solved.
+
 The PDE row weight ``Numerics.viscous_pde_weight`` of the FPM form has no counterpart:
 the rows here are the equation itself, and mu = 0 gives v~ = v^n + F exactly.
 
@@ -55,7 +82,9 @@ the arithmetic mean a pair that straddles the jump carries the high viscosity, w
 over-couples the low-viscosity side (measured 13.8 % at ratio 100, equal at ratio 10;
 docs/validation.md).  What is left is the smoothing of mu itself (the Shepard average,
 high well into the low-viscosity side), not the operator.  mu_ij from the particles'
-own phase viscosities (a sharp jump) was tried and drifts (not steady at ratio 100).
+own phase viscosities (a sharp jump) drifts with the explicit T (not steady at ratio
+100); with the implicit T it is steady and converges at second order (0.46 % at
+ratio 100, 64 across; docs/validation.md).
 
 The system is nonsymmetric (l_ij != l_ji on scattered points), with the diagonal
 1 + (dt/rho_i) sum_j mu_ij l_ij >= 1 at fluid rows and 1 at wall rows; it is solved by
@@ -72,9 +101,11 @@ from .interface import fluid_average_row
 from .krylov import KrylovSolver, SlotMatrix, SolveInfo
 from .neighbors import SlotTable
 from .operators import DerivativeOperators
+from .scene import PAIR_VISCOSITIES, TRANSPOSE_FORMS
 
 HARMONIC, ARITHMETIC = 0, 1
 MEANS = {"harmonic": HARMONIC, "arithmetic": ARITHMETIC}
+
 
 
 @ti.func
@@ -113,7 +144,7 @@ def _wall_rows(n_walls: ti.i32, index: ti.template(), count: ti.template(),
     """The wall rows of one component (module doc)."""
     for i in range(n_walls):
         fluid_average_row(x, i, index, count, kind, h, alpha, period_x,
-                          fixed[i][component] == FREE, off)
+                          fixed[i][component] == FREE, off, i)
         diag[i] = 1.0
 
 
@@ -130,19 +161,83 @@ def _flux_of_transpose(n: ti.i32, mu: ti.template(), grad_vx: ti.template(),
 def _rhs(n: ti.i32, n_walls: ti.i32, dt: float, v_comp: ti.template(),
          force: ti.template(), rho: ti.template(), transpose: ti.template(),
          use_transpose: ti.i32, fixed: ti.template(), component: ti.template(),
-         rhs: ti.template(), guess: ti.template()):
+         offset: ti.i32, rhs: ti.template(), guess: ti.template()):
+    """The right-hand side of one component, at rows offset + i (offset 0, or n for the
+    second component of the coupled system), and the initial guess v^n."""
     for i in range(n):
-        guess[i] = v_comp[i]
+        guess[offset + i] = v_comp[i]
         if i < n_walls:
             value = v_comp[i]
             if fixed[i][component] == FREE:
                 value = 0.0
-            rhs[i] = value
+            rhs[offset + i] = value
         else:
             value = v_comp[i] + force[i][component]
             if use_transpose:
                 value += dt / rho[i] * transpose[i]
-            rhs[i] = value
+            rhs[offset + i] = value
+
+
+@ti.kernel
+def _phase_viscosity(n: ti.i32, phase: ti.template(), viscosity: ti.template(),
+                     mu: ti.template(), out: ti.template()):
+    """out_i = the viscosity of particle i's own phase (the smoothed mu_i on walls)."""
+    for i in range(n):
+        value = mu[i]
+        if phase[i] >= 0:
+            value = viscosity[phase[i]]
+        out[i] = value
+
+
+@ti.kernel
+def _coupled_rows(n: ti.i32, n_walls: ti.i32, index: ti.template(), count: ti.template(),
+                  coef: ti.template(), second: ti.template(), mu: ti.template(),
+                  rho: ti.template(), dt: float, mean: ti.template(), x: ti.template(),
+                  kind: ti.template(), fixed: ti.template(), h: float, alpha: float,
+                  period_x: float, rows_index: ti.template(), rows_count: ti.template(),
+                  diag: ti.template(), off: ti.template()):
+    """The rows of the coupled system (module doc): row r = k n + i holds component k
+    of particle i; slots m < c_i: v_k at neighbour m, c_i + m: the other component
+    there, 2 c_i: the other component of i itself."""
+    for r in range(2 * n):
+        i = r % n
+        k = r // n
+        other = (1 - k) * n
+        c = count[i]
+        rows_count[r] = 2 * c + 1
+        for m in range(c):
+            rows_index[r, m] = index[i, m] + k * n
+            rows_index[r, c + m] = index[i, m] + other
+            off[r, c + m] = 0.0
+        rows_index[r, 2 * c] = i + other
+        off[r, 2 * c] = 0.0
+        if i < n_walls:
+            fluid_average_row(x, i, index, count, kind, h, alpha, period_x,
+                              fixed[i][k] == FREE, off, r)
+            diag[r] = 1.0
+        else:
+            scale = dt / rho[i]
+            d = 1.0
+            own_other = 0.0
+            for m in range(c):
+                mu_ij = pair_viscosity(mu, i, index[i, m], mean)
+                t = 2.0 * mu_ij
+                s2 = second[i, m]
+                same = scale * (mu_ij * coef[i, m][2] + t * (s2[0] * (1 - k) + s2[2] * k))
+                cross = scale * t * s2[1]
+                off[r, m] = -same
+                off[r, c + m] = -cross
+                d += same
+                own_other += cross
+            diag[r] = d
+            off[r, 2 * c] = own_other
+
+
+@ti.kernel
+def _unstack(n: ti.i32, z: ti.template(), a: ti.template(), b: ti.template()):
+    for i in range(n):
+        a[i] = z[i]
+        b[i] = z[n + i]
 
 
 class FluxViscous:
@@ -153,22 +248,32 @@ class FluxViscous:
     :meth:`solve` with the velocity components; the solution is in ``psi[0]``,
     ``psi[1]``.  ``fixed`` holds, per wall particle, which components are Dirichlet
     (1) and which free-slip tangential (0).  ``mean`` is "harmonic" (the default) or
-    "arithmetic" (for comparison; module doc).
+    "arithmetic" (for comparison; module doc); ``transpose`` is "explicit" or
+    "implicit" and ``pair_viscosity`` "smoothed" or "phase" (module doc).
     """
 
     def __init__(self, neighbors, alpha: float, n_walls: int, fixed,
-                 ops: DerivativeOperators | None = None, mean: str = "harmonic"):
-        if mean not in MEANS:
-            raise ValueError(f"mean must be one of {', '.join(MEANS)}; got {mean!r}")
-        if ops is not None and ops.fit != "difference":
-            raise ValueError("FluxViscous needs difference-fit stencils")
+                 ops: DerivativeOperators | None = None, mean: str = "harmonic",
+                 transpose: str = "explicit", pair_viscosity: str = "smoothed"):
+        for name, value, allowed in (("mean", mean, MEANS), ("transpose", transpose,
+                                     TRANSPOSE_FORMS),
+                                     ("pair_viscosity", pair_viscosity, PAIR_VISCOSITIES)):
+            if value not in allowed:
+                raise ValueError(f"{name} must be one of {', '.join(allowed)}; "
+                                 f"got {value!r}")
+        self.implicit = transpose == "implicit"
+        if ops is not None and (ops.fit != "difference" or self.implicit and not ops.hessian):
+            raise ValueError("FluxViscous needs difference-fit stencils (with hessian=True "
+                             "for the implicit transpose term)")
         cap = neighbors.capacity
         self.mean = MEANS[mean]
         self._owns_ops = ops is None
-        self.ops = ops or DerivativeOperators(neighbors, alpha, fit="difference")
+        self.ops = ops or DerivativeOperators(neighbors, alpha, fit="difference",
+                                              hessian=self.implicit)
         self.n_walls = int(n_walls)
         self.fixed = fixed
         self.psi = [ti.field(float, cap) for _ in range(2)]
+        self.phase_mu = ti.field(float, cap) if pair_viscosity == "phase" else None
         self.rhs = ti.field(float, cap)
         self.transpose = ti.field(float, cap)
         self.flux = ti.Vector.field(2, float, cap)
@@ -176,6 +281,14 @@ class FluxViscous:
         self.krylov = KrylovSolver(cap)
         self.diag = ti.field(float, cap)
         self.off = SlotTable(neighbors, float)
+        if self.implicit:
+            self.coupled = ti.field(float, 2 * cap)
+            self.coupled_rhs = ti.field(float, 2 * cap)
+            self.coupled_diag = ti.field(float, 2 * cap)
+            self.coupled_count = ti.field(ti.i32, 2 * cap)
+            self.coupled_index = SlotTable(neighbors, ti.i32, components=2)
+            self.coupled_off = SlotTable(neighbors, float, components=2)
+            self.coupled_krylov = KrylovSolver(2 * cap)
 
     def build(self, x):
         """Difference-fit stencils at the current positions (unless shared)."""
@@ -183,13 +296,25 @@ class FluxViscous:
             self.ops.build(x)
 
     def solve(self, dt: float, rho, mu, x, kind, vx, vy, force, use_transpose: bool,
-              rtol: float) -> dict:
+              rtol: float, phase=None, viscosity=None) -> dict:
         """Solve both components from v^n = (vx, vy) with the body force ``force``
-        (vec2 field, dt g_b) and the smoothed rho, mu; returns
-        {"viscous_x": SolveInfo, "viscous_y": SolveInfo}."""
+        (vec2 field, dt g_b) and the smoothed rho, mu (with ``pair_viscosity="phase"``
+        also the particles' ``phase`` and the phases' ``viscosity``); returns
+        {"viscous_x": SolveInfo, "viscous_y": SolveInfo}, or {"viscous": SolveInfo}
+        for the coupled system of the implicit transpose term."""
+        n = self.ops.stencil_args()[0]
+        if self.phase_mu is not None:
+            _phase_viscosity(n, phase, viscosity, mu, self.phase_mu)
+            mu = self.phase_mu
+        if self.implicit and use_transpose:
+            return self._solve_coupled(float(dt), rho, mu, x, kind, vx, vy, force, rtol)
+        return self._solve_components(float(dt), rho, mu, x, kind, vx, vy, force,
+                                      use_transpose, rtol)
+
+    def _solve_components(self, dt, rho, mu, x, kind, vx, vy, force, use_transpose, rtol):
+        """Two systems of n unknowns, with the explicit transpose term T."""
         n, index, count, coef = self.ops.stencil_args()
         nl = self.ops.neighbors
-        dt = float(dt)
         if use_transpose:
             for comp, grad in zip((vx, vy), self.grad):
                 self.ops.gradient(comp, grad)
@@ -201,10 +326,33 @@ class FluxViscous:
                 _flux_of_transpose(n, mu, self.grad[0], self.grad[1], k, self.flux)
                 self.ops.divergence(self.flux, self.transpose)
             _rhs(n, self.n_walls, dt, comp, force, rho, self.transpose,
-                 int(use_transpose), self.fixed, k, self.rhs, psi)
+                 int(use_transpose), self.fixed, k, 0, self.rhs, psi)
             _wall_rows(self.n_walls, index, count, x, kind, self.fixed, k, nl.h,
                        self.ops.alpha, nl.box.period, self.diag, self.off.field())
             matrix = SlotMatrix(n, self.diag, self.off.field(), index, count)
             info: SolveInfo = self.krylov.solve(matrix, self.rhs, psi, rtol=rtol)
             infos["viscous_" + "xy"[k]] = info
         return infos
+
+    def coupled_matrix(self, dt: float, rho, mu, x, kind) -> SlotMatrix:
+        """The matrix of the coupled system (module doc) for the current stencils, with
+        the pair viscosities from ``mu`` as given."""
+        n, index, count, coef = self.ops.stencil_args()
+        nl = self.ops.neighbors
+        rows_index, off = self.coupled_index.field(), self.coupled_off.field()
+        _coupled_rows(n, self.n_walls, index, count, coef, self.ops.hessian_table(), mu,
+                      rho, float(dt), self.mean, x, kind, self.fixed, nl.h, self.ops.alpha,
+                      nl.box.period, rows_index, self.coupled_count, self.coupled_diag, off)
+        return SlotMatrix(2 * n, self.coupled_diag, off, rows_index, self.coupled_count)
+
+    def _solve_coupled(self, dt, rho, mu, x, kind, vx, vy, force, rtol):
+        """One system of 2 n unknowns, the transpose term implicit (module doc)."""
+        n = self.ops.stencil_args()[0]
+        matrix = self.coupled_matrix(dt, rho, mu, x, kind)
+        for k, comp in enumerate((vx, vy)):
+            _rhs(n, self.n_walls, dt, comp, force, rho, self.transpose, 0, self.fixed, k,
+                 k * n, self.coupled_rhs, self.coupled)
+        info: SolveInfo = self.coupled_krylov.solve(matrix, self.coupled_rhs, self.coupled,
+                                                    rtol=rtol)
+        _unstack(n, self.coupled, self.psi[0], self.psi[1])
+        return {"viscous": info}

@@ -144,21 +144,23 @@ def fluid_average(x: ti.template(), i, index: ti.template(), count: ti.template(
 
 @ti.func
 def fluid_average_row(x: ti.template(), i, index: ti.template(), count: ti.template(),
-                      kind: ti.template(), h, alpha, period_x, active, off: ti.template()):
+                      kind: ti.template(), h, alpha, period_x, active, off: ti.template(),
+                      row):
     """The row of ``a_i - fluid_average(a)_i`` at a wall particle i as matrix entries:
-    off[i, k] = -w_ij / sum_j w_ij over its fluid neighbours j (zero where there is none,
-    or where ``active`` is false, leaving the unit row a_i)."""
+    off[row, k] = -w_ij / sum_j w_ij over its fluid neighbours j (zero where there is
+    none, or where ``active`` is false, leaving the unit row a_i); ``row`` is i, or the
+    row of one of i's components in a coupled system."""
     sw = 0.0
     for k in range(count[i]):
         j = index[i, k]
         w = 0.0
         if active and kind[j] == FLUID:
             w = weight(displacement(x[i], x[j], period_x), h, alpha)
-        off[i, k] = w
+        off[row, k] = w
         sw += w
     for k in range(count[i]):
         if sw > 0.0:
-            off[i, k] = -off[i, k] / sw
+            off[row, k] = -off[row, k] / sw
 
 
 @ti.kernel

@@ -245,6 +245,11 @@ class NeighborList:
 class SlotTable:
     """A field with one value per neighbour slot, shape (capacity, width).
 
+    With ``components`` = m > 1 it is laid out for a system that couples m unknowns
+    per particle (row r = c n + i for component c of particle i): shape
+    (m capacity, m width + m - 1), a slot per neighbour and component, and one per
+    other component of the particle itself.
+
     It follows its :class:`NeighborList`: when the list grows wider, the next call to
     :meth:`field` reallocates (contents are then undefined until rewritten).
 
@@ -254,9 +259,10 @@ class SlotTable:
     memory kept is small.
     """
 
-    def __init__(self, neighbors: NeighborList, dtype):
+    def __init__(self, neighbors: NeighborList, dtype, components: int = 1):
         self.neighbors = neighbors
         self.dtype = dtype
+        self.components = int(components)
         self._generation = -1
         self._tree = None
         self._field = None
@@ -269,7 +275,8 @@ class SlotTable:
             builder = ti.FieldsBuilder()
             self._field = self.dtype.field() if hasattr(self.dtype, "field") \
                 else ti.field(self.dtype)
-            builder.dense(ti.ij, (nl.capacity, nl.width)).place(self._field)
+            m = self.components
+            builder.dense(ti.ij, (m * nl.capacity, m * nl.width + m - 1)).place(self._field)
             self._tree = builder.finalize()
             self._generation = nl.generation
         return self._field

@@ -6,7 +6,10 @@ derivative is a linear functional e^T a, so it is a stencil over the neighbours:
 
     D psi(x_i) = sum_j c_ij psi_j,   c_ij = w_j m_j^T M^{-1} e / h^k
 
-with e = e_1, e_2 for d/dx, d/dy (k = 1) and e = e_3 + e_5 for the Laplacian (k = 2).
+with e = e_1, e_2 for d/dx, d/dy (k = 1) and e = e_3 + e_5 for the Laplacian (k = 2);
+with ``hessian=True`` also e = e_3, e_4, e_5 for d2/dx2, d2/dxdy, d2/dy2 (k = 2), the
+stencils of the whole second-derivative matrix (the implicit transpose term of
+:mod:`fpm_taichi.flux_viscous` needs them).
 The fit reproduces constants, so sum_j c_ij = 0 and the stencil is applied to the
 differences psi_j - psi_i, which loses less to rounding.  The stencils reproduce every
 quadratic polynomial exactly; on scattered points the gradient is second order and the
@@ -37,7 +40,7 @@ FITS = ("full", "difference")
 def _build(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.template(),
            coef: ti.template(), h: float, alpha: float, period_x: float,
            differences: ti.i32, rcond_min: float, first_bad: ti.template(),
-           rcond: ti.template()):
+           rcond: ti.template(), hessian: ti.template(), second: ti.template()):
     for i in range(n):
         c = count[i]
         M = zeros66()
@@ -54,6 +57,11 @@ def _build(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.template
             sx = cholesky_solve(L, unit(1))
             sy = cholesky_solve(L, unit(2))
             sl = cholesky_solve(L, unit(3) + unit(5))
+            sxx, sxy, syy = sl, sl, sl
+            if ti.static(hessian):
+                sxx = cholesky_solve(L, unit(3))
+                sxy = cholesky_solve(L, unit(4))
+                syy = cholesky_solve(L, unit(5))
             for k in range(c):
                 d = displacement(x[i], x[index[i, k]], period_x)
                 m = taylor_row(d, h)
@@ -62,6 +70,9 @@ def _build(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.template
                 w = weight(d, h, alpha)
                 coef[i, k] = ti.Vector([w * m.dot(sx) / h, w * m.dot(sy) / h,
                                         w * m.dot(sl) / (h * h)])
+                if ti.static(hessian):
+                    second[i, k] = ti.Vector([w * m.dot(sxx), w * m.dot(sxy),
+                                              w * m.dot(syy)]) / (h * h)
 
 
 @ti.kernel
@@ -102,11 +113,12 @@ class DerivativeOperators:
     Call :meth:`build` after every neighbour rebuild (the stencils depend on the
     positions), then apply the operators to any fields of the same particles.
     ``rcond_min`` defaults to ``100 * eps`` of the running precision; ``fit`` is
-    ``"full"`` or ``"difference"`` (module doc).
+    ``"full"`` or ``"difference"`` (module doc); ``hessian`` adds the stencils of
+    the second derivatives (:meth:`hessian_table`).
     """
 
     def __init__(self, neighbors: NeighborList, alpha: float = DEFAULT_ALPHA,
-                 rcond_min: float | None = None, fit: str = "full"):
+                 rcond_min: float | None = None, fit: str = "full", hessian: bool = False):
         if not alpha > 0:
             raise ValueError(f"alpha must be positive; got {alpha!r}")
         if fit not in FITS:
@@ -116,6 +128,8 @@ class DerivativeOperators:
         self.alpha = float(alpha)
         self.rcond_min = 100.0 * epsilon() if rcond_min is None else float(rcond_min)
         self._coef = SlotTable(neighbors, ti.types.vector(3, float))
+        self.hessian = bool(hessian)
+        self._second = SlotTable(neighbors, ti.types.vector(3, float)) if hessian else None
         self.guard = StencilGuard(neighbors.capacity)
         self.n = 0
 
@@ -124,9 +138,11 @@ class DerivativeOperators:
         nl = self.neighbors
         self.n = nl.n
         self.guard.reset()
-        _build(x, nl.n, nl.index, nl.count, self._coef.field(), nl.h, self.alpha,
+        coef = self._coef.field()
+        second = self._second.field() if self.hessian else coef
+        _build(x, nl.n, nl.index, nl.count, coef, nl.h, self.alpha,
                nl.box.period, int(self.fit == "difference"), self.rcond_min,
-               self.guard.first_bad, self.guard.rcond)
+               self.guard.first_bad, self.guard.rcond, self.hessian, second)
         self.guard.raise_if_bad(x, nl.count, "derivative stencil", self.rcond_min)
 
     def stencil_args(self):
@@ -134,6 +150,12 @@ class DerivativeOperators:
         apply the stencils; the table holds (c^x_ij, c^y_ij, c^lap_ij) per slot."""
         nl = self.neighbors
         return self.n, nl.index, nl.count, self._coef.field()
+
+    def hessian_table(self):
+        """The table of (c^xx_ij, c^xy_ij, c^yy_ij) per slot (only with ``hessian``)."""
+        if not self.hessian:
+            raise RuntimeError("these operators were built without hessian=True")
+        return self._second.field()
 
     def gradient(self, f, out):
         """out_i = (grad f)(x_i) for a scalar field f; out is a vec2 field."""

@@ -27,7 +27,11 @@ or g_x e_x along a periodic x axis, or all of g with three or more phases):
    With ``Numerics.viscous_form = "flux"`` the operator is in flux form instead
    (:mod:`.flux_viscous`): v~_i - (dt/rho_i) sum_j mu_ij l_ij (v~_j - v~_i) = v^n_i + F_i
    + (dt/rho_i) div(mu d_k v^n)_i with the harmonic pair viscosity mu_ij on
-   difference stencils, so the shear stress is continuous across a viscosity jump.
+   difference stencils, so the shear stress is continuous across a viscosity jump;
+   with ``Numerics.viscous_transpose = "implicit"`` the transpose part is in the
+   operator instead, v~_i - (dt/rho_i) sum_j mu_ij (l_ij I + 2 S_ij)(v~_j - v~_i)
+   = v^n_i + F_i (S_ij the stencils of d_a d_b; one system for both components), and
+   ``Numerics.pair_viscosity = "phase"`` takes mu_ij from the particles' own phases.
 5. **pressure** (A = 0, B = -grad rho / rho, C = 1), *balanced force*:
 
        lap p - (grad rho / rho) . grad p = (rho / dt) div v*  +  [CSF source],
@@ -394,9 +398,12 @@ class Stepper:
                                        pde_weight=num.viscous_pde_weight)
                         for _ in range(2)] \
             if self.features.viscous and not flux_viscous else []
+        # the implicit transpose term needs second-derivative stencils of its own
+        share = self.flux is not None and num.viscous_transpose == "explicit"
         self.flux_viscous = FluxViscous(self.neighbors, num.alpha, self.n_walls,
-                                        self.fixed,
-                                        ops=self.flux.ops if self.flux else None) \
+                                        self.fixed, ops=self.flux.ops if share else None,
+                                        transpose=num.viscous_transpose,
+                                        pair_viscosity=num.pair_viscosity) \
             if flux_viscous else None
         # the viscous solution v~ (None without a viscous solve)
         self.viscous_velocity = tuple(self.flux_viscous.psi) if flux_viscous else \
@@ -629,7 +636,7 @@ class Stepper:
         fv.build(s.x)
         self._solves.update(fv.solve(self._dt, f.rho, f.mu, s.x, s.kind, f.vx, f.vy,
                                      f.force, self.features.variable_viscosity,
-                                     self.scene.numerics.rtol))
+                                     self.scene.numerics.rtol, s.phase, self.viscosity))
 
     def _pressure(self):
         s, f = self.state, self.fields

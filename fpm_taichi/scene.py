@@ -40,6 +40,8 @@ H_FACTOR_RANGE = (2.0, 5.0)
 PRESSURE_FORMS = ("auto", "fpm", "flux")
 FLUX_DENSITY_RATIO = 100.0
 VISCOUS_FORMS = ("fpm", "flux")
+TRANSPOSE_FORMS = ("explicit", "implicit")  # Numerics.viscous_transpose
+PAIR_VISCOSITIES = ("smoothed", "phase")  # Numerics.pair_viscosity
 
 
 @dataclass(frozen=True)
@@ -94,6 +96,14 @@ class Numerics:
         ``viscous_pde_weight``) or "flux" (pair viscosities 2 mu_i mu_j / (mu_i + mu_j)
         on difference stencils, a continuous shear stress across a viscosity jump;
         :mod:`fpm_taichi.flux_viscous`).
+    viscous_transpose : with ``viscous_form = "flux"``, the transpose part of the
+        viscous stress, div(mu (grad v)^T), "explicit" (from v^n, on the right-hand
+        side: two systems of n unknowns) or "implicit" (in the operator, pair stencils
+        2 (mu_ij - mu_i) d_k d_l: one system of 2 n unknowns that couples the two
+        components; stable with a sharp pair viscosity where the explicit term is not).
+    pair_viscosity : with ``viscous_form = "flux"``, the viscosities mu_ij is formed
+        from: "smoothed" (the Shepard-averaged mu of the band) or "phase" (each
+        particle's own phase viscosity: a sharp jump between the phases).
     mirror_walls : the interface fields (c~, rho, mu, curvature and its band average)
         see, within h of a wall, the mirror images of the fluid particles across it,
         as if the fluid continued symmetrically beyond the wall: an interface meets a
@@ -123,6 +133,8 @@ class Numerics:
     viscous_pde_weight: float = 1e6
     pressure_form: str = "auto"
     viscous_form: str = "fpm"
+    viscous_transpose: str = "explicit"
+    pair_viscosity: str = "smoothed"
     mirror_walls: bool = True
     move_jacobian: bool = False
     manage_every: int = 1
@@ -155,6 +167,15 @@ class Numerics:
         if self.viscous_form not in VISCOUS_FORMS:
             raise ValueError(f"Numerics.viscous_form must be one of "
                              f"{', '.join(VISCOUS_FORMS)}; got {self.viscous_form!r}")
+        for name, allowed, default in (("viscous_transpose", TRANSPOSE_FORMS, "explicit"),
+                                       ("pair_viscosity", PAIR_VISCOSITIES, "smoothed")):
+            value = getattr(self, name)
+            if value not in allowed:
+                raise ValueError(f"Numerics.{name} must be one of {', '.join(allowed)}; "
+                                 f"got {value!r}")
+            if value != default and self.viscous_form != "flux":
+                raise ValueError(f"Numerics.{name} = {value!r} needs viscous_form = "
+                                 f"'flux'; got viscous_form = {self.viscous_form!r}")
         if isinstance(self.manage_every, bool) or not isinstance(self.manage_every, int) \
                 or self.manage_every < 0:
             raise ValueError(f"Numerics.manage_every must be an integer >= 0; got "

@@ -152,6 +152,20 @@ def test_flux_viscous_form_carries_the_stress_across_a_viscosity_ratio_of_100():
     assert np.all(np.diff(u[upper][: int(upper.sum()) // 2]) > 0)  # no dip above the band
 
 
+def test_implicit_transpose_with_sharp_pair_viscosities_at_a_viscosity_ratio_of_100():
+    """16 across, viscosity ratio 100 (docs/validation.md, two-layer channel): the pair
+    viscosities of the phases themselves, with the transpose term in the operator, are
+    steady and measured 12.1 % off (the flux form with the smoothed mu: 28.3 %; the FPM
+    form: 48.1 %).  With the explicit transpose term the same pairs drift."""
+    from fpm_taichi.channel_study import run_steady_case
+
+    numerics = Numerics(viscous_form="flux", viscous_transpose="implicit",
+                        pair_viscosity="phase")
+    row = run_steady_case(100.0, 16, numerics=numerics, dt=STEADY_DT, progress=False)
+    assert row["steady"] and row["max_abs_v"] < 1e-3
+    assert row["error"] < 0.15
+
+
 @pytest.mark.slow
 def test_channel_validation_converges():
     """The whole study: steady everywhere, the error falls under refinement for both

@@ -291,3 +291,30 @@ def test_too_few_neighbours_raise_naming_particle(bounded):
 def test_bad_alpha(bounded):
     with pytest.raises(ValueError, match="alpha"):
         DerivativeOperators(bounded.nl, alpha=0.0)
+
+
+@pytest.mark.parametrize("fit", ["full", "difference"])
+def test_hessian_stencils_reproduce_second_derivatives(bounded, fit):
+    """``hessian=True``: the stencils of d2/dx2, d2/dxdy, d2/dy2 are exact on every
+    quadratic (walls included) and their xx + yy is the Laplacian stencil."""
+    cloud = clouds.jittered_box(bounded.box, 20, jitter=0.3, seed=7)
+    bounded.load(cloud, 3.0 * cloud.dx)
+    ops = DerivativeOperators(bounded.nl, fit=fit, hessian=True)
+    ops.build(bounded.state.x)
+    n, index, count, coef = ops.stencil_args()
+    second, coef = ops.hessian_table().to_numpy()[:n], coef.to_numpy()[:n]
+    index, count = index.to_numpy()[:n], count.to_numpy()[:n]
+    slot = np.arange(index.shape[1])[None, :] < count[:, None]
+    c = MONOMIALS["combination"]
+    f, _, _ = quadratic(c, cloud.x[:, 0], cloud.x[:, 1])
+    diff = np.where(slot, f[np.where(slot, index, 0)] - f[:, None], 0.0)
+    got = np.einsum("ik,ikm->im", diff, second)
+    want = np.array([2 * c[3], c[4], 2 * c[5]])
+    h = 3.0 * cloud.dx
+    assert_rounding(got, np.broadcast_to(want, got.shape), np.abs(f).max(), h, 2,
+                    f"second derivatives ({fit} fit)")
+    lap = np.where(slot, second[..., 0] + second[..., 2], 0.0)
+    assert np.abs(lap - np.where(slot, coef[..., 2], 0.0)).max() <= \
+        EXACT_FACTOR * EPS / h ** 2
+    with pytest.raises(RuntimeError, match="hessian"):
+        bounded.ops.hessian_table()
