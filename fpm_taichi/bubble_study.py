@@ -17,8 +17,9 @@ summary holds
   (the staircase of the lattice makes it slightly below 1);
 * ``shape_end``: the c~ = 1/2 contour at the end time (loops of (x, y) points).
 
-With an output directory it writes frames, ``diagnostics.csv``, ``series.csv`` (t, y_c,
-V_c, circularity, area) and ``summary.json``.
+With an output directory it writes frames, ``diagnostics.csv``, ``series.csv`` (step,
+t, y_c, V_c, circularity, area; a row per step, flushed as it comes) and
+``summary.json``.
 
 The validation (:func:`validate`) runs t in [0, 3] at several resolutions.  Targets: the
 minimum circularity, the maximum rise velocity and y_c(3) within 2 % of the reference at
@@ -44,6 +45,7 @@ SERIES_FILE = "hysing_case1_series.txt"
 SHAPE_FILE = "hysing_case1_shape_t3.txt"
 QUANTITIES = ("min_circularity", "t_min_circularity", "max_rise_velocity",
               "t_max_rise_velocity", "y_c_end", "area_change")
+SERIES = ("t", "y_c", "V_c", "circularity", "area")  # series.csv, after its step column
 TIME_TOLERANCE = 0.05     # times of the extrema
 AREA_TOLERANCE = 0.01     # largest relative area change
 
@@ -85,30 +87,50 @@ def is_case_1(scene) -> bool:
 def run_bubble(dx: float = 1 / 40, out_dir=None, *, t_end: float = 3.0,
                max_steps: int | None = None, frame_every: int = 10 ** 9,
                numerics: Numerics | None = None, progress: bool = True,
-               **physics) -> dict:
+               resume: bool = False, **physics) -> dict:
     """One run (see the module doc); ``physics`` are further arguments of
     :func:`~fpm_taichi.scenes.rising_bubble.rising_bubble_scene`.  Returns its summary
-    with the time series under ``series``."""
+    with the time series under ``series``.  ``resume`` continues the run in
+    ``out_dir`` from its last frame (:mod:`fpm_taichi.restart`), with the series.csv
+    rows up to that frame (read back to their 9 digits)."""
+    from .output import DiagnosticsWriter
     from .projection import Stepper
+    from .restart import last_frame, restore, truncate_rows
     from .simulation import run_scene
 
     scene = rising_bubble_scene(dx=dx, t_end=t_end, numerics=numerics, **physics)
-    stepper = Stepper(scene)
-    records, shape = [], {}
+    out = Path(out_dir) if out_dir is not None else None
+    if resume:
+        stepper = restore(scene, last_frame(out))
+        records = truncate_rows(out / "series.csv", "step", stepper.step_index)
+    else:
+        stepper = Stepper(scene)
+        records = []
+    writer = DiagnosticsWriter(out / "series.csv", append=resume) if out else None
+    shape = {}
 
     def record(st, row=None):
         state = bubble_state(st)
         shape["lines"] = state.pop("lines")
-        records.append(state)
+        entry = {"step": st.step_index, **{k: state[k] for k in SERIES}}
+        records.append(entry)
+        if writer:
+            writer.write(entry)
 
-    record(stepper)
+    if not resume:
+        record(stepper)
     start = time.perf_counter()
     # the benchmark quantities are volume averages: a full measurement every step
-    result = run_scene(scene, out_dir, frame_every=frame_every, max_steps=max_steps,
-                       progress=progress, stepper=stepper, on_step=record,
-                       measure_every=1)
-    series = {key: np.array([r[key] for r in records])
-              for key in ("t", "y_c", "V_c", "circularity", "area")}
+    try:
+        result = run_scene(scene, out_dir, frame_every=frame_every, max_steps=max_steps,
+                           progress=progress, stepper=stepper, on_step=record,
+                           measure_every=1, resume=resume)
+    finally:
+        if writer:
+            writer.close()
+    if "lines" not in shape:  # resumed at the end: nothing was stepped
+        shape["lines"] = bubble_state(stepper)["lines"]
+    series = {key: np.array([r[key] for r in records]) for key in SERIES}
     summary = {"dx": scene.dx, "divisions": int(round(1 / scene.dx)), "t_end": scene.t_end,
                "t": stepper.t, "steps": result.steps, "particles": stepper.n,
                "seconds": time.perf_counter() - start,
@@ -127,11 +149,7 @@ def run_bubble(dx: float = 1 / 40, out_dir=None, *, t_end: float = 3.0,
                              if q != "area_change"}
         summary["errors"]["area_change"] = summary["area_change"]
     summary["shape_end"] = [loop.tolist() for loop in shape["lines"]]
-    if out_dir is not None:
-        out = Path(out_dir)
-        np.savetxt(out / "series.csv", np.column_stack([series[k] for k in
-                   ("t", "y_c", "V_c", "circularity", "area")]), delimiter=",",
-                   header="t,y_c,V_c,circularity,area", comments="")
+    if out is not None:
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     summary["series"] = {k: v.tolist() for k, v in series.items()}
     return summary

@@ -9,6 +9,7 @@ one-line message and exit status 2, never a traceback.
 
 import argparse
 import json
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -220,14 +221,35 @@ HANDLERS = {("verify", "poisson"): _verify_poisson, ("bench", "kernels"): _bench
             **cli_flow.HANDLERS}
 
 
+def resume_command(argv: list[str], out) -> str:
+    """The command line that continues an interrupted run: ``argv`` without its
+    --out, --resume and --overwrite, with ``--resume out``."""
+    kept, skip = [], False
+    for arg in argv:
+        if skip:
+            skip = False
+        elif arg in ("--out", "--resume"):
+            skip = True
+        elif arg != "--overwrite" and not arg.startswith(("--out=", "--resume=")):
+            kept.append(arg)
+    return " ".join(["fpm-taichi", *map(shlex.quote, kept), "--resume",
+                     shlex.quote(str(out))])
+
+
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
     from .lsq import IllConditionedStencil
     from .neighbors import NonFinitePosition
-    from .simulation import SimulationUnstable
+    from .simulation import RunInterrupted, SimulationUnstable
 
     try:
         return HANDLERS[(args.command, args.kind)](args)
+    except RunInterrupted as exc:
+        print(f"fpm-taichi: {exc}", file=sys.stderr)
+        if getattr(args, "out", None) is not None:
+            print(f"to continue: {resume_command(argv, args.out)}", file=sys.stderr)
+        return 130
     except (CommandError, RuntimeNotAvailable, ValueError, IllConditionedStencil,
             NonFinitePosition, SimulationUnstable, FileNotFoundError) as exc:
         print(f"fpm-taichi: error: {exc}", file=sys.stderr)

@@ -205,9 +205,17 @@ def _set_option(parser, help_text):
 def _output_options(parser, default_out):
     _set_option(parser, "a Numerics choice, e.g. --set curvature_passes=8 or --set "
                         "pressure_form=flux (repeatable; see docs/scenes.md)")
-    parser.add_argument("--out", type=Path, default=default_out, required=default_out is None,
-                        metavar="DIR", help="output directory"
-                        + (f" (default {default_out})" if default_out else ""))
+    parser.add_argument("--out", type=Path, default=None, metavar="DIR",
+                        help="output directory"
+                        + (f" (default {default_out})" if default_out else " (required, "
+                           "unless --resume names it)"))
+    parser.add_argument("--resume", type=Path, default=None, metavar="DIR",
+                        help="continue the run in DIR from its last frame (give the same "
+                             "scene parameters; a larger --t-end extends it)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace the run that DIR already holds (without this, a "
+                             "directory with frames or diagnostics.csv is an error)")
+    parser.set_defaults(default_out=default_out)
     parser.add_argument("--frame-every", type=positive_int, default=100,
                         help="write a frame every this many steps (default 100)")
     parser.add_argument("--measure-every", type=positive_int, default=MEASURE_EVERY,
@@ -218,6 +226,23 @@ def _output_options(parser, default_out):
                         default="phase", help="render the frames to PNG at the end, "
                                               "coloured by this (default phase)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def _run_dir(args) -> bool:
+    """Settle the output directory of a ``run`` command by the rule of
+    :func:`fpm_taichi.restart.prepare_run_dir`; True when the run is resumed."""
+    from .restart import prepare_run_dir
+
+    resume = args.resume is not None
+    if resume and args.out is not None and args.out != args.resume:
+        raise ValueError(f"--out {args.out} and --resume {args.resume} name different "
+                         f"directories; --resume DIR alone is enough")
+    args.out = args.resume if resume else args.out or args.default_out
+    if args.out is None:
+        raise ValueError("give the output directory: --out DIR (or --resume DIR)")
+    args.out = Path(args.out)
+    prepare_run_dir(args.out, overwrite=args.overwrite, resume=resume)
+    return resume
 
 
 def _init(args):
@@ -266,12 +291,13 @@ def run_laplace_command(args):
     from .laplace_study import run_laplace
 
     numerics = _numerics(args.set)
+    resume = _run_dir(args)
     _init(args)
     summary = run_laplace(args.radius, args.sigma, args.density_ratio, args.dx, args.out,
                           viscosity=args.viscosity, t_end=args.t_end,
                           max_steps=args.steps, frame_every=args.frame_every,
                           numerics=numerics, progress=not args.quiet,
-                          measure_every=args.measure_every)
+                          measure_every=args.measure_every, resume=resume)
     _render_if_asked(args)
     print(f"pressure jump {summary['jump']:.6g} (exact {summary['exact']:.6g}, error "
           f"{100 * summary['relative_error']:+.2f} %), max|u| {summary['max_speed']:.3g}, "
@@ -291,10 +317,11 @@ def run_scene_command(args):
     if args.set:
         from dataclasses import replace
         scene = replace(scene, numerics=_numerics(args.set, scene.numerics))
+    resume = _run_dir(args)
     _init(args)
     result = run_scene(scene, args.out, frame_every=args.frame_every,
                        max_steps=args.steps, progress=not args.quiet,
-                       measure_every=args.measure_every)
+                       measure_every=args.measure_every, resume=resume)
     _render_if_asked(args)
     print(f"{result.steps} steps to t = {result.stepper.t:.6g} in {result.seconds:.1f} s; "
           f"frames and diagnostics.csv in {args.out}")
@@ -310,10 +337,11 @@ def run_rayleigh_taylor_command(args):
         reynolds=args.reynolds, gravity=args.gravity, sigma=args.sigma,
         amplitude=args.amplitude, sides=args.sides, dx=args.dx, t_end=args.t_end,
         numerics=_numerics(args.set))
+    resume = _run_dir(args)
     _init(args)
     result = run_scene(scene, args.out, frame_every=args.frame_every,
                        max_steps=args.steps, progress=not args.quiet,
-                       measure_every=args.measure_every)
+                       measure_every=args.measure_every, resume=resume)
     _render_if_asked(args)
     print(f"{result.steps} steps to t = {result.stepper.t:.6g} in {result.seconds:.1f} s "
           f"(linear theory: growth rate {linear_growth_rate(scene, args.wavelength):.4g} "
@@ -380,10 +408,11 @@ def run_rising_bubble_command(args):
     from .bubble_study import run_bubble
 
     numerics = _numerics(args.set)
+    resume = _run_dir(args)
     _init(args)
     s = run_bubble(args.dx, args.out, t_end=args.t_end, max_steps=args.steps,
                    frame_every=args.frame_every, progress=not args.quiet,
-                   numerics=numerics,
+                   numerics=numerics, resume=resume,
                    rho_liquid=args.rho_liquid, rho_bubble=args.rho_bubble,
                    mu_liquid=args.mu_liquid, mu_bubble=args.mu_bubble, sigma=args.sigma,
                    gravity=args.gravity, radius=args.radius)

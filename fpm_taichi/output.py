@@ -3,6 +3,8 @@
 A frame holds the particles at one instant: ``x`` (n, 2), ``v`` (n, 2), ``p`` (n,),
 ``phase`` (n,; -1 on walls), ``kind`` (n,), the time ``t``, the ``step``, and ``meta``,
 a JSON string with the scene's parameters, the package version, arch and precision.
+The frames of a run are also its checkpoints: they hold ``normal``, ``side``, ``q`` and
+``volume`` too, and ``meta["restart"]`` (:mod:`fpm_taichi.restart`).
 Frames are written as ``frames/frame_000123.npz`` (the number is the step).
 The CSV is flushed after every row, so a run that stops keeps what it measured.
 Its area and centroid columns are filled every :data:`MEASURE_EVERY` steps by default
@@ -23,12 +25,15 @@ def frame_path(out_dir, step: int) -> Path:
 
 
 def write_frame(out_dir, step: int, t: float, particles: dict, meta: dict) -> Path:
-    """Write one frame; ``particles`` has the arrays named in the module doc."""
+    """Write one frame; ``particles`` holds at least the arrays x, v, p, phase, kind
+    (module doc), and every array in it is written."""
+    missing = [k for k in ("x", "v", "p", "phase", "kind") if k not in particles]
+    if missing:
+        raise ValueError(f"a frame needs the arrays {', '.join(missing)}")
     path = frame_path(out_dir, step)
     path.parent.mkdir(parents=True, exist_ok=True)
-    arrays = {k: particles[k] for k in ("x", "v", "p", "phase", "kind")}
     np.savez_compressed(path, t=np.float64(t), step=np.int64(step),
-                        meta=np.array(json.dumps(meta)), **arrays)
+                        meta=np.array(json.dumps(meta)), **particles)
     return path
 
 
@@ -48,18 +53,21 @@ def list_frames(out_dir) -> list[Path]:
 
 
 class DiagnosticsWriter:
-    """Append rows (dicts with the same keys) to a CSV file, flushing each one."""
+    """Write rows (dicts with the same keys) to a CSV file, flushing each one; with
+    ``append``, after the rows already there (a resumed run; same columns)."""
 
-    def __init__(self, path):
+    def __init__(self, path, append: bool = False):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._fh = open(self.path, "w", newline="")
+        self._header = not (append and self.path.exists() and self.path.stat().st_size)
+        self._fh = open(self.path, "a" if append else "w", newline="")
         self._writer = None
 
     def write(self, row: dict):
         if self._writer is None:
             self._writer = csv.DictWriter(self._fh, fieldnames=list(row))
-            self._writer.writeheader()
+            if self._header:
+                self._writer.writeheader()
         self._writer.writerow({k: _cell(v) for k, v in row.items()})
         self._fh.flush()
 

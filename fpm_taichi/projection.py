@@ -374,6 +374,7 @@ class Stepper:
         nw = max(self.n_walls, 1)
         comp = wall_components(particles.side[: self.n_walls], scene.walls)
         side = particles.side[: self.n_walls]
+        self.wall_side = np.array(side)  # the wall-side bits of the wall particles
         normal_axis = np.column_stack([(side & (LEFT | RIGHT)) != 0,
                                        (side & (BOTTOM | TOP)) != 0])
         self.fixed = ti.Vector.field(2, ti.i32, nw)

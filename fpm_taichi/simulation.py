@@ -19,18 +19,20 @@ written so far stays.  A progress line goes to stderr every few seconds.
 from __future__ import annotations
 
 import math
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from . import __version__
+from . import __version__, restart
 from .lsq import IllConditionedStencil
 from .neighbors import NonFinitePosition
 from .krylov import serial_below
-from .output import MEASURE_EVERY, DiagnosticsWriter, write_frame
+from .output import MEASURE_EVERY, DiagnosticsWriter, frame_path, write_frame
 from .projection import Stepper
 from .runtime import current
 from .scene import Scene
@@ -38,6 +40,34 @@ from .scene import Scene
 
 class SimulationUnstable(RuntimeError):
     """The run blew up; the message says where and when."""
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C stopped the run after a step, with a last frame; the message says where."""
+
+
+class _Interrupt:
+    """While installed (in the main thread only), the first Ctrl-C sets ``requested``
+    so that the run stops after the step under way; a second one interrupts at once."""
+
+    def __init__(self):
+        self.requested = False
+        self._previous = None
+
+    def install(self):
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+
+    def _handle(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        print("\nstopping after this step (Ctrl-C again to stop at once)", file=sys.stderr)
+
+    def restore(self):
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
 
 
 @dataclass
@@ -60,12 +90,19 @@ def frame_meta(scene: Scene) -> dict:
 def run_scene(scene: Scene, out_dir=None, *, frame_every: int = 50,
               max_steps: int | None = None, progress: bool = True,
               stepper: Stepper | None = None, on_step=None,
-              measure_every: int = MEASURE_EVERY) -> RunResult:
-    """Run ``scene`` to ``scene.t_end`` (or ``max_steps``); see the module doc.
+              measure_every: int = MEASURE_EVERY, resume: bool = False) -> RunResult:
+    """Run ``scene`` to ``scene.t_end`` (or ``max_steps``, counted from step 0); see
+    the module doc.
 
     ``out_dir=None`` writes nothing (diagnostics rows are still returned).
     ``on_step(stepper, row)`` is called after every step; when it returns True the run
-    stops there (with a last frame), as at the end time.
+    stops there (with a last frame), as at the end time.  ``resume`` continues the run
+    in ``out_dir`` from its last frame (:mod:`.restart`; ``stepper``, if given, must be
+    the one :func:`~fpm_taichi.restart.restore` made of it): diagnostics.csv keeps its
+    rows up to that frame and gets the new ones appended, and ``rows`` of the result
+    starts with the kept ones (read back from the CSV, to its 9 digits).  Ctrl-C stops
+    the run after the step under way with a last frame and raises
+    :class:`RunInterrupted`.
     """
     if isinstance(frame_every, bool) or not isinstance(frame_every, int) or frame_every < 1:
         raise ValueError(f"frame_every must be a positive integer; got {frame_every!r}")
@@ -75,20 +112,35 @@ def run_scene(scene: Scene, out_dir=None, *, frame_every: int = 50,
             or measure_every < 1:
         raise ValueError(f"measure_every must be a positive integer; got "
                          f"{measure_every!r}")
+    if resume and out_dir is None:
+        raise ValueError("resume needs the run directory (out_dir)")
     start = time.perf_counter()
+    out = Path(out_dir) if out_dir is not None else None
+    if resume and stepper is None:
+        stepper = restart.restore(scene, restart.last_frame(out))
     stepper = stepper or Stepper(scene)
     stepper.measure_every = measure_every
-    out = Path(out_dir) if out_dir is not None else None
     meta = {**frame_meta(scene), "pressure_form": stepper.pressure_form}
-    writer = DiagnosticsWriter(out / "diagnostics.csv") if out else None
     result = RunResult(stepper, 0, 0.0, out)
+    if resume:
+        result.rows = restart.truncate_rows(out / "diagnostics.csv", "step",
+                                            stepper.step_index)
+    writer = DiagnosticsWriter(out / "diagnostics.csv", append=resume) if out else None
 
     def frame():
         if out is not None:
-            result.frames.append(write_frame(out, stepper.step_index, stepper.t,
-                                             stepper.state.to_numpy(), meta))
+            arrays, restart_meta = restart.checkpoint(stepper)
+            result.frames.append(write_frame(out, stepper.step_index, stepper.t, arrays,
+                                             {**meta, "restart": restart_meta}))
 
-    frame()
+    def final_frame():
+        """The frame of the current step, unless it was written already."""
+        if out is not None and (not result.frames
+                                or result.frames[-1] != frame_path(out, stepper.step_index)):
+            frame()
+
+    if not resume:
+        frame()
     if progress:
         limit = serial_below()
         krylov = f"serial (below {limit} particles)" if stepper.n < limit else "parallel"
@@ -96,7 +148,9 @@ def run_scene(scene: Scene, out_dir=None, *, frame_every: int = 50,
               f"{', '.join(stepper.features.stage_names())}; pressure: "
               f"{stepper.pressure_form} form; Krylov iterations: {krylov}", file=sys.stderr)
     last_print = time.perf_counter()
+    interrupt = _Interrupt()
     try:
+        interrupt.install()
         while stepper.t < scene.t_end * (1 - 1e-12):
             if max_steps is not None and stepper.step_index >= max_steps:
                 break
@@ -117,15 +171,21 @@ def run_scene(scene: Scene, out_dir=None, *, frame_every: int = 50,
             stop = on_step is not None and on_step(stepper, row)
             if stepper.step_index % frame_every == 0:
                 frame()
+            if interrupt.requested:
+                final_frame()
+                raise RunInterrupted(
+                    f"interrupted at step {stepper.step_index}, t = {stepper.t:.6g}"
+                    + (f"; the last frame is {result.frames[-1]}: continue with the "
+                       f"same command and --resume" if out is not None else ""))
             if stop:
                 break
             now = time.perf_counter()
             if progress and now - last_print > 5.0:
                 last_print = now
                 _progress(scene, stepper, row, now - start)
-        if not result.frames or result.frames[-1].name != f"frame_{stepper.step_index:06d}.npz":
-            frame()
+        final_frame()
     finally:
+        interrupt.restore()
         if writer:
             writer.close()
     result.steps = stepper.step_index

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from fpm_taichi.cli import main
+from fpm_taichi.output import read_diagnostics
 
 
 def _run(*args, timeout=300):
@@ -85,17 +86,35 @@ def test_verify_json_and_thread_independence(tmp_path):
         assert one["l2_error"] == two["l2_error"] and one["iterations"] == two["iterations"]
 
 
-def test_run_laplace_writes_summary(tmp_path):
+def test_run_laplace_writes_summary_and_resumes(tmp_path, capsys):
     import json
 
     from fpm_taichi.cli import main
 
-    assert main(["run", "laplace", "--steps", "3", "--out", str(tmp_path), "--png",
-                 "none", "--quiet", "--set", "curvature_passes=4"]) == 0
+    command = ["run", "laplace", "--png", "none", "--quiet", "--set", "curvature_passes=4"]
+    assert main(command + ["--steps", "3", "--out", str(tmp_path)]) == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["exact"] == 4.0 and summary["steps"] == 3
     for key in ("jump", "relative_error", "max_speed", "capillary_number"):
         assert key in summary
+    # the directory now holds a run: kept (the check comes before the runtime starts),
+    # and continued with --resume
+    assert main(command + ["--steps", "3", "--out", str(tmp_path)]) == 2
+    assert "already holds a run" in capsys.readouterr().err
+    assert main(command + ["--steps", "5", "--resume", str(tmp_path)]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["steps"] == 5
+    assert list(read_diagnostics(tmp_path / "diagnostics.csv")["step"]) == [1, 2, 3, 4, 5]
+    assert main(command + ["--resume", str(tmp_path / "none")]) == 2
+    assert "holds no frames" in capsys.readouterr().err
+
+
+def test_the_resume_hint_repeats_the_command_with_resume():
+    from fpm_taichi.cli import resume_command
+
+    argv = ["run", "rising-bubble", "--dx", "0.0125", "--out", "out/b b", "--overwrite"]
+    assert resume_command(argv, "out/b b") == \
+        "fpm-taichi run rising-bubble --dx 0.0125 --resume 'out/b b'"
 
 
 def test_run_scene_from_toml_and_bad_set(tmp_path, capsys):
@@ -112,8 +131,6 @@ def test_run_scene_from_toml_and_bad_set(tmp_path, capsys):
 def test_run_rayleigh_taylor_short(tmp_path, capsys):
     from fpm_taichi.cli import main
 
-    from fpm_taichi.output import read_diagnostics
-
     assert main(["run", "rayleigh-taylor", "--steps", "3", "--dx", "0.0125", "--out",
                  str(tmp_path), "--png", "none", "--quiet", "--measure-every", "2"]) == 0
     assert "growth rate 8.372" in capsys.readouterr().out
@@ -129,7 +146,7 @@ def test_run_rising_bubble_short(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "2 steps to t = " in out and "errors against the benchmark" in out
     header = (tmp_path / "series.csv").read_text().splitlines()[0]
-    assert header == "t,y_c,V_c,circularity,area"
+    assert header == "step,t,y_c,V_c,circularity,area"
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["steps"] == 2 and set(summary["errors"]) == set(summary["reference"])
     assert list((tmp_path / "png").glob("*.png"))

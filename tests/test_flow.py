@@ -167,7 +167,7 @@ def test_run_writes_frames_and_diagnostics_and_renders(tmp_path):
     assert [read_frame(f)["step"] for f in frames] == [0, 2, 4]
     frame = read_frame(frames[-1])
     assert set(frame["meta"]) == {"scene", "version", "arch", "precision",
-                                  "pressure_form"}
+                                  "pressure_form", "restart"}
     assert frame["meta"]["pressure_form"] == "fpm"
     assert frame["meta"]["precision"] == "f64" and frame["x"].shape[1] == 2
     diag = read_diagnostics(tmp_path / "diagnostics.csv")

@@ -48,16 +48,20 @@ def _area_change(move_jacobian: bool) -> float:
     return _marked_area(stepper) / start - 1.0
 
 
+# slow (two 20-step vortex runs, about 30 s with a cold kernel cache): the term is
+# off by default
 @pytest.fixture(scope="module")
 def changes():
     return {flag: _area_change(flag) for flag in (False, True)}
 
 
+@pytest.mark.slow
 def test_the_move_gains_area_in_a_vortex_without_the_jacobian_term(changes):
     # measured: +5.1 % in 21 steps (dt about 0.015; (pi dt)^2 = 0.2 % a step at the centre)
     assert changes[False] > 0.03
 
 
+@pytest.mark.slow
 def test_the_jacobian_term_removes_most_of_that_gain(changes):
     # measured: +0.52 %
     assert abs(changes[True]) < 0.2 * changes[False]

@@ -153,10 +153,11 @@ def test_short_run_rises_like_the_reference(tmp_path):
 
     s = run_bubble(1 / 24, tmp_path, t_end=0.5, progress=False)
     series = np.loadtxt(tmp_path / "series.csv", delimiter=",", skiprows=1)
-    assert series.shape == (s["steps"] + 1, 5)
+    assert series.shape == (s["steps"] + 1, 6)  # step, t, y_c, V_c, circularity, area
+    assert np.array_equal(series[:, 0], np.arange(s["steps"] + 1))
     saved = json.loads((tmp_path / "summary.json").read_text())
     assert saved["y_c_end"] == s["y_c_end"] and "series" not in saved
-    t, y_c, v_c = series[:, 0], series[:, 1], series[:, 2]
+    t, y_c, v_c = series[:, 1], series[:, 2], series[:, 3]
     ref = reference_series()
     assert np.all(np.diff(y_c[t > 0.2]) > 0)              # rising
     assert y_c[-1] - y_c[0] == pytest.approx(np.interp(0.5, ref["t"], ref["y_c"]) - 0.5,

@@ -1,0 +1,108 @@
+"""Checkpoints, resumed runs, Ctrl-C and the run-directory rule (:mod:`fpm_taichi.restart`)."""
+
+import signal
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from fpm_taichi.bubble_study import run_bubble
+from fpm_taichi.output import list_frames, read_diagnostics, read_frame
+from fpm_taichi.projection import Stepper
+from fpm_taichi.restart import check_scene, prepare_run_dir, restore
+from fpm_taichi.scene import Numerics, Phase, Scene
+from fpm_taichi.scenes.rising_bubble import rising_bubble_scene
+from fpm_taichi.shapes import Circle
+from fpm_taichi.simulation import RunInterrupted, run_scene
+
+STEPS = 6
+DX = 1 / 16
+CAP = 4096  # as in tests/test_flow.py
+
+
+def _final(out):
+    frame = read_frame(list_frames(out)[-1])
+    return frame["step"], {k: frame[k] for k in ("x", "v", "p", "q")}
+
+
+@pytest.fixture(scope="module")
+def bubble_runs(tmp_path_factory):
+    """A coarse rising bubble (gravity, so that the pressure unknown's warm start is not
+    the reported pressure; surface tension; free-slip and no-slip walls; particle
+    management) run to step 6 at once, and to step 3 and then resumed to 6."""
+    root = tmp_path_factory.mktemp("bubble")
+    whole = run_bubble(DX, root / "whole", max_steps=STEPS, frame_every=5, progress=False)
+    run_bubble(DX, root / "parts", max_steps=3, frame_every=5, progress=False)
+    parts = run_bubble(DX, root / "parts", max_steps=STEPS, frame_every=5, progress=False,
+                       resume=True)
+    return root, whole, parts
+
+
+def test_a_resumed_run_is_bitwise_the_uninterrupted_one(bubble_runs):
+    root, whole, parts = bubble_runs
+    rows = read_diagnostics(root / "whole" / "diagnostics.csv")
+    assert rows["inserted"].sum() + rows["merged"].sum() > 0  # management acted
+    (step_a, a), (step_b, b) = _final(root / "whole"), _final(root / "parts")
+    assert step_a == step_b == STEPS
+    for key in a:
+        assert np.array_equal(a[key], b[key]), key
+    resumed_rows = read_diagnostics(root / "parts" / "diagnostics.csv")
+    assert list(resumed_rows["step"]) == list(range(1, STEPS + 1))
+    assert np.array_equal(resumed_rows["t"], rows["t"])
+    # the series (a row per step, the first ones read back from series.csv)
+    for key in ("t", "y_c", "V_c", "circularity", "area"):
+        assert len(parts["series"][key]) == STEPS + 1
+        assert np.allclose(parts["series"][key], whole["series"][key], rtol=1e-8), key
+    assert parts["y_c_end"] == whole["y_c_end"] and parts["steps"] == STEPS
+
+
+def _drop():
+    """The drop of tests/test_flow.py (same capacity: its kernels are compiled there)."""
+    return Scene(name="t", domain=(0, 0, 1, 1), dx=1 / 24, t_end=1.0, sigma=1.0,
+                 phases=(Phase("a", 1.0, 0.1),
+                         Phase("b", 2.0, 0.2, region=Circle(0.5, 0.5, 0.25))),
+                 velocity=lambda x, y: (0.1 * np.sin(np.pi * y), 0.05 * np.cos(np.pi * x)),
+                 numerics=Numerics(manage_every=0))
+
+
+def test_ctrl_c_stops_after_the_step_with_a_frame_and_the_csv_closed(tmp_path):
+    """The signal is raised from the step callback during step 2 of 4: the run ends
+    after that step with its frame (not a frame step, so the frame is written for it),
+    a CSV row per step taken, the handler put back and the continuation in the message.
+    (Continuing from such a frame: the test above.)"""
+    scene = _drop()
+    before = signal.getsignal(signal.SIGINT)
+
+    def interrupt_at_2(stepper, row):
+        if stepper.step_index == 2:
+            signal.raise_signal(signal.SIGINT)
+        return False
+
+    with pytest.raises(RunInterrupted, match="step 2.*frame_000002.npz.*--resume"):
+        run_scene(scene, tmp_path, frame_every=5, max_steps=4, progress=False,
+                  on_step=interrupt_at_2, stepper=Stepper(scene, capacity=CAP))
+    assert signal.getsignal(signal.SIGINT) is before
+    assert [read_frame(f)["step"] for f in list_frames(tmp_path)] == [0, 2]
+    assert list(read_diagnostics(tmp_path / "diagnostics.csv")["step"]) == [1, 2]
+
+
+def test_resuming_checks_the_scene_and_the_directory(bubble_runs, tmp_path):
+    root, _, _ = bubble_runs
+    scene = rising_bubble_scene(dx=DX)
+    last = list_frames(root / "whole")[-1]
+    with pytest.raises(ValueError, match="scene differs.*sigma"):
+        restore(replace(scene, sigma=1.0), last)
+    check_scene(replace(scene, t_end=5.0), read_frame(last)["meta"], last)  # extends
+    prepare_run_dir(root / "whole", resume=True)  # has frames: fine
+    with pytest.raises(ValueError, match="already holds a run.*--overwrite.*--resume"):
+        prepare_run_dir(root / "whole")
+    with pytest.raises(ValueError, match="give one of them"):
+        prepare_run_dir(root / "whole", overwrite=True, resume=True)
+    (tmp_path / "frames").mkdir()
+    (tmp_path / "diagnostics.csv").write_text("step\n1\n")
+    (tmp_path / "keep.txt").write_text("not ours")
+    prepare_run_dir(tmp_path, overwrite=True)
+    assert [p.name for p in tmp_path.iterdir()] == ["keep.txt"]
+    with pytest.raises(ValueError, match="holds no frames"):
+        prepare_run_dir(tmp_path, resume=True)
+    prepare_run_dir(tmp_path / "new")  # an empty or missing directory: fine
