@@ -116,6 +116,11 @@ class Numerics:
         "Area drift of the move").
     manage_every : particle management (holes, merging) every this many steps; 0 = off.
     hole_radius : a hole is a disc of this radius (in units of h) with no particle.
+        The default 0.33 h (0.99 dx, h = 3 dx) finds the holes of a lattice stretched
+        twofold along one axis (its columns 2 dx apart: a candidate at r from a particle
+        towards the next column is empty while r < dx); with 0.4 h (1.2 dx) the cloud
+        could stretch until least squares degenerated (docs/validation.md, "The cloud
+        stretches below the bubble").
     merge_radius : same-phase particles closer than this (in units of h) are merged.
     """
 
@@ -138,7 +143,7 @@ class Numerics:
     mirror_walls: bool = True
     move_jacobian: bool = False
     manage_every: int = 1
-    hole_radius: float = 0.4
+    hole_radius: float = 0.33
     merge_radius: float = 0.15
 
     def __post_init__(self):
