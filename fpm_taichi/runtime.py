@@ -176,10 +176,24 @@ def make_room(trees: int = MAX_FIELD_TREES // 2) -> bool:
     before a restart is invalid afterwards."""
     if _current is None or field_trees() + trees <= MAX_FIELD_TREES:
         return False
-    info = _current
-    init(info.requested_arch, info.precision, threads=info.threads,
-         cache_dir=info.cache_dir, quiet=True)
+    restart()
     return True
+
+
+def restart() -> RuntimeInfo:
+    """Restart the running runtime with its settings (arch, precision, threads, cache).
+
+    Every field and object built before is invalid afterwards.  The restart also writes
+    the kernels compiled so far to the offline cache: Taichi writes it only when a
+    runtime ends, and it compiles a kernel anew for every new set of fields, so with a
+    cold cache a second Stepper like the first compiles again (measured: 11.8 s for its
+    first step, against 2.9 s after a restart, on the 2-core VM).
+    """
+    if _current is None:
+        raise RuntimeError("restart() needs a running runtime: call init() first")
+    info = _current
+    return init(info.requested_arch, info.precision, threads=info.threads,
+                cache_dir=info.cache_dir, quiet=True)
 
 
 def cuda_available() -> bool:

@@ -9,7 +9,11 @@ Taichi keeps every field until the runtime restarts, and its LLVM backends hold 
 the runtime restarts, with the same settings, before a module when more than half of
 that room is taken (the largest module, test_flow, takes about 200).  Not more often:
 a restart costs the kernels' reload (restarting before every module measured 599 s
-against 428 s for the suite with a warm kernel cache).
+against 428 s for the suite with a warm kernel cache).  But Taichi writes the kernels
+it compiled to the cache only when a runtime ends, and compiles a kernel anew for every
+new set of fields: with a cold cache (CI) every Stepper of a module compiles what the
+one before it compiled.  Modules marked ``fresh_runtime`` therefore restart before each
+test (``compiled_kernels_to_disk``).
 """
 
 import os
@@ -36,4 +40,16 @@ def room_for_fields(taichi_runtime):
     from fpm_taichi import runtime
 
     runtime.make_room(runtime.MAX_FIELD_TREES // 2)
+
+
+@pytest.fixture(autouse=True)
+def compiled_kernels_to_disk(request, room_for_fields):
+    """Before each test of a module marked ``fresh_runtime`` (modules whose tests build
+    their own Steppers and keep no fields across tests), restart the runtime, which
+    writes the kernels compiled so far to the offline cache: with a cold cache the next
+    Stepper then loads them instead of compiling them again (module doc)."""
+    if request.node.get_closest_marker("fresh_runtime"):
+        from fpm_taichi import runtime
+
+        runtime.restart()
 

@@ -12,7 +12,9 @@ from fpm_taichi.scene import Numerics, Phase, Scene
 from fpm_taichi.shapes import Circle, Rectangle
 from fpm_taichi.simulation import SimulationUnstable, run_scene
 
-CAP = 4096  # one capacity for every stepper here: kernels compile once
+pytestmark = pytest.mark.fresh_runtime  # tests/conftest.py
+
+CAP = 4096  # one capacity for every stepper here: its kernels are compiled once (conftest)
 FREE = {s: "free-slip" for s in ("left", "right", "bottom", "top")}
 
 

@@ -15,6 +15,8 @@ from fpm_taichi.scene import Numerics, Phase, Scene, pressure_form
 from fpm_taichi.shapes import Circle
 from fpm_taichi.state import FLUID, WALL
 
+pytestmark = pytest.mark.fresh_runtime  # tests/conftest.py
+
 
 def _operator_errors(points):
     """Max errors of G_k(f) against grad f / rho and of L_k(f) against

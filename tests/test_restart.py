@@ -15,6 +15,8 @@ from fpm_taichi.scenes.rising_bubble import rising_bubble_scene
 from fpm_taichi.shapes import Circle
 from fpm_taichi.simulation import RunInterrupted, run_scene
 
+pytestmark = pytest.mark.fresh_runtime  # tests/conftest.py
+
 STEPS = 6
 DX = 1 / 16
 CAP = 4096  # as in tests/test_flow.py

@@ -11,6 +11,8 @@ from fpm_taichi.bubble_metrics import circularity, colour_on_grid, contour_lines
     contour_measures, volume_average
 from fpm_taichi.scenes.rising_bubble import rising_bubble_scene
 
+pytestmark = pytest.mark.fresh_runtime  # tests/conftest.py
+
 ALPHA = 6.25  # the solver's default weight exponent
 
 

@@ -10,6 +10,8 @@ from fpm_taichi.interface_amplitude import (LINEAR_LIMIT, fit_growth_rate, linea
                                             mode_amplitude, oscillation)
 from fpm_taichi.scenes.rayleigh_taylor import rayleigh_taylor_scene
 
+pytestmark = pytest.mark.fresh_runtime  # tests/conftest.py
+
 K = 2 * math.pi / 0.2
 
 
