@@ -168,6 +168,31 @@ def test_make_room_restarts_with_the_same_settings_and_frees_every_field(tmp_pat
     assert "the probe" in result["error"] and "make_room" in result["error"]
 
 
+def test_restart_writes_the_compiled_kernels_to_the_cache(tmp_path):
+    """Taichi writes its offline cache when a runtime ends: runtime.restart() (what the
+    test modules marked fresh_runtime do) makes the kernels compiled so far loadable."""
+    result, _ = run_python(f"""
+        import json, os
+        from fpm_taichi import runtime
+        from fpm_taichi.state import ParticleState
+        try:
+            runtime.restart()
+        except RuntimeError as error:
+            out = {{"error": str(error)}}
+        runtime.init("cpu", "f64", threads=1, cache_dir={str(tmp_path)!r})
+        ParticleState(16).set_particles([[0.0, 0.0]])  # compiles kernels
+        files = lambda: sum(len(f) for _, _, f in os.walk({str(tmp_path)!r}))
+        out["before"] = files()
+        info = runtime.restart()
+        out["after"] = files()
+        out["settings"] = [info.arch, info.precision, info.threads, info.cache_dir]
+        print(json.dumps(out))
+    """)
+    assert "init() first" in result["error"]
+    assert result["before"] == 0 and result["after"] > 0
+    assert result["settings"] == ["cpu", "f64", 1, str(tmp_path)]
+
+
 def test_stepper_refuses_to_build_past_taichis_field_limit(monkeypatch):
     from fpm_taichi.projection import Stepper
     from fpm_taichi.scenes.laplace import laplace_scene
