@@ -50,7 +50,7 @@ def _coupled_operator_error(points):
 def test_coupled_viscous_operator_is_the_full_stress_and_converges():
     """The pair stencils mu_ij (l_ij + 2 d_k d_l) reproduce the whole stress of a
     variable viscosity; dropping the transpose pairs would leave an O(1) error
-    (mu grad div v + (grad v)^T grad mu = (6 + 9 a x, 0) here)."""
+    (the transpose and bulk pairs give (6 + 11 a x, 0) here)."""
     coarse, fine = _coupled_operator_error(24), _coupled_operator_error(48)
     assert fine < 0.03  # of a force 8 to 15.5 (measured 0.0145 at 24 and 0.0088 at 48)
     assert coarse / fine > 1.3  # converging (measured 1.66)
