@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +42,7 @@ from .state import numpy_dtype
 # the files a run writes into its directory (what --overwrite removes)
 RUN_FILES = ("diagnostics.csv", "series.csv", "summary.json")
 RUN_DIRS = ("frames", "png")
+_ADDRESS = re.compile(r" at 0x[0-9a-fA-F]+")
 
 
 def checkpoint(stepper) -> tuple[dict, dict]:
@@ -67,8 +69,19 @@ def last_frame(out_dir) -> Path:
 
 
 def _comparable(description: dict) -> dict:
-    """A scene description as JSON reads it back, without t_end."""
-    out = json.loads(json.dumps(description))
+    """A scene description as JSON reads it back, without t_end, and with the memory
+    addresses of functions (initial velocity, displacement, regions) left out of their
+    reprs: a function is compared by its name."""
+    def strip(value):
+        if isinstance(value, str):
+            return _ADDRESS.sub("", value)
+        if isinstance(value, list):
+            return [strip(v) for v in value]
+        if isinstance(value, dict):
+            return {k: strip(v) for k, v in value.items()}
+        return value
+
+    out = strip(json.loads(json.dumps(description)))
     out.pop("t_end", None)
     return out
 

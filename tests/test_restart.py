@@ -1,5 +1,6 @@
 """Checkpoints, resumed runs, Ctrl-C and the run-directory rule (:mod:`fpm_taichi.restart`)."""
 
+import json
 import signal
 from dataclasses import replace
 
@@ -95,6 +96,17 @@ def test_resuming_checks_the_scene_and_the_directory(bubble_runs, tmp_path):
     with pytest.raises(ValueError, match="scene differs.*sigma"):
         restore(replace(scene, sigma=1.0), last)
     check_scene(replace(scene, t_end=5.0), read_frame(last)["meta"], last)  # extends
+    # a scene with a function (the Rayleigh-Taylor displacement), built anew as a
+    # resumed command builds it: the function is another object, with the same name
+    from fpm_taichi.scenes.rayleigh_taylor import rayleigh_taylor_scene
+
+    first = rayleigh_taylor_scene()  # kept alive: the second function is elsewhere
+    meta = {"restart": {}, "scene": first.describe()}
+    second = rayleigh_taylor_scene()
+    assert second.describe()["displacement"] != meta["scene"]["displacement"]
+    check_scene(second, json.loads(json.dumps(meta)), "rt")
+    with pytest.raises(ValueError, match="sigma"):
+        check_scene(rayleigh_taylor_scene(sigma=0.01), meta, "rt")
     prepare_run_dir(root / "whole", resume=True)  # has frames: fine
     with pytest.raises(ValueError, match="already holds a run.*--overwrite.*--resume"):
         prepare_run_dir(root / "whole")
