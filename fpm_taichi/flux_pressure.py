@@ -185,10 +185,12 @@ class FluxPressure:
     its values) and :meth:`correct`.
     """
 
-    def __init__(self, neighbors, alpha: float, n_walls: int):
+    def __init__(self, neighbors, alpha: float, n_walls: int, hessian: bool = False):
         cap = neighbors.capacity
         self.wall_offset = ti.field(float, max(int(n_walls), 1))
-        self.ops = DerivativeOperators(neighbors, alpha, fit="difference")
+        # hessian: also the second-derivative stencils, for a flux viscous solve that
+        # shares these stencils (:mod:`.flux_viscous`, implicit transpose term)
+        self.ops = DerivativeOperators(neighbors, alpha, fit="difference", hessian=hessian)
         self.n_walls = int(n_walls)
         self.psi = ti.field(float, cap)
         self.rhs = ti.field(float, cap)

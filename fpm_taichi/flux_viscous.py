@@ -221,10 +221,10 @@ def _coupled_rows(n: ti.i32, n_walls: ti.i32, index: ti.template(), count: ti.te
             own_other = 0.0
             for m in range(c):
                 mu_ij = pair_viscosity(mu, i, index[i, m], mean)
-                t = 2.0 * mu_ij
                 s2 = second[i, m]
-                same = scale * (mu_ij * coef[i, m][2] + t * (s2[0] * (1 - k) + s2[2] * k))
-                cross = scale * t * s2[1]
+                same = scale * (mu_ij * coef[i, m][2]
+                                + (2.0 * mu_ij) * (s2[0] * (1 - k) + s2[2] * k))
+                cross = scale * (2.0 * mu_ij) * s2[1]
                 off[r, m] = -same
                 off[r, c + m] = -cross
                 d += same

@@ -391,18 +391,20 @@ class Stepper:
 
         self.fields = _Fields(cap)
         self.pressure_form = pressure_form(scene)
-        self.flux = FluxPressure(self.neighbors, num.alpha, self.n_walls) \
+        flux_viscous = self.features.viscous and num.viscous_form == "flux"
+        implicit_transpose = flux_viscous and num.viscous_transpose == "implicit"
+        self.flux = FluxPressure(self.neighbors, num.alpha, self.n_walls,
+                                 hessian=implicit_transpose) \
             if self.pressure_form == "flux" else None
         self.pressure = None if self.flux else EllipticSolver(self.neighbors, num.alpha)
-        flux_viscous = self.features.viscous and num.viscous_form == "flux"
         self.viscous = [EllipticSolver(self.neighbors, num.alpha,
                                        pde_weight=num.viscous_pde_weight)
                         for _ in range(2)] \
             if self.features.viscous and not flux_viscous else []
-        # the implicit transpose term needs second-derivative stencils of its own
-        share = self.flux is not None and num.viscous_transpose == "explicit"
+        # one set of difference-fit stencils when both steps are in flux form
         self.flux_viscous = FluxViscous(self.neighbors, num.alpha, self.n_walls,
-                                        self.fixed, ops=self.flux.ops if share else None,
+                                        self.fixed,
+                                        ops=self.flux.ops if self.flux else None,
                                         transpose=num.viscous_transpose,
                                         pair_viscosity=num.pair_viscosity) \
             if flux_viscous else None
