@@ -29,8 +29,8 @@ import numpy as np
 
 
 def _package_system(size, density_ratio):
-    from fpm_taichi.projection import Stepper
-    from fpm_taichi.scenes.laplace import laplace_scene
+    from fpm_taichi.flow.projection import Stepper
+    from fpm_taichi.studies.scenes.laplace import laplace_scene
 
     scene = laplace_scene(radius=0.25, sigma=1.0, density_ratio=density_ratio,
                           viscosity=0.1, dx=0.25 / size)
@@ -100,7 +100,7 @@ def main(argv=None):
     import pyamg
 
     import fpm_taichi as ft
-    from fpm_taichi.bench import machine_info
+    from fpm_taichi.bench.kernel_bench import machine_info
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sizes", default="48,96")

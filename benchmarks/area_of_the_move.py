@@ -7,7 +7,7 @@ Runs the rising bubble of ``fpm-taichi run rising-bubble`` at dx = 1/40 (density
 10: test case 1; 1000: bubble density 1, viscosity 0.1) with particle management off,
 for ``--steps`` steps, then takes three more steps, and for each splits the area change
 of the bubble's Voronoi cells (exact cells,
-:func:`fpm_taichi.bubble_metrics.voronoi_area`) over the step, A(x + d) - A(x) with
+:func:`fpm_taichi.studies.bubble_metrics.voronoi_area`) over the step, A(x + d) - A(x) with
 d the particles' displacement, into its parts linear and quadratic in d, from
 A(x + d/2) and A(x + d):
 
@@ -21,8 +21,8 @@ div v = 0 leaves.  Numbers measured with it: docs/validation.md, "Area drift of 
 
 import argparse
 
-from fpm_taichi import runtime
-from fpm_taichi.bubble_metrics import voronoi_area
+from fpm_taichi.engine import runtime
+from fpm_taichi.studies.bubble_metrics import voronoi_area
 
 
 def main():
@@ -33,10 +33,10 @@ def main():
     parser.add_argument("--steps", type=int, default=30)
     args = parser.parse_args()
     runtime.init("cpu", "f64")
-    from fpm_taichi.projection import Stepper
-    from fpm_taichi.scene import Numerics
-    from fpm_taichi.scenes.rising_bubble import rising_bubble_scene
-    from fpm_taichi.state import FLUID
+    from fpm_taichi.flow.projection import Stepper
+    from fpm_taichi.flow.scene import Numerics
+    from fpm_taichi.studies.scenes.rising_bubble import rising_bubble_scene
+    from fpm_taichi.engine.state import FLUID
 
     fluids = dict(rho_bubble=1.0, mu_bubble=0.1) if args.density_ratio == 1000 else {}
     numerics = Numerics(manage_every=0, pressure_form=args.form,

@@ -7,7 +7,7 @@ and once with the loop serialized (``ti.loop_config(serialize=True)``), and an e
 kernel gives the bare launch; each is timed over 500 calls after a warm-up.  On the
 2-core VM of docs/benchmarks.md a parallel loop costs about 0.1 ms more than a serial
 one whatever its length (the thread pool's dispatch), which is why the Krylov
-iterations of small systems run serially (:mod:`fpm_taichi.krylov`).
+iterations of small systems run serially (:mod:`fpm_taichi.engine.krylov`).
 """
 
 import argparse

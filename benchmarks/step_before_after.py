@@ -26,8 +26,8 @@ CHILD = """
 import json, sys, time
 import fpm_taichi as ft
 ft.init("cpu", "f64")
-from fpm_taichi.projection import Stepper
-from fpm_taichi.scenes.laplace import laplace_scene
+from fpm_taichi.flow.projection import Stepper
+from fpm_taichi.studies.scenes.laplace import laplace_scene
 size, steps, warmup = (int(a) for a in sys.argv[1:4])
 st = Stepper(laplace_scene(radius=0.25, sigma=1.0, density_ratio=10.0, viscosity=0.1,
                            dx=0.25 / size))

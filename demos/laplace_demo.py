@@ -11,8 +11,8 @@ import argparse
 from pathlib import Path
 
 import fpm_taichi as fpm
-from fpm_taichi.laplace_study import run_laplace
-from fpm_taichi.render import render_run
+from fpm_taichi.studies.laplace_study import run_laplace
+from fpm_taichi.io.render import render_run
 
 
 def main():

@@ -20,8 +20,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import fpm_taichi  # noqa: E402
-from fpm_taichi.clouds import jittered_box  # noqa: E402
-from fpm_taichi.verify import PROBLEMS, UNIT_SQUARE, ManufacturedSolver, \
+from fpm_taichi.engine.clouds import jittered_box  # noqa: E402
+from fpm_taichi.studies.verify import PROBLEMS, UNIT_SQUARE, ManufacturedSolver, \
     run_poisson_verification  # noqa: E402
 
 
@@ -29,7 +29,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--points", type=int, default=64,
                         help="points per side on the finest cloud (default 64)")
-    parser.add_argument("--arch", default="cpu", choices=fpm_taichi.runtime.ARCHES)
+    parser.add_argument("--arch", default="cpu", choices=fpm_taichi.engine.runtime.ARCHES)
     parser.add_argument("--out", type=Path, default=Path("out/poisson"))
     args = parser.parse_args(argv)
     if args.points < 16 or args.points % 4:

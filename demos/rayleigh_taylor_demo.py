@@ -17,8 +17,8 @@ import argparse
 from pathlib import Path
 
 import fpm_taichi as fpm
-from fpm_taichi.render import render_run
-from fpm_taichi.rt_nonlinear import run_long
+from fpm_taichi.io.render import render_run
+from fpm_taichi.studies.rt_nonlinear import run_long
 
 
 def main():

@@ -18,8 +18,8 @@ import argparse
 from pathlib import Path
 
 import fpm_taichi as fpm
-from fpm_taichi.bubble_study import LABELS, QUANTITIES, figure, run_bubble
-from fpm_taichi.render import render_run
+from fpm_taichi.studies.bubble_study import LABELS, QUANTITIES, figure, run_bubble
+from fpm_taichi.io.render import render_run
 
 
 def main():

@@ -5,7 +5,7 @@
 The offline kernel cache is pinned to ``.taichi_cache`` at the repository root (unless
 ``FPM_TAICHI_CACHE`` is already set), so kernels compile once per machine.
 Taichi keeps every field until the runtime restarts, and its LLVM backends hold at most
-512 groups of them (``fpm_taichi.runtime``): the suite builds more Steppers than fit, so
+512 groups of them (``fpm_taichi.engine.runtime``): the suite builds more Steppers than fit, so
 the runtime restarts, with the same settings, before a module when more than half of
 that room is taken (the largest module, test_flow, takes about 200).  Not more often:
 a restart costs the kernels' reload (restarting before every module measured 599 s
@@ -29,7 +29,7 @@ TEST_ARCH = os.environ.get("FPM_TAICHI_TEST_ARCH", "cpu")
 @pytest.fixture(scope="session", autouse=True)
 def taichi_runtime():
     """Start the runtime once (float64) for every test of the session."""
-    from fpm_taichi import runtime
+    from fpm_taichi.engine import runtime
 
     return runtime.init(TEST_ARCH, "f64")
 
@@ -37,7 +37,7 @@ def taichi_runtime():
 @pytest.fixture(scope="module", autouse=True)
 def room_for_fields(taichi_runtime):
     """Free every field of the modules before when little room is left (module doc)."""
-    from fpm_taichi import runtime
+    from fpm_taichi.engine import runtime
 
     runtime.make_room(runtime.MAX_FIELD_TREES // 2)
 
@@ -49,7 +49,7 @@ def compiled_kernels_to_disk(request, room_for_fields):
     writes the kernels compiled so far to the offline cache: with a cold cache the next
     Stepper then loads them instead of compiling them again (module doc)."""
     if request.node.get_closest_marker("fresh_runtime"):
-        from fpm_taichi import runtime
+        from fpm_taichi.engine import runtime
 
         runtime.restart()
 

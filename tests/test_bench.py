@@ -15,7 +15,7 @@ SIZES = [2000, 4000]
 
 SCRIPT = textwrap.dedent("""
     import json, sys
-    from fpm_taichi.bench import kernel_benchmark, format_table
+    from fpm_taichi.bench.kernel_bench import kernel_benchmark, format_table
     result = kernel_benchmark({sizes!r}, precisions=("f64",), repeats=1, rtol=1e-10,
                               scipy_direct_max=3000)
     result["table"] = format_table(result)

@@ -6,11 +6,11 @@ Poiseuille channel, a coarse two-layer run, and (slow) the whole validation of
 import numpy as np
 import pytest
 
-from fpm_taichi.projection import Features, Stepper, gravity_parts
-from fpm_taichi.scene import Numerics, Phase, Scene
-from fpm_taichi.scenes.channel import exact_velocity, poiseuille_scene, \
+from fpm_taichi.flow.projection import Features, Stepper, gravity_parts
+from fpm_taichi.flow.scene import Numerics, Phase, Scene
+from fpm_taichi.studies.scenes.channel import exact_velocity, poiseuille_scene, \
     two_layer_channel_scene
-from fpm_taichi.theory import poiseuille_startup_velocity, two_layer_channel_velocity
+from fpm_taichi.studies.theory import poiseuille_startup_velocity, two_layer_channel_velocity
 
 pytestmark = pytest.mark.fresh_runtime  # tests/conftest.py
 
@@ -127,7 +127,7 @@ def test_coarse_two_layer_channel_against_the_exact_profile():
     """16 across, viscosity ratio 10, density ratio 10, nu = 1 in both fluids.  The
     smoothed viscosity jump costs 6 % of u at this resolution (docs/validation.md);
     gravity ignored or a layer at the wrong speed is far outside these bounds."""
-    from fpm_taichi.channel_study import run_steady_case
+    from fpm_taichi.studies.channel_study import run_steady_case
 
     row = run_steady_case(10.0, 16, viscosity=1.0, dt=STEADY_DT, progress=False)
     assert row["steady"] and row["max_abs_v"] < 1e-3
@@ -148,7 +148,7 @@ def test_flux_viscous_form_carries_the_stress_across_a_viscosity_ratio_of_100():
     channel).  The FPM form's grad mu . grad u over the smoothed jump loses momentum in
     the band: measured 35.4 % error of u (and a dip in u above the band).  The flux
     form with harmonic pair viscosities: measured 18.0 %."""
-    from fpm_taichi.channel_study import run_steady_case
+    from fpm_taichi.studies.channel_study import run_steady_case
 
     row = run_steady_case(100.0, 32, numerics=Numerics(viscous_form="flux"),
                           dt=STEADY_DT, progress=False)
@@ -164,7 +164,7 @@ def test_implicit_transpose_with_sharp_pair_viscosities_at_a_viscosity_ratio_of_
     viscosities of the phases themselves, with the transpose term in the operator, are
     steady and measured 12.1 % off (the flux form with the smoothed mu: 28.3 %; the FPM
     form: 48.1 %).  With the explicit transpose term the same pairs drift."""
-    from fpm_taichi.channel_study import run_steady_case
+    from fpm_taichi.studies.channel_study import run_steady_case
 
     numerics = Numerics(viscous_form="flux", viscous_transpose="implicit",
                         pair_viscosity="phase")
@@ -177,7 +177,7 @@ def test_implicit_transpose_with_sharp_pair_viscosities_at_a_viscosity_ratio_of_
 def test_channel_validation_converges():
     """The whole study: steady everywhere, the error falls under refinement for both
     viscosity ratios, and the start-up error is first order in dt."""
-    from fpm_taichi.channel_study import observed_orders, validate
+    from fpm_taichi.studies.channel_study import observed_orders, validate
 
     rows = validate((16, 32, 64), progress=False)
     steady = [r for r in rows if r["case"] == "two-layer"]

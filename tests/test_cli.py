@@ -8,12 +8,12 @@ import sys
 import numpy as np
 import pytest
 
-from fpm_taichi.cli import main
-from fpm_taichi.output import list_frames, read_diagnostics, read_frame
+from fpm_taichi.cli.main import main
+from fpm_taichi.io.output import list_frames, read_diagnostics, read_frame
 
 
 def _run(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "fpm_taichi.cli", *args],
+    return subprocess.run([sys.executable, "-m", "fpm_taichi.cli.main", *args],
                           capture_output=True, text=True, timeout=timeout,
                           env={**os.environ, "PYTHONWARNINGS": "ignore"})
 
@@ -57,7 +57,7 @@ def test_bad_arguments_give_one_clear_line(capsys, args, message):
 
 
 def test_cuda_request_without_gpu_is_a_clear_error(capsys):
-    from fpm_taichi.runtime import cuda_available
+    from fpm_taichi.engine.runtime import cuda_available
     if cuda_available():
         pytest.skip("a CUDA device is present")
     assert main(["verify", "poisson", "--arch", "cuda", "--levels", "2"]) == 2
@@ -89,7 +89,7 @@ def test_verify_json_and_thread_independence(tmp_path):
 def test_run_laplace_writes_summary_and_resumes(tmp_path, capsys):
     import json
 
-    from fpm_taichi.cli import main
+    from fpm_taichi.cli.main import main
 
     command = ["run", "laplace", "--png", "none", "--quiet", "--set", "curvature_passes=4"]
     assert main(command + ["--steps", "3", "--out", str(tmp_path)]) == 0
@@ -113,7 +113,7 @@ def test_run_laplace_writes_summary_and_resumes(tmp_path, capsys):
 
 
 def test_the_resume_hint_repeats_the_command_with_resume():
-    from fpm_taichi.cli import resume_command
+    from fpm_taichi.cli.main import resume_command
 
     argv = ["run", "rising-bubble", "--dx", "0.0125", "--out", "out/b b", "--overwrite"]
     assert resume_command(argv, "out/b b") == \
@@ -121,7 +121,7 @@ def test_the_resume_hint_repeats_the_command_with_resume():
 
 
 def test_run_scene_from_toml_and_bad_set(tmp_path, capsys):
-    from fpm_taichi.cli import main
+    from fpm_taichi.cli.main import main
 
     root = __import__("pathlib").Path(__file__).resolve().parents[1]
     assert main(["run", "scene", str(root / "demos" / "two_drops.toml"), "--steps", "2",
@@ -132,7 +132,7 @@ def test_run_scene_from_toml_and_bad_set(tmp_path, capsys):
 
 
 def test_run_rayleigh_taylor_short(tmp_path, capsys):
-    from fpm_taichi.cli import main
+    from fpm_taichi.cli.main import main
 
     assert main(["run", "rayleigh-taylor", "--steps", "3", "--dx", "0.0125", "--out",
                  str(tmp_path), "--png", "none", "--quiet", "--measure-every", "2"]) == 0

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from fpm_taichi.runtime import cuda_available
+from fpm_taichi.engine.runtime import cuda_available
 
 pytestmark = pytest.mark.cuda
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from fpm_taichi import curvature_study as cs
+from fpm_taichi.studies import curvature_study as cs
 
 SHAPES = [cs.PerturbedCircle(0.25, 0.05, m, 0.5, 0.5) for m in cs.MODES] \
     + [cs.Ellipse(0.3125, 0.2, 0.5, 0.5)]
@@ -155,8 +155,8 @@ def test_flat_filter_is_three_gaussian_filters_combined():
     (to rounding), B^k kappa the Gaussian filter of k passes, on the mode-4 cloud at
     R/dx = 12 (one stepper, its band average run for each); it keeps more of mode 4
     than B^n."""
-    from fpm_taichi import runtime
-    from fpm_taichi.projection import FIELD_TREES, Stepper
+    from fpm_taichi.engine import runtime
+    from fpm_taichi.flow.projection import FIELD_TREES, Stepper
 
     c = cs.box_side(12) / 2
     shape = cs.PerturbedCircle(0.25, cs.EPSILON, 4, c, c)
@@ -196,7 +196,7 @@ def test_full_study_converges(tmp_path):
     mode ratio approaches 1 with resolution for every shape, each filter of the band
     average flattens each mode more the more passes it makes, and the exit code says
     whether the target is met."""
-    from fpm_taichi.cli import main
+    from fpm_taichi.cli.main import main
 
     path = tmp_path / "curvature.json"
     code = main(["validate", "curvature", "--resolutions", "12,25,50", "--quiet",

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from fpm_taichi.clouds import jittered_box
-from fpm_taichi.elliptic import EllipticSolver
-from fpm_taichi.neighbors import NeighborList
-from fpm_taichi.state import ParticleState
-from fpm_taichi.verify import PROBLEMS, UNIT_SQUARE, load_problem, fitted_order, \
+from fpm_taichi.engine.clouds import jittered_box
+from fpm_taichi.engine.elliptic import EllipticSolver
+from fpm_taichi.engine.neighbors import NeighborList
+from fpm_taichi.engine.state import ParticleState
+from fpm_taichi.studies.verify import PROBLEMS, UNIT_SQUARE, load_problem, fitted_order, \
     run_poisson_verification
 
 MIN_ORDER = 1.8  # issue 2: fitted L2 order of every problem

@@ -6,11 +6,11 @@ import json
 import numpy as np
 import pytest
 
-from fpm_taichi.output import list_frames, read_diagnostics, read_frame
-from fpm_taichi.projection import Features, Stepper
-from fpm_taichi.scene import Numerics, Phase, Scene
-from fpm_taichi.shapes import Circle, Rectangle
-from fpm_taichi.simulation import SimulationUnstable, run_scene
+from fpm_taichi.io.output import list_frames, read_diagnostics, read_frame
+from fpm_taichi.flow.projection import Features, Stepper
+from fpm_taichi.flow.scene import Numerics, Phase, Scene
+from fpm_taichi.flow.shapes import Circle, Rectangle
+from fpm_taichi.flow.simulation import SimulationUnstable, run_scene
 
 pytestmark = pytest.mark.fresh_runtime  # tests/conftest.py
 
@@ -129,7 +129,7 @@ def test_stratified_fluids_at_rest_stay_at_rest():
 
 
 def test_laplace_small_drop_jump_within_two_percent():
-    from fpm_taichi.scenes.laplace import laplace_scene, measure_jump
+    from fpm_taichi.studies.scenes.laplace import laplace_scene, measure_jump
 
     scene = laplace_scene(radius=0.25, dx=0.25 / 12)
     st = Stepper(scene, capacity=CAP)
@@ -160,7 +160,7 @@ def test_particle_management_keeps_each_phase_area_within_one_percent():
 
 
 def test_run_writes_frames_and_diagnostics_and_renders(tmp_path):
-    from fpm_taichi.render import render_run
+    from fpm_taichi.io.render import render_run
 
     scene = two_phase(t_end=1.0)
     run_scene(scene, tmp_path, frame_every=2, max_steps=4, progress=False,
@@ -224,7 +224,7 @@ def test_second_viscous_component_copies_rows_bit_for_bit():
 
 
 def test_progress_says_how_the_krylov_iterations_run(capsys):
-    from fpm_taichi import krylov
+    from fpm_taichi.engine import krylov
 
     st = Stepper(two_phase(), capacity=CAP)
     run_scene(st.scene, None, max_steps=1, progress=True, stepper=st)
@@ -262,7 +262,7 @@ def test_adaptive_dt_is_the_smallest_limit_and_names_it():
     first step of a stepper takes the smallest and names it."""
     import math
 
-    from fpm_taichi.timestep import TimeStepLimits
+    from fpm_taichi.flow.timestep import TimeStepLimits
 
     def by_hand(scene, speed):
         h, rho, sigma = scene.h, scene.densities.sum(), scene.sigma
@@ -290,7 +290,7 @@ def test_adaptive_dt_is_the_smallest_limit_and_names_it():
 @pytest.mark.slow
 @pytest.mark.parametrize("ratio", [1.0, 10.0])
 def test_laplace_fine_drop_jump_within_one_percent(ratio):
-    from fpm_taichi.laplace_study import run_laplace
+    from fpm_taichi.studies.laplace_study import run_laplace
 
     s = run_laplace(0.25, 1.0, ratio, 0.01, None, max_steps=400, progress=False)
     assert abs(s["relative_error"]) <= 0.01, s
@@ -299,7 +299,7 @@ def test_laplace_fine_drop_jump_within_one_percent(ratio):
 
 @pytest.mark.slow
 def test_laplace_drop_stable_for_2000_steps_with_small_spurious_currents(tmp_path):
-    from fpm_taichi.laplace_study import run_laplace
+    from fpm_taichi.studies.laplace_study import run_laplace
 
     s = run_laplace(0.25, 1.0, 1.0, 0.25 / 12, tmp_path, t_end=100.0, max_steps=2000,
                     progress=False)

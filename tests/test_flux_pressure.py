@@ -1,4 +1,4 @@
-"""The flux-form pressure projection (fpm_taichi.flux_pressure): consistency of its
+"""The flux-form pressure projection (fpm_taichi.flow.flux_pressure): consistency of its
 operators, energy of repeated projections at large density ratios (with the FPM form
 as the negative control that shows the defect it removes), the automatic choice of
 the form, and a static bubble 1000 times lighter than its surroundings."""
@@ -8,12 +8,12 @@ import pytest
 import taichi as ti
 
 import fpm_taichi as fpm
-from fpm_taichi.flux_pressure import FluxPressure
-from fpm_taichi.laplace_study import run_laplace
-from fpm_taichi.projection import Stepper
-from fpm_taichi.scene import Numerics, Phase, Scene, pressure_form
-from fpm_taichi.shapes import Circle
-from fpm_taichi.state import FLUID, WALL
+from fpm_taichi.flow.flux_pressure import FluxPressure
+from fpm_taichi.studies.laplace_study import run_laplace
+from fpm_taichi.flow.projection import Stepper
+from fpm_taichi.flow.scene import Numerics, Phase, Scene, pressure_form
+from fpm_taichi.flow.shapes import Circle
+from fpm_taichi.engine.state import FLUID, WALL
 
 pytestmark = pytest.mark.fresh_runtime  # tests/conftest.py
 

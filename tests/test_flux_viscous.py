@@ -1,14 +1,14 @@
 """The flux-form viscous operator with the transpose term in the operator
-(``Numerics.viscous_transpose = "implicit"``, :mod:`fpm_taichi.flux_viscous`)."""
+(``Numerics.viscous_transpose = "implicit"``, :mod:`fpm_taichi.flow.flux_viscous`)."""
 
 import numpy as np
 import pytest
 import taichi as ti
 
 import fpm_taichi as fpm
-from fpm_taichi.flux_viscous import FluxViscous
-from fpm_taichi.scene import Numerics
-from fpm_taichi.state import FLUID, WALL
+from fpm_taichi.flow.flux_viscous import FluxViscous
+from fpm_taichi.flow.scene import Numerics
+from fpm_taichi.engine.state import FLUID, WALL
 
 SLOPE = 0.5  # mu = 1 + SLOPE x
 

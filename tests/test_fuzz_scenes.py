@@ -18,8 +18,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fpm_taichi.scene import Numerics, scene_from_dict, scene_from_toml
-from fpm_taichi.simulation import SimulationUnstable
+from fpm_taichi.flow.scene import Numerics, scene_from_dict, scene_from_toml
+from fpm_taichi.flow.simulation import SimulationUnstable
 
 BASE = {
     "name": "fuzz",
@@ -244,8 +244,8 @@ def valid_scenes(draw):
 
 
 def _runs_a_few_steps(data, steps=3):
-    from fpm_taichi import runtime
-    from fpm_taichi.projection import FIELD_TREES, Stepper
+    from fpm_taichi.engine import runtime
+    from fpm_taichi.flow.projection import FIELD_TREES, Stepper
 
     scene = scene_from_dict(data)
     runtime.make_room(FIELD_TREES)  # the steppers of the examples before hold fields

@@ -4,10 +4,10 @@ interface point (constant across the band of a flat interface)."""
 import numpy as np
 import taichi as ti
 
-from fpm_taichi.interface import erfinv
-from fpm_taichi.projection import Stepper
-from fpm_taichi.scene import Phase, Scene
-from fpm_taichi.shapes import Rectangle
+from fpm_taichi.flow.interface import erfinv
+from fpm_taichi.flow.projection import Stepper
+from fpm_taichi.flow.scene import Phase, Scene
+from fpm_taichi.flow.shapes import Rectangle
 
 
 def test_erfinv_matches_scipy():

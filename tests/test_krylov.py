@@ -1,10 +1,10 @@
-"""KrylovSolver (CG, BiCGSTAB) and the deterministic reductions of fpm_taichi.vectors.
+"""KrylovSolver (CG, BiCGSTAB) and the deterministic reductions of fpm_taichi.engine.vectors.
 
 The test operator is a tridiagonal matrix with a strongly varying diagonal,
 
     (A x)_i = d_i x_i + lower x_{i-1} + upper x_{i+1},   d_i = 2.2 + 200 (i / n)^2,
 
-held as a :class:`~fpm_taichi.krylov.SlotMatrix` (two neighbour slots per row).  With lower = upper = -1 it is symmetric and
+held as a :class:`~fpm_taichi.engine.krylov.SlotMatrix` (two neighbour slots per row).  With lower = upper = -1 it is symmetric and
 strictly diagonally dominant, hence SPD; lower != upper adds an advection-like skew
 part.  The dense copy is solved with numpy.linalg.solve for reference, and NumPy
 re-implementations of Jacobi-preconditioned CG / right-preconditioned BiCGSTAB give
@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 import taichi as ti
 
-from fpm_taichi import vectors
-from fpm_taichi.krylov import KrylovSolver, SlotMatrix, SolveInfo
+from fpm_taichi.engine import vectors
+from fpm_taichi.engine.krylov import KrylovSolver, SlotMatrix, SolveInfo
 
 CAP = 4096
 N = 300

@@ -20,12 +20,12 @@ import numpy as np
 import pytest
 import taichi as ti
 
-from fpm_taichi import clouds
-from fpm_taichi.domain import Box
-from fpm_taichi.lsq import IllConditionedStencil
-from fpm_taichi.neighbors import NeighborList
-from fpm_taichi.operators import DEFAULT_ALPHA, DerivativeOperators
-from fpm_taichi.state import WALL, ParticleState
+from fpm_taichi.engine import clouds
+from fpm_taichi.engine.domain import Box
+from fpm_taichi.engine.lsq import IllConditionedStencil
+from fpm_taichi.engine.neighbors import NeighborList
+from fpm_taichi.engine.operators import DEFAULT_ALPHA, DerivativeOperators
+from fpm_taichi.engine.state import WALL, ParticleState
 
 CAP = 4096
 EPS = np.finfo(np.float64).eps

@@ -1,4 +1,4 @@
-"""Particle management (:mod:`fpm_taichi.management`): hole filling on stretched
+"""Particle management (:mod:`fpm_taichi.flow.management`): hole filling on stretched
 lattices (``Numerics.hole_radius``), what a filled hole and a merged pair carry.
 
 A flow that stretches the cloud along one axis and compresses it along the other keeps
@@ -11,11 +11,11 @@ and none in the unstretched or jittered lattice (nor below a stretch of about 1.
 import numpy as np
 import pytest
 
-from fpm_taichi.domain import Box
-from fpm_taichi.management import ParticleManager
-from fpm_taichi.neighbors import NeighborList
-from fpm_taichi.scene import Numerics
-from fpm_taichi.state import ParticleState
+from fpm_taichi.engine.domain import Box
+from fpm_taichi.flow.management import ParticleManager
+from fpm_taichi.engine.neighbors import NeighborList
+from fpm_taichi.flow.scene import Numerics
+from fpm_taichi.engine.state import ParticleState
 
 DX = 1 / 32
 H = 3 * DX

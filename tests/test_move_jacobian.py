@@ -11,11 +11,11 @@ flow keeps the disc's area; its particles' Voronoi area is measured.
 import numpy as np
 import pytest
 
-from fpm_taichi.bubble_metrics import voronoi_area
-from fpm_taichi.projection import Stepper
-from fpm_taichi.scene import Numerics, Phase, Scene
-from fpm_taichi.shapes import Circle
-from fpm_taichi.state import FLUID
+from fpm_taichi.studies.bubble_metrics import voronoi_area
+from fpm_taichi.flow.projection import Stepper
+from fpm_taichi.flow.scene import Numerics, Phase, Scene
+from fpm_taichi.flow.shapes import Circle
+from fpm_taichi.engine.state import FLUID
 
 T_END = 0.4
 

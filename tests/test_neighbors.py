@@ -14,10 +14,10 @@ cell tables never need to grow except where a test wants exactly that).
 import numpy as np
 import pytest
 
-from fpm_taichi import clouds
-from fpm_taichi.domain import Box
-from fpm_taichi.neighbors import NeighborList, NonFinitePosition
-from fpm_taichi.state import ParticleState
+from fpm_taichi.engine import clouds
+from fpm_taichi.engine.domain import Box
+from fpm_taichi.engine.neighbors import NeighborList, NonFinitePosition
+from fpm_taichi.engine.state import ParticleState
 
 CAP = 4096
 H = 0.05  # default radius of the shared lists

@@ -1,4 +1,4 @@
-"""Checkpoints, resumed runs, Ctrl-C and the run-directory rule (:mod:`fpm_taichi.restart`)."""
+"""Checkpoints, resumed runs, Ctrl-C and the run-directory rule (:mod:`fpm_taichi.flow.restart`)."""
 
 import json
 import signal
@@ -7,14 +7,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from fpm_taichi.bubble_study import run_bubble
-from fpm_taichi.output import list_frames, read_diagnostics, read_frame
-from fpm_taichi.projection import Stepper
-from fpm_taichi.restart import check_scene, prepare_run_dir, restore
-from fpm_taichi.scene import Numerics, Phase, Scene
-from fpm_taichi.scenes.rising_bubble import rising_bubble_scene
-from fpm_taichi.shapes import Circle
-from fpm_taichi.simulation import RunInterrupted, run_scene
+from fpm_taichi.studies.bubble_study import run_bubble
+from fpm_taichi.io.output import list_frames, read_diagnostics, read_frame
+from fpm_taichi.flow.projection import Stepper
+from fpm_taichi.flow.restart import check_scene, prepare_run_dir, restore
+from fpm_taichi.flow.scene import Numerics, Phase, Scene
+from fpm_taichi.studies.scenes.rising_bubble import rising_bubble_scene
+from fpm_taichi.flow.shapes import Circle
+from fpm_taichi.flow.simulation import RunInterrupted, run_scene
 
 pytestmark = pytest.mark.fresh_runtime  # tests/conftest.py
 
@@ -98,7 +98,7 @@ def test_resuming_checks_the_scene_and_the_directory(bubble_runs, tmp_path):
     check_scene(replace(scene, t_end=5.0), read_frame(last)["meta"], last)  # extends
     # a scene with a function (the Rayleigh-Taylor displacement), built anew as a
     # resumed command builds it: the function is another object, with the same name
-    from fpm_taichi.scenes.rayleigh_taylor import rayleigh_taylor_scene
+    from fpm_taichi.studies.scenes.rayleigh_taylor import rayleigh_taylor_scene
 
     first = rayleigh_taylor_scene()  # kept alive: the second function is elsewhere
     meta = {"restart": {}, "scene": first.describe()}

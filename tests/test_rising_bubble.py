@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from fpm_taichi.bubble_metrics import circularity, colour_on_grid, contour_lines, \
+from fpm_taichi.studies.bubble_metrics import circularity, colour_on_grid, contour_lines, \
     contour_measures, volume_average
-from fpm_taichi.scenes.rising_bubble import rising_bubble_scene
+from fpm_taichi.studies.scenes.rising_bubble import rising_bubble_scene
 
 pytestmark = pytest.mark.fresh_runtime  # tests/conftest.py
 
@@ -130,8 +130,8 @@ def test_preset_input_errors_name_the_parameter(kwargs, message):
 def test_measures_of_the_initial_bubble():
     """t = 0 at dx = 1/20: the lattice disc's centroid and area, zero velocity, and the
     circularity of its c~ = 1/2 contour close to 1."""
-    from fpm_taichi.bubble_metrics import bubble_state
-    from fpm_taichi.projection import Stepper
+    from fpm_taichi.studies.bubble_metrics import bubble_state
+    from fpm_taichi.flow.projection import Stepper
 
     scene = rising_bubble_scene(dx=1 / 20)
     state = bubble_state(Stepper(scene))
@@ -151,7 +151,7 @@ def test_short_run_rises_like_the_reference(tmp_path):
     (0.9996 in the reference)."""
     import json
 
-    from fpm_taichi.bubble_study import reference_series, run_bubble
+    from fpm_taichi.studies.bubble_study import reference_series, run_bubble
 
     s = run_bubble(1 / 24, tmp_path, t_end=0.5, progress=False)
     series = np.loadtxt(tmp_path / "series.csv", delimiter=",", skiprows=1)
@@ -174,14 +174,14 @@ def test_short_run_rises_like_the_reference(tmp_path):
                    "(docs/validation.md, Rising bubble): remove this mark when they are")
 def test_rising_bubble_validation():
     """The validation at dx = 1/40, 1/80, 1/160: every target at the finest."""
-    from fpm_taichi.bubble_study import table, targets_met, validate
+    from fpm_taichi.studies.bubble_study import table, targets_met, validate
 
     rows = validate((40, 80, 160), progress=False)
     assert targets_met(rows), table(rows)
 
 
 def test_voronoi_area_of_lattice_cells_and_an_unbounded_cell():
-    from fpm_taichi.bubble_metrics import voronoi_area
+    from fpm_taichi.studies.bubble_metrics import voronoi_area
 
     g = np.arange(6) * 0.1
     x = np.array([(a, b) for a in g for b in g])

@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from fpm_taichi.interface_amplitude import (LINEAR_LIMIT, fit_growth_rate, linear_window,
+from fpm_taichi.studies.interface_amplitude import (LINEAR_LIMIT, fit_growth_rate, linear_window,
                                             mode_amplitude, oscillation)
-from fpm_taichi.scenes.rayleigh_taylor import rayleigh_taylor_scene
+from fpm_taichi.studies.scenes.rayleigh_taylor import rayleigh_taylor_scene
 
 pytestmark = pytest.mark.fresh_runtime  # tests/conftest.py
 
@@ -95,7 +95,7 @@ def test_short_run_grows_at_the_linear_rate():
     """sigma = 0 at 32 particles per wavelength (periodic, 39 steps): the fitted rate
     is within 2 % of the exact viscous theory (measured -0.6 %, docs/validation.md;
     the inviscid rate, 12.4 /s, is 48 % above the viscous 8.37 /s)."""
-    from fpm_taichi.rt_study import run_growth_case
+    from fpm_taichi.studies.rt_study import run_growth_case
 
     row = run_growth_case(0.0, 32, "rate", 1.0, progress=False)
     assert row["start_ratio"] > 5
@@ -108,7 +108,7 @@ def test_rt_growth_validation(sides):
     """The whole validation: rates within 5 % at the finer resolution, 1.5 sigma_c
     bounded and oscillating, 0.9 sigma_c grows and 1.1 sigma_c does not; with free-slip
     sides too (the mirror treatment at walls, tests/test_wall_mirror.py)."""
-    from fpm_taichi.rt_study import table, targets_met, validate
+    from fpm_taichi.studies.rt_study import table, targets_met, validate
 
     rows = validate((32, 64), sides=sides, progress=False)
     assert targets_met(rows), table(rows)
@@ -119,7 +119,7 @@ def test_long_run_writes_summary_tracks_and_plot(tmp_path):
     numbers are consistent with the diagnostics."""
     import json
 
-    from fpm_taichi.rt_nonlinear import run_long
+    from fpm_taichi.studies.rt_nonlinear import run_long
 
     s = run_long(divisions=16, amplitude=0.02, t_end=0.3, out_dir=tmp_path,
                  frame_every=10, progress=False)
@@ -139,7 +139,7 @@ def test_rt_long_run_stays_stable_and_conserves_area(tmp_path):
     """The demo's run (wavelength/64, free-slip, to t = 1.0 s): well past the spike's
     arrival at the lower quarter, each phase's area within 1 %, every particle with at
     least 8 neighbours, and the linear phase within 5 % of theory."""
-    from fpm_taichi.rt_nonlinear import run_long
+    from fpm_taichi.studies.rt_nonlinear import run_long
 
     s = run_long(out_dir=tmp_path, progress=False)
     assert s["t_spike_lower_quarter"] is not None

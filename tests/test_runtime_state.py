@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 import taichi as ti
 
-from fpm_taichi import runtime
-from fpm_taichi.state import FLUID, WALL, ParticleState
+from fpm_taichi.engine import runtime
+from fpm_taichi.engine.state import FLUID, WALL, ParticleState
 
 CAP = 64
 
@@ -93,9 +93,9 @@ def test_import_does_not_start_taichi():
     result, _ = run_python("""
         import json
         import fpm_taichi
-        from fpm_taichi import (runtime, state, domain, neighbors, lsq, operators,
-                                vectors, krylov, clouds, elliptic)
-        from fpm_taichi.domain import Box
+        from fpm_taichi.engine import (runtime, state, domain, neighbors, lsq, operators,
+                                       vectors, krylov, clouds, elliptic)
+        from fpm_taichi.engine.domain import Box
         import taichi as ti
         before = ti.lang.impl.get_runtime().prog is None
         cloud = clouds.jittered_box(Box(0.0, 0.0, 1.0, 1.0), 4)  # NumPy only
@@ -112,7 +112,7 @@ def test_auto_falls_back_to_cpu_and_f32_runtime():
     result, stderr = run_python("""
         import json, sys
         import numpy as np
-        from fpm_taichi import runtime
+        from fpm_taichi.engine import runtime
         out = {}
         info = runtime.init("auto")
         out["auto"] = [info.arch, info.requested_arch, info.precision]
@@ -120,7 +120,7 @@ def test_auto_falls_back_to_cpu_and_f32_runtime():
         info = runtime.init("gpu", "f32", quiet=True, threads=1)
         out["gpu"] = [info.arch, info.requested_arch, info.precision, info.threads]
         out["eps"] = runtime.epsilon()
-        from fpm_taichi.state import ParticleState
+        from fpm_taichi.engine.state import ParticleState
         s = ParticleState(8)
         x = np.array([[0.1, 0.2], [1.0 / 3.0, 2.0]])
         s.set_particles(x)
@@ -143,8 +143,8 @@ def test_auto_falls_back_to_cpu_and_f32_runtime():
 def test_make_room_restarts_with_the_same_settings_and_frees_every_field(tmp_path):
     result, _ = run_python(f"""
         import json
-        from fpm_taichi import runtime
-        from fpm_taichi.state import ParticleState
+        from fpm_taichi.engine import runtime
+        from fpm_taichi.engine.state import ParticleState
         runtime.init("cpu", "f64", threads=1, cache_dir={str(tmp_path)!r})
         out = {{"start": runtime.field_trees()}}
         states = [ParticleState(16) for _ in range(3)]
@@ -173,8 +173,8 @@ def test_restart_writes_the_compiled_kernels_to_the_cache(tmp_path):
     test modules marked fresh_runtime do) makes the kernels compiled so far loadable."""
     result, _ = run_python(f"""
         import json, os
-        from fpm_taichi import runtime
-        from fpm_taichi.state import ParticleState
+        from fpm_taichi.engine import runtime
+        from fpm_taichi.engine.state import ParticleState
         try:
             runtime.restart()
         except RuntimeError as error:
@@ -194,8 +194,8 @@ def test_restart_writes_the_compiled_kernels_to_the_cache(tmp_path):
 
 
 def test_stepper_refuses_to_build_past_taichis_field_limit(monkeypatch):
-    from fpm_taichi.projection import Stepper
-    from fpm_taichi.scenes.laplace import laplace_scene
+    from fpm_taichi.flow.projection import Stepper
+    from fpm_taichi.studies.scenes.laplace import laplace_scene
 
     monkeypatch.setattr(runtime, "MAX_FIELD_TREES", runtime.field_trees() + 4)
     with pytest.raises(RuntimeError, match="Stepper: this process holds"):

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from fpm_taichi.scene import Numerics, Phase, Scene, scene_from_dict, scene_from_toml, \
+from fpm_taichi.flow.scene import Numerics, Phase, Scene, scene_from_dict, scene_from_toml, \
     wall_components
-from fpm_taichi.shapes import Circle, Function, HalfPlane, Rectangle, Union
-from fpm_taichi.state import WALL
+from fpm_taichi.flow.shapes import Circle, Function, HalfPlane, Rectangle, Union
+from fpm_taichi.engine.state import WALL
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
 
@@ -132,7 +132,7 @@ def test_initial_velocity_function_and_its_errors():
 
 
 def test_wall_components_free_slip_and_no_slip():
-    from fpm_taichi.clouds import BOTTOM, LEFT
+    from fpm_taichi.engine.clouds import BOTTOM, LEFT
     side = np.array([BOTTOM, LEFT, BOTTOM | LEFT])
     free = wall_components(side, {"left": "free-slip", "right": "free-slip",
                                   "bottom": "free-slip", "top": "free-slip"})
@@ -171,8 +171,8 @@ def test_a_toml_file_that_is_not_toml_or_not_a_scene_names_the_file(tmp_path):
 def test_moving_walls_from_toml_and_their_corners():
     """[wall_velocity] in the TOML layout; a wall particle takes its side's velocity,
     except on components normal to one of its sides (the lid's corners stay put)."""
-    from fpm_taichi.clouds import BOTTOM, LEFT, TOP
-    from fpm_taichi.projection import wall_speeds
+    from fpm_taichi.engine.clouds import BOTTOM, LEFT, TOP
+    from fpm_taichi.flow.projection import wall_speeds
 
     data = {"domain": {"x": [0, 1], "y": [0, 1]}, "particles": {"dx": 0.1},
             "run": {"t_end": 1.0}, "phases": [{"name": "a", "density": 1.0}],
@@ -220,7 +220,7 @@ def test_rayleigh_taylor_preset_lifts_the_interface_by_eta0():
     (at +-dx/2) move by eta0 cos(kx) exp(-k dx/2)."""
     import math
 
-    from fpm_taichi.scenes.rayleigh_taylor import linear_growth_rate, rayleigh_taylor_scene
+    from fpm_taichi.studies.scenes.rayleigh_taylor import linear_growth_rate, rayleigh_taylor_scene
 
     scene = rayleigh_taylor_scene(amplitude=0.002)
     p = scene.initial_particles()

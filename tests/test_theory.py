@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from fpm_taichi.theory import _rt_viscous_residual, laplace_jump, rt_critical_sigma, \
+from fpm_taichi.studies.theory import _rt_viscous_residual, laplace_jump, rt_critical_sigma, \
     rt_damped_mode, rt_growth_rate, rt_inviscid_n2
 
 LAM, G = 0.2, 9.81

@@ -1,16 +1,16 @@
-"""ParaView output (:mod:`fpm_taichi.vtk_output`): a short two-phase run's frames written
+"""ParaView output (:mod:`fpm_taichi.io.vtk_output`): a short two-phase run's frames written
 as VTK files and a .pvd series, read back with meshio and compared with the frames."""
 
 import meshio
 import numpy as np
 import pytest
 
-from fpm_taichi.cli import main
-from fpm_taichi.output import list_frames, read_frame
-from fpm_taichi.scene import Numerics, Phase, Scene
-from fpm_taichi.shapes import Circle
-from fpm_taichi.simulation import run_scene
-from fpm_taichi.vtk_output import SERIES_FILE, VTK_DIR, read_series, write_vtk
+from fpm_taichi.cli.main import main
+from fpm_taichi.io.output import list_frames, read_frame
+from fpm_taichi.flow.scene import Numerics, Phase, Scene
+from fpm_taichi.flow.shapes import Circle
+from fpm_taichi.flow.simulation import run_scene
+from fpm_taichi.io.vtk_output import SERIES_FILE, VTK_DIR, read_series, write_vtk
 
 pytestmark = pytest.mark.fresh_runtime  # tests/conftest.py
 

@@ -5,9 +5,9 @@ fluid is the mirror image of the half box across its side walls."""
 import numpy as np
 import pytest
 
-from fpm_taichi.projection import Stepper
-from fpm_taichi.scene import Numerics
-from fpm_taichi.scenes.rayleigh_taylor import rayleigh_taylor_scene
+from fpm_taichi.flow.projection import Stepper
+from fpm_taichi.flow.scene import Numerics
+from fpm_taichi.studies.scenes.rayleigh_taylor import rayleigh_taylor_scene
 
 DX = 0.2 / 32
 
@@ -86,7 +86,7 @@ def test_free_slip_box_grows_at_the_periodic_rate_with_surface_tension():
     sides grows at the rate of the periodic box (measured +13.4 % and +13.2 % against
     theory, so 0.2 % apart), and without the mirror it does not (+8.1 %, 4.5 % apart).
     About a minute: slow."""
-    from fpm_taichi.rt_study import run_growth_case
+    from fpm_taichi.studies.rt_study import run_growth_case
 
     def rate(sides, mirror=True):
         return run_growth_case(0.5, 32, "rate", 1.5, sides=sides, progress=False,

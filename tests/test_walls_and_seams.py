@@ -5,9 +5,9 @@ invisible (a scene shifted along its period gives the shifted result)."""
 import numpy as np
 import pytest
 
-from fpm_taichi.projection import Stepper
-from fpm_taichi.scene import Numerics, Phase, Scene
-from fpm_taichi.shapes import Circle
+from fpm_taichi.flow.projection import Stepper
+from fpm_taichi.flow.scene import Numerics, Phase, Scene
+from fpm_taichi.flow.shapes import Circle
 
 pytestmark = pytest.mark.fresh_runtime  # tests/conftest.py
 

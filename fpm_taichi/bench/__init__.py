@@ -1,0 +1,1 @@
+"""Benchmarks: kernels, stage skipping and the cost of a step against particle count."""

@@ -1,0 +1,1 @@
+"""The ``fpm-taichi`` command line (:func:`.main.main`)."""

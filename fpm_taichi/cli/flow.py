@@ -1,0 +1,539 @@
+"""Command line for flows: ``run laplace``, ``run rayleigh-taylor``, ``run
+rising-bubble``, ``run lid-driven-cavity``, ``run scene FILE.toml``, ``render DIR``,
+``export DIR --vtk``, ``validate laplace-sweep``, ``validate rt-growth``, ``validate rising-bubble``,
+``validate curvature`` and ``validate channel`` (registered by :mod:`fpm_taichi.cli.main`)."""
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from ..io.output import MEASURE_EVERY
+from .args import divisions_list, number_list, positive_float, positive_int, runtime_options
+
+
+def add_commands(commands):
+    """Add the flow commands to the ``fpm-taichi`` subparsers."""
+    run = commands.add_parser("run", help="run a scene")
+    kinds = run.add_subparsers(dest="kind", required=True, metavar="SCENE")
+    laplace = kinds.add_parser(
+        "laplace", help="static drop: Laplace's law",
+        description="Run a static circular drop (no gravity) to equilibrium and write "
+                    "DIR/summary.json with the computed and exact (sigma/R) pressure "
+                    "jump, the relative error, max|u| and the capillary number.")
+    laplace.add_argument("--radius", type=positive_float, default=0.25,
+                         help="drop radius R (default 0.25; the box is 4R wide)")
+    laplace.add_argument("--sigma", type=positive_float, default=1.0,
+                         help="surface tension (default 1)")
+    laplace.add_argument("--density-ratio", type=positive_float, default=1.0,
+                         help="rho_drop / rho_outside (default 1; outside density 1)")
+    laplace.add_argument("--viscosity", type=positive_float, default=0.1,
+                         help="viscosity of both fluids (default 0.1)")
+    laplace.add_argument("--dx", type=positive_float, default=None,
+                         help="initial particle spacing (default R/12)")
+    laplace.add_argument("--t-end", type=positive_float, default=None,
+                         help="end time (default: max(2 viscous, 20 capillary times))")
+    laplace.add_argument("--steps", type=positive_int, default=None,
+                         help="stop after this many steps (default: run to --t-end)")
+    _output_options(laplace, default_out="out/laplace")
+    runtime_options(laplace)
+
+    rt = kinds.add_parser(
+        "rayleigh-taylor", help="heavy fluid over light: the Rayleigh-Taylor instability",
+        description="Heavy over light with a cosine interface, no-slip top and bottom, "
+                    "free-slip or periodic sides; frames, diagnostics and PNGs in DIR.")
+    rt.add_argument("--wavelength", type=positive_float, default=0.2)
+    rt.add_argument("--rho-heavy", type=positive_float, default=3.0)
+    rt.add_argument("--rho-light", type=positive_float, default=1.0)
+    rt.add_argument("--reynolds", type=positive_float, default=76.0,
+                    help="wavelength sqrt(wavelength g) / nu (default 76)")
+    rt.add_argument("--gravity", type=positive_float, default=9.81)
+    rt.add_argument("--sigma", type=float, default=0.0, help="surface tension (default 0)")
+    rt.add_argument("--amplitude", type=positive_float, default=0.002,
+                    help="initial amplitude in wavelengths (default 0.002)")
+    rt.add_argument("--sides", choices=("free-slip", "periodic"), default="free-slip")
+    rt.add_argument("--dx", type=positive_float, default=None,
+                    help="particle spacing (default wavelength / 64)")
+    _run_options(rt, t_end=1.0, default_out="out/rayleigh_taylor")
+
+    bubble = kinds.add_parser(
+        "rising-bubble", help="a bubble rising in liquid: Hysing et al. (2009) case 1",
+        description="A bubble of radius 0.25 at (0.5, 0.5) rises in the box [0,1] x "
+                    "[0,2] (no-slip top and bottom, free-slip sides); defaults are the "
+                    "benchmark's test case 1.  Writes frames, PNGs, DIR/series.csv (t, "
+                    "y_c, V_c, circularity, area) and DIR/summary.json (extrema, and "
+                    "their errors against the benchmark's curves for case 1).")
+    bubble.add_argument("--rho-liquid", type=positive_float, default=1000.0)
+    bubble.add_argument("--rho-bubble", type=positive_float, default=100.0)
+    bubble.add_argument("--mu-liquid", type=positive_float, default=10.0)
+    bubble.add_argument("--mu-bubble", type=positive_float, default=1.0)
+    bubble.add_argument("--sigma", type=positive_float, default=24.5)
+    bubble.add_argument("--gravity", type=positive_float, default=0.98,
+                        help="|g|, pointing down (default 0.98)")
+    bubble.add_argument("--radius", type=positive_float, default=0.25)
+    bubble.add_argument("--dx", type=positive_float, default=1 / 40,
+                        help="particle spacing 1/N (default 1/40 = 0.025)")
+    _run_options(bubble, t_end=3.0, default_out="out/rising_bubble")
+
+    cavity = kinds.add_parser(
+        "lid-driven-cavity", help="the unit square with a moving lid",
+        description="One fluid in the unit square, the top wall moving at 1 along "
+                    "itself, the others at rest; viscosity 1/Re.  Writes frames, "
+                    "diagnostics and PNGs (--png speed shows the vortex).")
+    cavity.add_argument("--reynolds", type=positive_float, default=100.0)
+    cavity.add_argument("--dx", type=positive_float, default=1 / 40,
+                        help="particle spacing (default 1/40)")
+    _run_options(cavity, t_end=20.0, default_out="out/lid_driven_cavity")
+
+    scene = kinds.add_parser("scene", help="a scene from a TOML file",
+                             description="Run the scene described by a TOML file "
+                                         "(format: docs/scenes.md).")
+    scene.add_argument("file", type=Path, help="scene TOML file")
+    scene.add_argument("--steps", type=positive_int, default=None,
+                       help="stop after this many steps (default: run to t_end)")
+    _output_options(scene, default_out=None)
+    runtime_options(scene)
+
+    render = commands.add_parser("render", help="PNG images of a run's frames",
+                                 description="Draw every frame of DIR/frames into "
+                                             "DIR/png (offscreen; no solver is run).")
+    render.add_argument("dir", type=Path, help="run directory")
+    render.add_argument("--color", choices=("phase", "pressure", "speed"),
+                        default="phase", help="colour by (default phase)")
+    render.add_argument("--width", type=positive_int, default=512,
+                        help="image width in pixels (default 512)")
+    render.set_defaults(kind=None)
+
+    export = commands.add_parser("export", help="a run's frames for other tools",
+                                 description="Write every frame of DIR/frames in another "
+                                             "format (no solver is run).")
+    export.add_argument("dir", type=Path, help="run directory")
+    export.add_argument("--vtk", action="store_true", required=True,
+                        help="VTK point data (DIR/vtk/frame_*.vtu) and the time series "
+                             "DIR/vtk/run.pvd for ParaView")
+    export.set_defaults(kind=None)
+
+    validate = commands.add_parser("validate", help="validation studies of flows")
+    vkinds = validate.add_subparsers(dest="kind", required=True, metavar="STUDY")
+    sweep = vkinds.add_parser(
+        "laplace-sweep", help="Laplace's law over radius, sigma, density ratio, "
+                              "resolution",
+        description="Run the static drop for every combination and write a JSON file, "
+                    "a Markdown table and a figure of the error against R/dx.")
+    sweep.add_argument("--radii", type=number_list, default=[0.2, 0.3])
+    sweep.add_argument("--sigmas", type=number_list, default=[0.5, 2.0])
+    sweep.add_argument("--density-ratios", type=number_list, default=[1.0, 10.0, 1000.0])
+    sweep.add_argument("--resolutions", type=number_list, default=[12.0, 25.0],
+                       help="particles per radius (default 12,25)")
+    sweep.add_argument("--steps", type=positive_int, default=400,
+                       help="steps per run (default 400)")
+    sweep.add_argument("--out", type=Path, default=Path("out/laplace_sweep"),
+                       help="directory of the runs (default out/laplace_sweep)")
+    _study_outputs(sweep, "the error figure")
+
+    growth = vkinds.add_parser(
+        "rt-growth", help="Rayleigh-Taylor growth rates against exact linear theory",
+        description="Small-amplitude Rayleigh-Taylor runs: growth rates at sigma = 0 and "
+                    "0.5 sigma_c, a bounded oscillation at 1.5 sigma_c (each at every "
+                    "resolution), and the critical surface tension bracketed by 0.9 and "
+                    "1.1 sigma_c at the finest.  Exits with 1 when a check at the finest "
+                    "resolution fails.")
+    growth.add_argument("--resolutions", type=divisions_list, default=[32, 64],
+                        help="particles per wavelength (default 32,64)")
+    growth.add_argument("--sides", choices=("free-slip", "periodic"), default="periodic",
+                        help="side boundaries (default periodic; see docs/validation.md)")
+    growth.add_argument("--out", type=Path, default=None, metavar="DIR",
+                        help="write each run's diagnostics.csv and amplitude.csv here")
+    _set_option(growth, "a Numerics choice for every run, e.g. --set "
+                        "mirror_walls=false (repeatable)")
+    _study_outputs(growth, "the amplitude figure")
+
+    rising = vkinds.add_parser(
+        "rising-bubble", help="the rising bubble against Hysing et al. (2009), case 1",
+        description="Run the benchmark's test case 1 to t = 3 at every resolution and "
+                    "compare min circularity, max rise velocity, y_c(3), the times of "
+                    "the extrema and the bubble's area with the published curves.  "
+                    "Exits with 1 when a target at the finest resolution fails (or it "
+                    "has none: targets start at dx = 1/80).")
+    rising.add_argument("--resolutions", type=divisions_list, default=[40, 80],
+                        help="particles per unit length N, dx = 1/N (default 40,80)")
+    rising.add_argument("--out", type=Path, default=None, metavar="DIR",
+                        help="write each run's diagnostics.csv, series.csv and "
+                             "summary.json here")
+    _set_option(rising, "a Numerics choice for every run, e.g. --set "
+                        "pressure_form=flux (repeatable)")
+    _study_outputs(rising, "the curves and shapes against the reference")
+
+    curvature = vkinds.add_parser(
+        "curvature", help="normal and curvature of varying-curvature shapes, static",
+        description="Build the particle cloud of a circle, perturbed circles "
+                    "r = R (1 + 0.05 cos m theta), m = 2, 4, 8, and an ellipse; compute "
+                    "the interface fields at t = 0 (no time step) and compare the normal "
+                    "and the curvature, raw and band-averaged, with the exact ones at the "
+                    "closest point of the curve, including the amplitude of mode m "
+                    "(see docs/validation.md).  Exits with 1 when the target (modes 2 to "
+                    "4 within 2 % at R/dx = 25, not worse at finer resolution) is not "
+                    "met.")
+    curvature.add_argument("--resolutions", type=number_list, default=[12.0, 25.0, 50.0],
+                           help="particles per radius R/dx (default 12,25,50; at least 6)")
+    _study_outputs(curvature, "the mode-ratio and profile figure")
+
+    channel = vkinds.add_parser(
+        "channel", help="two-layer channel flow (viscosity jumps) against the exact "
+                        "profile",
+        description="Periodic channel with no-slip walls driven by a body force along "
+                    "x: two layers with viscosity ratios 10 and 100 (density ratio 10) "
+                    "from rest to steady state against the exact piecewise-quadratic "
+                    "profile, and the start-up of one fluid against its series solution "
+                    "(see docs/validation.md).  Exits with 1 when the relative L2 error "
+                    "of u exceeds 1 % at the finest resolution.")
+    channel.add_argument("--resolutions", type=divisions_list, default=[16, 32, 64],
+                         help="particles across the channel, even (default 16,32,64)")
+    _set_option(channel, "a Numerics choice for every run, e.g. --set "
+                         "viscous_form=flux (repeatable; dt_max is the study's)")
+    _study_outputs(channel, "the profile and convergence figure")
+
+
+def _study_outputs(parser, figure):
+    """--json, --table, --figure, --quiet and the runtime options of a validation
+    study."""
+    parser.add_argument("--json", type=Path, default=None, metavar="FILE",
+                        help="write every run's numbers here")
+    parser.add_argument("--table", type=Path, default=None, metavar="FILE",
+                        help="write the Markdown table here")
+    parser.add_argument("--figure", type=Path, default=None, metavar="FILE",
+                        help=f"write {figure} (PNG) here")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    runtime_options(parser)
+
+
+def _set_option(parser, help_text):
+    """--set NAME=VALUE (repeatable): Numerics choices, read by :func:`_numerics`."""
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                        help=help_text)
+
+
+def _run_options(parser, t_end, default_out):
+    """--t-end, --steps, the output options and the runtime options of a preset's
+    ``run`` command."""
+    parser.add_argument("--t-end", type=positive_float, default=t_end)
+    parser.add_argument("--steps", type=positive_int, default=None)
+    _output_options(parser, default_out=default_out)
+    runtime_options(parser)
+
+
+def _output_options(parser, default_out):
+    _set_option(parser, "a Numerics choice, e.g. --set curvature_passes=8 or --set "
+                        "pressure_form=flux (repeatable; see docs/scenes.md)")
+    parser.add_argument("--out", type=Path, default=None, metavar="DIR",
+                        help="output directory"
+                        + (f" (default {default_out})" if default_out else " (required, "
+                           "unless --resume names it)"))
+    parser.add_argument("--resume", type=Path, default=None, metavar="DIR",
+                        help="continue the run in DIR from its last frame (give the same "
+                             "scene parameters; a larger --t-end extends it)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace the run that DIR already holds (without this, a "
+                             "directory with frames or diagnostics.csv is an error)")
+    parser.set_defaults(default_out=default_out)
+    parser.add_argument("--frame-every", type=positive_int, default=100,
+                        help="write a frame every this many steps (default 100)")
+    parser.add_argument("--measure-every", type=positive_int, default=MEASURE_EVERY,
+                        metavar="K", help="measure areas and centroids (the k-d tree "
+                        "part of diagnostics.csv) every K steps as well as at frames "
+                        f"(default {MEASURE_EVERY})")
+    parser.add_argument("--png", choices=("none", "phase", "pressure", "speed"),
+                        default="phase", help="render the frames to PNG at the end, "
+                                              "coloured by this (default phase)")
+    parser.add_argument("--vtk", action="store_true",
+                        help="write the frames as VTK point data and a .pvd time series "
+                             "for ParaView at the end (DIR/vtk/run.pvd)")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def _run_dir(args) -> bool:
+    """Settle the output directory of a ``run`` command by the rule of
+    :func:`fpm_taichi.flow.restart.prepare_run_dir`; True when the run is resumed."""
+    from ..flow.restart import prepare_run_dir
+
+    resume = args.resume is not None
+    if resume and args.out is not None and args.out != args.resume:
+        raise ValueError(f"--out {args.out} and --resume {args.resume} name different "
+                         f"directories; --resume DIR alone is enough")
+    args.out = args.resume if resume else args.out or args.default_out
+    if args.out is None:
+        raise ValueError("give the output directory: --out DIR (or --resume DIR)")
+    args.out = Path(args.out)
+    prepare_run_dir(args.out, overwrite=args.overwrite, resume=resume)
+    return resume
+
+
+def _init(args):
+    from ..engine import runtime
+
+    return runtime.init(args.arch, args.precision, threads=args.threads)
+
+
+def _render_if_asked(args):
+    """The PNG frames (``--png``) and the ParaView files (``--vtk``) of a finished run."""
+    if args.png != "none":
+        from ..io.render import render_run
+
+        paths = render_run(args.out, args.png)
+        print(f"wrote {len(paths)} PNG frames to {args.out / 'png'}", file=sys.stderr)
+    if args.vtk:
+        _export_vtk(args.out)
+
+
+def _export_vtk(run_dir):
+    from ..io.vtk_output import write_vtk
+
+    paths = write_vtk(run_dir)
+    print(f"wrote {len(paths) - 1} VTK frames and the series {paths[-1]} (open it in "
+          f"ParaView)", file=sys.stderr)
+
+
+def _numerics(settings, base=None):
+    """Numerics from ``--set NAME=VALUE`` items, over ``base`` (default: the defaults)."""
+    from dataclasses import fields, replace
+
+    from ..flow.scene import Numerics
+
+    known = {f.name: f for f in fields(Numerics)}
+    values = {}
+    for item in settings:
+        name, sep, text = item.partition("=")
+        if not sep or name not in known:
+            raise ValueError(f"--set takes NAME=VALUE with NAME one of "
+                             f"{', '.join(sorted(known))}; got {item!r}")
+        default = getattr(Numerics(), name)
+        if isinstance(default, bool):
+            if text.lower() not in ("true", "false"):
+                raise ValueError(f"--set {name} takes true or false; got {text!r}")
+            values[name] = text.lower() == "true"
+        elif isinstance(default, str):
+            values[name] = text
+        else:
+            try:
+                values[name] = int(text) if isinstance(default, int) else float(text)
+            except ValueError:
+                raise ValueError(f"--set {name} takes a number; got {text!r}") from None
+    return replace(base or Numerics(), **values)
+
+
+def run_laplace_command(args):
+    from ..studies.laplace_study import run_laplace
+
+    numerics = _numerics(args.set)
+    resume = _run_dir(args)
+    _init(args)
+    summary = run_laplace(args.radius, args.sigma, args.density_ratio, args.dx, args.out,
+                          viscosity=args.viscosity, t_end=args.t_end,
+                          max_steps=args.steps, frame_every=args.frame_every,
+                          numerics=numerics, progress=not args.quiet,
+                          measure_every=args.measure_every, resume=resume)
+    _render_if_asked(args)
+    print(f"pressure jump {summary['jump']:.6g} (exact {summary['exact']:.6g}, error "
+          f"{100 * summary['relative_error']:+.2f} %), max|u| {summary['max_speed']:.3g}, "
+          f"Ca {summary['capillary_number']:.2e}, area change "
+          f"{100 * summary['area_change']:.2f} %; wrote {args.out / 'summary.json'}")
+    return 0
+
+
+def run_scene_command(args):
+    from ..flow.scene import scene_from_toml
+
+    try:
+        scene = scene_from_toml(args.file)
+    except FileNotFoundError:
+        raise ValueError(f"scene file {args.file} does not exist")
+    if args.set:
+        from dataclasses import replace
+        scene = replace(scene, numerics=_numerics(args.set, scene.numerics))
+    _run(args, scene)
+    return 0
+
+
+def _run(args, scene, note=""):
+    """Run ``scene`` into the run directory of ``args`` (a ``run`` command's options),
+    then its PNGs and VTK files as asked; print one line (with ``note``)."""
+    from ..flow.simulation import run_scene
+
+    resume = _run_dir(args)
+    _init(args)
+    result = run_scene(scene, args.out, frame_every=args.frame_every,
+                       max_steps=args.steps, progress=not args.quiet,
+                       measure_every=args.measure_every, resume=resume)
+    _render_if_asked(args)
+    print(f"{result.steps} steps to t = {result.stepper.t:.6g} in {result.seconds:.1f} s"
+          f"{note}; frames and diagnostics.csv in {args.out}")
+    return result
+
+
+def run_rayleigh_taylor_command(args):
+    from ..studies.scenes.rayleigh_taylor import linear_growth_rate, rayleigh_taylor_scene
+
+    scene = rayleigh_taylor_scene(
+        wavelength=args.wavelength, rho_heavy=args.rho_heavy, rho_light=args.rho_light,
+        reynolds=args.reynolds, gravity=args.gravity, sigma=args.sigma,
+        amplitude=args.amplitude, sides=args.sides, dx=args.dx, t_end=args.t_end,
+        numerics=_numerics(args.set))
+    rate = linear_growth_rate(scene, args.wavelength)
+    _run(args, scene, f" (linear theory: growth rate {rate:.4g} 1/s)")
+    return 0
+
+
+def run_cavity_command(args):
+    from ..studies.scenes.cavity import lid_driven_cavity_scene
+
+    _run(args, lid_driven_cavity_scene(args.reynolds, args.dx, args.t_end,
+                                       numerics=_numerics(args.set)))
+    return 0
+
+
+def render_command(args):
+    from ..io.render import render_run
+
+    paths = render_run(args.dir, args.color, args.width)
+    print(f"wrote {len(paths)} images to {args.dir / 'png'}")
+    return 0
+
+
+def export_command(args):
+    _export_vtk(args.dir)
+    return 0
+
+
+def laplace_sweep_command(args):
+    from ..studies.laplace_study import figure, sweep, table
+
+    info = _init(args)
+    start = time.perf_counter()
+    rows = sweep(args.radii, args.sigmas, args.density_ratios, args.resolutions, args.out,
+                 max_steps=args.steps, progress=not args.quiet)
+    _report_study(args, info, start, rows, table, figure)
+    return 0
+
+
+def _report_study(args, info, start, rows, table, figure, targets_met=None):
+    """Print a study's table and write its --json record (the command as run, runtime,
+    seconds since ``start``, whether ``targets_met(rows)`` when given, and the rows),
+    --table text and --figure; returns targets_met(rows) (None without it)."""
+    text = table(rows)
+    print(text)
+    met = None if targets_met is None else targets_met(rows)
+    extra = {} if targets_met is None else {"targets_met": met}
+    record = {"command": "fpm-taichi " + " ".join(sys.argv[1:]), "arch": info.arch,
+              "precision": info.precision, "seconds": time.perf_counter() - start,
+              **extra, "rows": rows}
+    for path, content in ((args.json, json.dumps(record, indent=2) + "\n"),
+                          (args.table, text + "\n")):
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(content)
+    if args.figure is not None:
+        figure(rows, args.figure)
+    return met
+
+
+def rt_growth_command(args):
+    from ..studies.rt_study import figure, table, targets_met, validate
+
+    numerics = _numerics(args.set)
+    info = _init(args)
+    start = time.perf_counter()
+    rows = validate(args.resolutions, args.out, sides=args.sides, numerics=numerics,
+                    progress=not args.quiet)
+    met = _report_study(args, info, start, rows, table, figure, targets_met)
+    if not met:
+        print("rt-growth: a check at the finest resolution failed (see the table)",
+              file=sys.stderr)
+    return 0 if met else 1
+
+
+def run_rising_bubble_command(args):
+    from ..studies.bubble_study import run_bubble
+
+    numerics = _numerics(args.set)
+    resume = _run_dir(args)
+    _init(args)
+    s = run_bubble(args.dx, args.out, t_end=args.t_end, max_steps=args.steps,
+                   frame_every=args.frame_every, progress=not args.quiet,
+                   numerics=numerics, resume=resume,
+                   rho_liquid=args.rho_liquid, rho_bubble=args.rho_bubble,
+                   mu_liquid=args.mu_liquid, mu_bubble=args.mu_bubble, sigma=args.sigma,
+                   gravity=args.gravity, radius=args.radius)
+    _render_if_asked(args)
+    errors = s.get("errors", {})
+
+    def err(q):
+        return f" ({100 * errors[q]:+.1f} %)" if q in errors else ""
+
+    print(f"{s['steps']} steps to t = {s['t']:.6g} in {s['seconds']:.1f} s; y_c "
+          f"{s['y_c_end']:.4f}{err('y_c_end')}, max V_c {s['max_rise_velocity']:.4f} at "
+          f"t = {s['t_max_rise_velocity']:.3f}{err('max_rise_velocity')}, min "
+          f"circularity {s['min_circularity']:.4f} at t = {s['t_min_circularity']:.3f}"
+          f"{err('min_circularity')}, area change {100 * s['area_change']:.2f} %"
+          + (" (errors against the benchmark over the same time)" if errors else "")
+          + f"; wrote {args.out / 'series.csv'} and summary.json")
+    return 0
+
+
+def rising_bubble_command(args):
+    from ..studies.bubble_study import figure, table, targets_met, validate
+
+    numerics = _numerics(args.set)
+    info = _init(args)
+    start = time.perf_counter()
+    rows = validate(args.resolutions, args.out, numerics=numerics,
+                    progress=not args.quiet)
+    met = _report_study(args, info, start, rows, table, figure, targets_met)
+    if not met:
+        print("rising-bubble: a target at the finest resolution failed or it has none "
+              "(see the table)", file=sys.stderr)
+    return 0 if met else 1
+
+
+def curvature_command(args):
+    from ..studies.curvature_study import (TARGET_RESOLUTION, check_resolutions, figure,
+                                           study, table, targets_met)
+
+    resolutions = check_resolutions(args.resolutions)
+    info = _init(args)
+    start = time.perf_counter()
+    rows = study(resolutions, progress=not args.quiet)
+    met = _report_study(args, info, start, rows, table, figure, targets_met)
+    if met is None:
+        print(f"curvature: R/dx = {TARGET_RESOLUTION} is not among the resolutions, so "
+              f"the target was not checked", file=sys.stderr)
+    elif not met:
+        print(f"curvature: the target (modes 2 to 4 within 2 % at R/dx = "
+              f"{TARGET_RESOLUTION}, not worse when finer) is not met (see the table)",
+              file=sys.stderr)
+    return 1 if met is False else 0
+
+
+def channel_command(args):
+    from ..studies.channel_study import figure, table, targets_met, validate
+
+    numerics = _numerics(args.set)
+    info = _init(args)
+    start = time.perf_counter()
+    rows = validate(args.resolutions, numerics=numerics, progress=not args.quiet)
+    met = _report_study(args, info, start, rows, table, figure, targets_met)
+    if not met:
+        print("channel: the error of u exceeds 1 % at the finest resolution (see the "
+              "table)", file=sys.stderr)
+    return 0 if met else 1
+
+
+HANDLERS = {("run", "laplace"): run_laplace_command, ("run", "scene"): run_scene_command,
+            ("run", "rayleigh-taylor"): run_rayleigh_taylor_command,
+            ("run", "lid-driven-cavity"): run_cavity_command,
+            ("render", None): render_command, ("export", None): export_command,
+            ("validate", "laplace-sweep"): laplace_sweep_command,
+            ("validate", "rt-growth"): rt_growth_command,
+            ("validate", "curvature"): curvature_command,
+            ("run", "rising-bubble"): run_rising_bubble_command,
+            ("validate", "rising-bubble"): rising_bubble_command,
+            ("validate", "channel"): channel_command}

@@ -1,0 +1,278 @@
+"""The FPM elliptic solver (method.md section 3).
+
+Solves, on the particles,
+
+    A psi + B . grad psi + C lap psi = f        at interior particles,
+    psi = g                                     at Dirichlet particles,
+    A psi + B . grad psi + C lap psi = f  and  d psi / dn = phi   at Neumann particles,
+
+with per-particle coefficients A, B (a vector), C and data f, g, phi.
+
+At a non-Dirichlet particle i the least-squares fit over its neighbours j != i
+(:mod:`fpm_taichi.engine.lsq`) gains one row for the PDE,
+
+    r = [A, B_x / h, B_y / h, C / h^2, 0, C / h^2] . a = f,
+
+normalised to unit length and given the weight ``pde_weight``, and at a Neumann particle
+one row for the boundary condition, [0, n_x, n_y, 0, 0, 0] . a = h phi, with weight
+``neumann_weight``.  With M the resulting 6 x 6 normal matrix and s = M^{-1} e_0, the
+first unknown of the fit is
+
+    psi_i = sum_j beta_ij psi_j + c_i,
+    beta_ij = w_ij m_j . s,   c_i = w_pde (r . s) f_i / |r| (+ w_n (q . s) h phi_i),
+
+which for all particles together is the sparse, nonsymmetric system
+(I - beta) psi = c, with unit rows psi_i = g_i at Dirichlet particles: a
+:class:`~fpm_taichi.engine.krylov.SlotMatrix` with d_i = 1 and a_ik = -beta_ik (zero on
+Dirichlet rows).  Its diagonal is exactly one (the fit leaves particle i out), so the
+Jacobi preconditioner is the identity for this form; it is applied all the same,
+through the generic Krylov interface.
+
+**Pure Neumann problems.**  With A = 0 and no Dirichlet particle, constants solve the
+homogeneous system: (I - beta) 1 = 0.  The discrete right-hand side is in general not
+exactly compatible, so the singular system has no solution.  We solve instead
+
+    (I - beta + 1 w^T) psi = c,    w = (1/n) 1,
+
+which is nonsingular whenever 1 is not in the range of I - beta (the generic case).  Its
+solution satisfies (I - beta) psi = c - mean(psi) 1: the incompatibility is spread as a
+uniform shift of the right-hand side, the discrete analogue of adjusting f by a
+constant.  psi is then shifted to zero mean, which leaves (I - beta) psi unchanged.
+(The rank-one term is the matrix's ``shift`` = 1/n.)
+``null_space="auto"`` detects this case (no Dirichlet particle and A = 0 everywhere).
+"""
+
+import numpy as np
+import taichi as ti
+
+from .domain import displacement
+from .krylov import KrylovSolver, SlotMatrix, SolveInfo, matvec
+from .lsq import (StencilGuard, cholesky, cholesky_solve, guard_check, taylor_row, unit,
+                  weight, zeros66)
+from .neighbors import NeighborList, SlotTable
+from .operators import DEFAULT_ALPHA
+from .runtime import epsilon
+from .vectors import Reducer, add_scalar_slot
+
+INTERIOR = 0
+DIRICHLET = 1
+NEUMANN = 2
+NULL_SPACE_CHOICES = ("auto", "constant", "none")
+
+
+@ti.func
+def _assemble_row(i, x: ti.template(), normal: ti.template(), index: ti.template(),
+                  count: ti.template(), A: ti.template(), B: ti.template(),
+                  C: ti.template(), f: ti.template(), bc: ti.template(),
+                  bval: ti.template(), diag: ti.template(), off: ti.template(),
+                  rhs: ti.template(), factors: ti.template(), h, alpha, period_x, w_pde,
+                  w_neu, rcond_min, first_bad: ti.template(), rcond: ti.template(),
+                  stats: ti.template()):
+    """Row i of the system (module doc); ``factors[i]`` keeps (w_pde (r . s), |r|,
+    w_n (q . s)), the right-hand side's coefficients, for :func:`_assemble_like`."""
+    diag[i] = 1.0
+    if bc[i] == DIRICHLET:
+        rhs[i] = bval[i]
+        rcond[i] = 1.0
+        for k in range(count[i]):
+            off[i, k] = 0.0
+        ti.atomic_add(stats[0], 1)
+    else:
+        if A[i] != 0.0:
+            ti.atomic_add(stats[1], 1)
+        c = count[i]
+        M = zeros66()
+        for k in range(c):
+            d = displacement(x[i], x[index[i, k]], period_x)
+            m = taylor_row(d, h)
+            M += weight(d, h, alpha) * m.outer_product(m)
+        r = ti.Vector([A[i], B[i][0] / h, B[i][1] / h, C[i] / (h * h), 0.0,
+                       C[i] / (h * h)], dt=float)
+        r_norm = r.norm()
+        rows = c
+        if r_norm > 0.0:
+            r /= r_norm
+            M += w_pde * r.outer_product(r)
+            rows += 1
+        q = ti.Vector([0.0, normal[i][0], normal[i][1], 0.0, 0.0, 0.0], dt=float)
+        if bc[i] == NEUMANN:
+            M += w_neu * q.outer_product(q)
+            rows += 1
+        L = cholesky(M)
+        if guard_check(first_bad, rcond, i, L, rows, rcond_min) and r_norm > 0.0:
+            sol = cholesky_solve(L, unit(0))
+            for k in range(c):
+                d = displacement(x[i], x[index[i, k]], period_x)
+                off[i, k] = -weight(d, h, alpha) * taylor_row(d, h).dot(sol)
+            factors[i] = ti.Vector([w_pde * r.dot(sol), r_norm, w_neu * q.dot(sol)])
+            rhs[i] = _row_rhs(i, factors, f, bc, bval, h)
+        elif r_norm == 0.0:
+            ti.atomic_min(first_bad[None], i)
+
+
+@ti.func
+def _row_rhs(i, factors: ti.template(), f: ti.template(), bc: ti.template(),
+             bval: ti.template(), h):
+    """c_i = w_pde (r . s) f_i / |r| (+ w_n (q . s) h phi_i at a Neumann row)."""
+    value = factors[i][0] * f[i] / factors[i][1]
+    if bc[i] == NEUMANN:
+        value += factors[i][2] * h * bval[i]
+    return value
+
+
+@ti.kernel
+def _assemble(x: ti.template(), normal: ti.template(), n: ti.i32, index: ti.template(),
+              count: ti.template(), A: ti.template(), B: ti.template(), C: ti.template(),
+              f: ti.template(), bc: ti.template(), bval: ti.template(),
+              diag: ti.template(), off: ti.template(), rhs: ti.template(),
+              factors: ti.template(), h: float, alpha: float, period_x: float,
+              w_pde: float, w_neu: float, rcond_min: float, first_bad: ti.template(),
+              rcond: ti.template(), stats: ti.template()):
+    for i in range(n):
+        _assemble_row(i, x, normal, index, count, A, B, C, f, bc, bval, diag, off, rhs,
+                      factors, h, alpha, period_x, w_pde, w_neu, rcond_min, first_bad,
+                      rcond, stats)
+
+
+@ti.kernel
+def _assemble_like(x: ti.template(), normal: ti.template(), n: ti.i32,
+                   index: ti.template(), count: ti.template(), A: ti.template(),
+                   B: ti.template(), C: ti.template(), f: ti.template(), bc: ti.template(),
+                   bval: ti.template(), diag: ti.template(), off: ti.template(),
+                   rhs: ti.template(), factors: ti.template(), h: float, alpha: float,
+                   period_x: float, w_pde: float, w_neu: float, rcond_min: float,
+                   first_bad: ti.template(), rcond: ti.template(), stats: ti.template(),
+                   ref_A: ti.template(), ref_B: ti.template(), ref_C: ti.template(),
+                   ref_bc: ti.template(), ref_off: ti.template(),
+                   ref_factors: ti.template(), ref_rcond: ti.template()):
+    """As :func:`_assemble`, copying from a solver assembled at the same positions each
+    non-Dirichlet row whose A, B, C and boundary type are the same there; only the
+    right-hand side is recomputed for it (the same arithmetic as a fresh row)."""
+    for i in range(n):
+        if bc[i] != DIRICHLET and bc[i] == ref_bc[i] and A[i] == ref_A[i] \
+                and (B[i] == ref_B[i]).all() and C[i] == ref_C[i]:
+            diag[i] = 1.0
+            if A[i] != 0.0:
+                ti.atomic_add(stats[1], 1)
+            for k in range(count[i]):
+                off[i, k] = ref_off[i, k]
+            factors[i] = ref_factors[i]
+            rcond[i] = ref_rcond[i]
+            rhs[i] = _row_rhs(i, factors, f, bc, bval, h)
+        else:
+            _assemble_row(i, x, normal, index, count, A, B, C, f, bc, bval, diag, off,
+                          rhs, factors, h, alpha, period_x, w_pde, w_neu, rcond_min,
+                          first_bad, rcond, stats)
+
+
+class EllipticSolver:
+    """Assemble and solve A psi + B . grad psi + C lap psi = f with FPM.
+
+    Usage: fill the coefficient fields ``A``, ``B``, ``C``, ``f``, the boundary type
+    ``bc`` (:data:`INTERIOR`, :data:`DIRICHLET`, :data:`NEUMANN`) and ``bval`` (g at
+    Dirichlet particles, phi at Neumann ones), call :meth:`assemble` with the positions
+    and outward normals, then :meth:`solve` (warm-started from ``psi``'s current values).
+
+    Parameters
+    ----------
+    neighbors : NeighborList, built for the current positions.
+    alpha : weight exponent of the least-squares fit.
+    pde_weight, neumann_weight : weights of the PDE and Neumann rows (see module doc);
+        the defaults were chosen by the convergence study in ``docs/verification.md``.
+    rcond_min : conditioning guard (default ``100 * eps``).
+    null_space : "auto" | "constant" | "none" (see module doc).
+    """
+
+    def __init__(self, neighbors: NeighborList, alpha: float = DEFAULT_ALPHA,
+                 pde_weight: float = 1.0, neumann_weight: float = 1.0,
+                 rcond_min: float | None = None, null_space: str = "auto"):
+        for name, value in (("alpha", alpha), ("pde_weight", pde_weight),
+                            ("neumann_weight", neumann_weight)):
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number; got {value!r}")
+        if null_space not in NULL_SPACE_CHOICES:
+            raise ValueError(f"null_space must be one of {', '.join(NULL_SPACE_CHOICES)}; "
+                             f"got {null_space!r}")
+        cap = neighbors.capacity
+        self.neighbors = neighbors
+        self.alpha = float(alpha)
+        self.pde_weight = float(pde_weight)
+        self.neumann_weight = float(neumann_weight)
+        self.rcond_min = 100.0 * epsilon() if rcond_min is None else float(rcond_min)
+        self.null_space = null_space
+        self.A = ti.field(float, cap)
+        self.B = ti.Vector.field(2, float, cap)
+        self.C = ti.field(float, cap)
+        self.f = ti.field(float, cap)
+        self.bc = ti.field(ti.i32, cap)
+        self.bval = ti.field(float, cap)
+        self.rhs = ti.field(float, cap)
+        self.psi = ti.field(float, cap)
+        self.diag = ti.field(float, cap)
+        self.off = SlotTable(neighbors, float)  # -beta
+        self.factors = ti.Vector.field(3, float, cap)  # of c: see _assemble_row
+        self.guard = StencilGuard(cap)
+        self.krylov = KrylovSolver(cap)
+        self.reducer = Reducer(cap)
+        self.scalars = ti.field(float, 1)
+        self._stats = ti.field(ti.i32, 2)  # Dirichlet rows, rows with A != 0
+        self.constant_null_space = False
+        self.n = 0
+
+    def assemble(self, x, normal, like: "EllipticSolver | None" = None):
+        """Build the stencils beta and right-hand side c for positions ``x``.
+
+        ``like``: a solver on the same neighbour list and weights, assembled at the
+        same positions; its rows are copied wherever A, B, C and the boundary type
+        agree (the two velocity components of the viscous step), bit for bit what a
+        fresh assembly gives, and only the right-hand side is recomputed there."""
+        nl = self.neighbors
+        self.n = nl.n
+        self.guard.reset()
+        self._stats.fill(0)
+        args = (x, normal, nl.n, nl.index, nl.count, self.A, self.B, self.C, self.f,
+                self.bc, self.bval, self.diag, self.off.field(), self.rhs, self.factors,
+                nl.h, self.alpha, nl.box.period, self.pde_weight, self.neumann_weight,
+                self.rcond_min, self.guard.first_bad, self.guard.rcond, self._stats)
+        if like is None:
+            _assemble(*args)
+        else:
+            same = (like.neighbors is nl, like.n == nl.n, like.alpha == self.alpha,
+                    like.pde_weight == self.pde_weight,
+                    like.neumann_weight == self.neumann_weight)
+            if not all(same):
+                raise ValueError("assemble(like=...) needs a solver on the same "
+                                 "neighbour list, weights and size, assembled first")
+            _assemble_like(*args, like.A, like.B, like.C, like.bc, like.off.field(),
+                           like.factors, like.guard.rcond)
+        self.guard.raise_if_bad(x, nl.count, "elliptic stencil (or a row with "
+                                "A = B = C = 0)", self.rcond_min)
+        dirichlet, with_a = self._stats[0], self._stats[1]
+        if self.null_space == "auto":
+            self.constant_null_space = dirichlet == 0 and with_a == 0
+        else:
+            self.constant_null_space = self.null_space == "constant"
+
+    def matrix(self, null_space_term: bool = True) -> SlotMatrix:
+        """The assembled I - beta (with the rank-one term of a pure Neumann problem
+        unless ``null_space_term`` is false)."""
+        nl = self.neighbors
+        shift = 1.0 / self.n if self.constant_null_space and null_space_term else 0.0
+        return SlotMatrix(self.n, self.diag, self.off.field(), nl.index, nl.count, shift)
+
+    def apply_stencil(self, psi, out):
+        """out = (I - beta) psi with the assembled stencils (no null-space term): the
+        discrete operator applied to any field, e.g. to build a source term."""
+        matvec(self.matrix(null_space_term=False), psi, out, self.reducer)
+
+    def solve(self, method: str = "bicgstab", rtol: float = 1e-10,
+              maxiter: int | None = None, check_every: int = 10) -> SolveInfo:
+        """Solve the assembled system into ``psi`` (its current values are the guess)."""
+        if self.n == 0:
+            raise RuntimeError("assemble() must be called before solve()")
+        info = self.krylov.solve(self.matrix(), self.rhs, self.psi, method=method,
+                                 rtol=rtol, maxiter=maxiter, check_every=check_every)
+        if self.constant_null_space:
+            self.reducer.sum(self.psi, self.n, self.scalars, 0)
+            add_scalar_slot(self.psi, self.scalars, 0, -1.0 / self.n, self.n)
+        return info

@@ -1,0 +1,574 @@
+"""Jacobi-preconditioned Krylov solvers for A x = b on particle fields.
+
+The matrix is a :class:`SlotMatrix`: one row per particle with its off-diagonal
+entries on the particle's neighbour slots,
+
+    (A x)_i = d_i x_i + sum_{k < count_i} a_ik x_{index_ik} + gamma sum_j x_j,
+
+where the rank-one term gamma 1 1^T (gamma = 0 unless set) removes the constant null
+space of a pure Neumann problem (:mod:`fpm_taichi.engine.elliptic`).  Every solver of the
+package fills one: the FPM elliptic rows, the flux-form pressure and viscous rows.
+
+The solvers own their work fields (allocated once for a capacity), keep every Krylov
+scalar in a small Taichi field so the iteration never waits for the host, and read the
+residual back only every ``check_every`` iterations.  Two ways to run the same
+iterations, with bitwise-identical results (every sum is blocked in the same fixed
+order, :mod:`fpm_taichi.engine.vectors`):
+
+* **parallel**: each dot product is fused with the scalar and vector updates that use
+  it: a BiCGSTAB iteration is two matrix applications and three more kernel launches,
+  a CG iteration one and one;
+* **serial**: ``check_every`` whole iterations in one kernel launch whose loops run on
+  one thread.  On the CPU a parallel loop costs a thread-pool dispatch (about 0.1 ms
+  measured on the 2-core machine, whatever its length: docs/benchmarks.md), which
+  dominates below tens of thousands of unknowns; :func:`serial_below` gives the size
+  under which the serial way is used (never on a GPU).
+
+Stopping rule (one function, :func:`converged`): ||b - A x||_2 <= rtol ||b||_2.  The
+recurrence residual decides when to stop iterating; the true residual is then computed
+and is what :class:`SolveInfo` reports.  If it misses the tolerance (or BiCGSTAB breaks
+down), the method restarts from the current iterate while iterations remain.
+
+* :meth:`KrylovSolver.bicgstab`: van der Vorst's BiCGSTAB, right-preconditioned.  For
+  the nonsymmetric FPM operators.
+* :meth:`KrylovSolver.cg`: preconditioned conjugate gradients.  Correct only for
+  symmetric positive definite operators; on the (nonsymmetric) FPM operator it
+  typically fails, which it reports as ``diverged`` or ``max_iterations``.
+"""
+
+import math
+import time
+from dataclasses import dataclass
+
+import taichi as ti
+
+from .runtime import current
+from .vectors import BLOCK, Reducer, blocked_dot, blocked_sum, copy, fill
+
+# slots of the scalar field
+RHO, RHO_OLD, ALPHA, OMEGA, BETA, R0V, TS, TT, RR, BB, PQ, RZ, RZ_NEW, FLAG = range(14)
+NSLOTS = 16
+METHODS = ("bicgstab", "cg")
+# below this many unknowns the CPU runs the serial iterations (module doc): on the
+# 2-core machine serial was faster at 37,632 unknowns and parallel at 148,992
+# (``fpm-taichi bench step --serial-below``, docs/benchmarks.md)
+SERIAL_BELOW_CPU = 40_000
+_serial_below_cpu = SERIAL_BELOW_CPU
+
+
+def serial_below() -> int:
+    """Systems smaller than this run the serial iterations (0 on a GPU)."""
+    info = current()
+    return 0 if info is not None and info.arch != "cpu" else _serial_below_cpu
+
+
+def set_serial_below(n: int | None):
+    """Set the CPU size limit of the serial iterations that every solver made without
+    its own ``serial_below`` uses (``None`` restores :data:`SERIAL_BELOW_CPU`)."""
+    global _serial_below_cpu
+    if n is not None and (isinstance(n, bool) or not isinstance(n, int) or n < 0):
+        raise ValueError(f"serial_below must be an integer >= 0; got {n!r}")
+    _serial_below_cpu = SERIAL_BELOW_CPU if n is None else n
+
+
+@dataclass
+class SlotMatrix:
+    """The matrix of the module doc: ``diag`` (d_i), ``off`` (a_ik, shape capacity x
+    width), the neighbour table ``index``/``count`` it is laid on, the size ``n`` and
+    the rank-one coefficient ``shift`` (gamma)."""
+
+    n: int
+    diag: object
+    off: object
+    index: object
+    count: object
+    shift: float = 0.0
+
+    def to_scipy(self, dtype=None):
+        """(CSR copy of the sparse part, without the rank-one term and with explicit
+        zeros dropped; its number of stored entries)."""
+        import numpy as np
+        import scipy.sparse as sp
+
+        n = self.n
+        count = self.count.to_numpy()[:n].astype(np.int64)
+        index = self.index.to_numpy()[:n]
+        off = self.off.to_numpy()[:n]
+        slot = np.arange(index.shape[1])[None, :] < count[:, None]
+        rows = np.concatenate([np.arange(n), np.repeat(np.arange(n), count)])
+        cols = np.concatenate([np.arange(n), index[slot].astype(np.int64)])
+        vals = np.concatenate([self.diag.to_numpy()[:n], off[slot]])
+        dtype = dtype or vals.dtype
+        A = sp.csr_matrix((vals.astype(dtype), (rows, cols)), shape=(n, n), dtype=dtype)
+        A.sum_duplicates()
+        A.eliminate_zeros()
+        return A, int(A.nnz)
+
+
+@dataclass
+class SolveInfo:
+    """Outcome of one linear solve."""
+
+    method: str
+    converged: bool
+    iterations: int
+    residual: float  # true relative residual ||b - A x|| / ||b|| at exit
+    reason: str  # "converged", "max_iterations", "breakdown", "diverged"
+    restarts: int
+    seconds: float
+
+
+def default_maxiter(n: int) -> int:
+    """Iteration cap when none is given: max(1000, 20 sqrt(n)).
+
+    Jacobi-preconditioned BiCGSTAB on FPM Poisson problems needs about 3 sqrt(n)
+    iterations (docs/verification.md), so the cap leaves a wide margin while stopping a
+    stalled solve (float32 at fine resolution) in seconds, not hours.
+    """
+    return max(1000, int(20 * math.sqrt(n)))
+
+
+def converged(residual_norm: float, b_norm: float, rtol: float) -> bool:
+    """The stopping rule: ||r|| <= rtol ||b|| (with ||b|| = 0, only r = 0 passes)."""
+    return residual_norm <= rtol * b_norm
+
+
+# ------------------------------------------------------------------ the matrix
+@ti.func
+def _row(x: ti.template(), i, diag: ti.template(), off: ti.template(),
+         index: ti.template(), count: ti.template()):
+    """d_i x_i + sum_k a_ik x_{index_ik}."""
+    value = diag[i] * x[i]
+    for k in range(count[i]):
+        value += off[i, k] * x[index[i, k]]
+    return value
+
+
+@ti.kernel
+def _matvec(x: ti.template(), y: ti.template(), n: ti.i32, diag: ti.template(),
+            off: ti.template(), index: ti.template(), count: ti.template()):
+    for i in range(n):
+        y[i] = _row(x, i, diag, off, index, count)
+
+
+@ti.kernel
+def _matvec_shifted(x: ti.template(), y: ti.template(), n: ti.i32, diag: ti.template(),
+                    off: ti.template(), index: ti.template(), count: ti.template(),
+                    shift: float, partial: ti.template(), total: ti.template()):
+    """y = A x with the rank-one term (sum_j x_j blocked into total[0] first)."""
+    blocked_sum(x, n, partial, total, 0)
+    for i in range(n):
+        y[i] = _row(x, i, diag, off, index, count) + shift * total[0]
+
+
+def matvec(A: SlotMatrix, x, y, reducer: Reducer):
+    """y = A x with parallel loops (the reducer sums x for the rank-one term)."""
+    if A.shift != 0.0:
+        _matvec_shifted(x, y, A.n, A.diag, A.off, A.index, A.count, A.shift,
+                        reducer.partial, reducer.scratch)
+    else:
+        _matvec(x, y, A.n, A.diag, A.off, A.index, A.count)
+
+
+@ti.func
+def _sum_serial(a: ti.template(), n):
+    """sum_{i<n} a_i in the block order of blocked_sum (inside a serial loop)."""
+    total = 0.0
+    for blk in range((n + BLOCK - 1) // BLOCK):
+        part = 0.0
+        for i in range(blk * BLOCK, ti.min(n, (blk + 1) * BLOCK)):
+            part += a[i]
+        total += part
+    return total
+
+
+@ti.func
+def _dot_serial(a: ti.template(), b: ti.template(), n):
+    """sum_{i<n} a_i b_i in the block order of blocked_dot (inside a serial loop)."""
+    total = 0.0
+    for blk in range((n + BLOCK - 1) // BLOCK):
+        part = 0.0
+        for i in range(blk * BLOCK, ti.min(n, (blk + 1) * BLOCK)):
+            part += a[i] * b[i]
+        total += part
+    return total
+
+
+@ti.func
+def _matvec_serial(x: ti.template(), y: ti.template(), n, diag: ti.template(),
+                   off: ti.template(), index: ti.template(), count: ti.template(),
+                   shift):
+    """y = A x as :func:`matvec` computes it, on one thread."""
+    total = 0.0
+    if shift != 0.0:
+        total = _sum_serial(x, n)
+    for i in range(n):
+        value = _row(x, i, diag, off, index, count)
+        if shift != 0.0:
+            value += shift * total
+        y[i] = value
+
+
+# ------------------------------------------------------------------ small kernels
+@ti.kernel
+def _residual(b: ti.template(), ax: ti.template(), r: ti.template(), n: ti.i32):
+    for i in range(n):
+        r[i] = b[i] - ax[i]
+
+
+@ti.kernel
+def _invert(d: ti.template(), inv: ti.template(), n: ti.i32, first_zero: ti.template()):
+    for i in range(n):
+        if d[i] != 0.0:
+            inv[i] = 1.0 / d[i]
+        else:
+            inv[i] = 1.0
+            ti.atomic_min(first_zero[None], i)
+
+
+@ti.kernel
+def _bicg_reset(s: ti.template()):
+    s[RHO_OLD] = 1.0
+    s[ALPHA] = 1.0
+    s[OMEGA] = 1.0
+    s[FLAG] = 0.0
+
+
+# ------------------------------------------------------------------ BiCGSTAB steps
+# The scalar updates are ti.funcs shared by the parallel kernels and the serial one,
+# so that both do the same arithmetic in the same order.
+@ti.func
+def _bicg_beta(s: ti.template()):
+    """beta = (rho / rho_old)(alpha / omega), or a breakdown flag."""
+    if s[RHO_OLD] == 0.0 or s[OMEGA] == 0.0:
+        s[BETA] = 0.0
+        s[FLAG] = 1.0
+    else:
+        s[BETA] = (s[RHO] / s[RHO_OLD]) * (s[ALPHA] / s[OMEGA])
+
+
+@ti.func
+def _bicg_alpha(s: ti.template()):
+    """alpha = rho / (r0, v), or a breakdown flag."""
+    if s[R0V] == 0.0:
+        s[ALPHA] = 0.0
+        s[FLAG] = 1.0
+    else:
+        s[ALPHA] = s[RHO] / s[R0V]
+
+
+@ti.func
+def _bicg_omega(s: ti.template()):
+    """omega = (t, s) / (t, t); rho_old = rho."""
+    if s[TT] == 0.0:
+        s[OMEGA] = 0.0
+    else:
+        s[OMEGA] = s[TS] / s[TT]
+    s[RHO_OLD] = s[RHO]
+
+
+@ti.kernel
+def _bicg_direction(r0: ti.template(), r: ti.template(), p: ti.template(),
+                    v: ti.template(), phat: ti.template(), inv: ti.template(),
+                    n: ti.i32, partial: ti.template(), s: ti.template()):
+    """rho = (r0, r); beta; p = r + beta (p - omega v); phat = M^-1 p."""
+    blocked_dot(r0, r, n, partial, s, RHO)
+    _bicg_beta(s)
+    for i in range(n):
+        p[i] = r[i] + s[BETA] * (p[i] - s[OMEGA] * v[i])
+        phat[i] = inv[i] * p[i]
+
+
+@ti.kernel
+def _bicg_half(r0: ti.template(), v: ti.template(), r: ti.template(), sv: ti.template(),
+               shat: ti.template(), inv: ti.template(), n: ti.i32, partial: ti.template(),
+               s: ti.template()):
+    """alpha = rho / (r0, v); s = r - alpha v; shat = M^-1 s."""
+    blocked_dot(r0, v, n, partial, s, R0V)
+    _bicg_alpha(s)
+    for i in range(n):
+        sv[i] = r[i] - s[ALPHA] * v[i]
+        shat[i] = inv[i] * sv[i]
+
+
+@ti.kernel
+def _bicg_update(t: ti.template(), sv: ti.template(), x: ti.template(), r: ti.template(),
+                 phat: ti.template(), shat: ti.template(), n: ti.i32,
+                 partial: ti.template(), s: ti.template()):
+    """omega = (t, s) / (t, t); x += alpha phat + omega shat; r = s - omega t; ||r||^2."""
+    blocked_dot(t, sv, n, partial, s, TS)
+    blocked_dot(t, t, n, partial, s, TT)
+    _bicg_omega(s)
+    for i in range(n):
+        x[i] += s[ALPHA] * phat[i] + s[OMEGA] * shat[i]
+        r[i] = sv[i] - s[OMEGA] * t[i]
+    blocked_dot(r, r, n, partial, s, RR)
+
+
+@ti.kernel
+def _bicg_serial(iterations: ti.i32, r0: ti.template(), r: ti.template(),
+                 p: ti.template(), v: ti.template(), phat: ti.template(),
+                 sv: ti.template(), shat: ti.template(), t: ti.template(),
+                 x: ti.template(), inv: ti.template(), n: ti.i32, diag: ti.template(),
+                 off: ti.template(), index: ti.template(), count: ti.template(),
+                 shift: float, s: ti.template()):
+    """``iterations`` BiCGSTAB iterations on one thread: the parallel kernels' steps
+    (direction, A phat, half, A shat, update) in the same order."""
+    ti.loop_config(serialize=True)
+    for _ in range(iterations):
+        s[RHO] = _dot_serial(r0, r, n)
+        _bicg_beta(s)
+        for i in range(n):
+            p[i] = r[i] + s[BETA] * (p[i] - s[OMEGA] * v[i])
+            phat[i] = inv[i] * p[i]
+        _matvec_serial(phat, v, n, diag, off, index, count, shift)
+        s[R0V] = _dot_serial(r0, v, n)
+        _bicg_alpha(s)
+        for i in range(n):
+            sv[i] = r[i] - s[ALPHA] * v[i]
+            shat[i] = inv[i] * sv[i]
+        _matvec_serial(shat, t, n, diag, off, index, count, shift)
+        s[TS] = _dot_serial(t, sv, n)
+        s[TT] = _dot_serial(t, t, n)
+        _bicg_omega(s)
+        for i in range(n):
+            x[i] += s[ALPHA] * phat[i] + s[OMEGA] * shat[i]
+            r[i] = sv[i] - s[OMEGA] * t[i]
+        s[RR] = _dot_serial(r, r, n)
+
+
+# ------------------------------------------------------------------ CG steps
+@ti.func
+def _cg_alpha(s: ti.template()):
+    """alpha = rz / (p, q), or a flag where A is not positive definite along p."""
+    if s[PQ] <= 0.0:
+        s[ALPHA] = 0.0
+        s[FLAG] = 1.0
+    else:
+        s[ALPHA] = s[RZ] / s[PQ]
+
+
+@ti.func
+def _cg_beta(s: ti.template()):
+    """beta = (r, z)_new / rz; rz = (r, z)_new."""
+    if s[RZ] == 0.0:
+        s[BETA] = 0.0
+    else:
+        s[BETA] = s[RZ_NEW] / s[RZ]
+    s[RZ] = s[RZ_NEW]
+
+
+@ti.kernel
+def _cg_start(r: ti.template(), z: ti.template(), p: ti.template(), inv: ti.template(),
+              n: ti.i32, partial: ti.template(), s: ti.template()):
+    """z = M^-1 r; p = z; rz = (r, z)."""
+    s[FLAG] = 0.0
+    for i in range(n):
+        z[i] = inv[i] * r[i]
+        p[i] = z[i]
+    blocked_dot(r, z, n, partial, s, RZ)
+
+
+@ti.kernel
+def _cg_update(p: ti.template(), q: ti.template(), x: ti.template(), r: ti.template(),
+               z: ti.template(), inv: ti.template(), n: ti.i32, partial: ti.template(),
+               s: ti.template()):
+    """alpha; x += alpha p; r -= alpha q; z = M^-1 r; beta; p = z + beta p; ||r||^2."""
+    blocked_dot(p, q, n, partial, s, PQ)
+    _cg_alpha(s)
+    for i in range(n):
+        x[i] += s[ALPHA] * p[i]
+        r[i] -= s[ALPHA] * q[i]
+        z[i] = inv[i] * r[i]
+    blocked_dot(r, z, n, partial, s, RZ_NEW)
+    _cg_beta(s)
+    for i in range(n):
+        p[i] = z[i] + s[BETA] * p[i]
+    blocked_dot(r, r, n, partial, s, RR)
+
+
+@ti.kernel
+def _cg_serial(iterations: ti.i32, p: ti.template(), q: ti.template(), x: ti.template(),
+               r: ti.template(), z: ti.template(), inv: ti.template(), n: ti.i32,
+               diag: ti.template(), off: ti.template(), index: ti.template(),
+               count: ti.template(), shift: float, s: ti.template()):
+    """``iterations`` CG iterations on one thread (q = A p, then :func:`_cg_update`'s
+    steps in the same order)."""
+    ti.loop_config(serialize=True)
+    for _ in range(iterations):
+        _matvec_serial(p, q, n, diag, off, index, count, shift)
+        s[PQ] = _dot_serial(p, q, n)
+        _cg_alpha(s)
+        for i in range(n):
+            x[i] += s[ALPHA] * p[i]
+            r[i] -= s[ALPHA] * q[i]
+            z[i] = inv[i] * r[i]
+        s[RZ_NEW] = _dot_serial(r, z, n)
+        _cg_beta(s)
+        for i in range(n):
+            p[i] = z[i] + s[BETA] * p[i]
+        s[RR] = _dot_serial(r, r, n)
+
+
+class KrylovSolver:
+    """Work fields and the CG / BiCGSTAB iterations for up to ``capacity`` unknowns.
+
+    ``serial_below`` (default :func:`serial_below`) is the size under which the
+    serial iterations run (module doc); 0 always runs the parallel ones.
+    """
+
+    def __init__(self, capacity: int, serial_below: int | None = None):
+        self.capacity = int(capacity)
+        names = ("r", "r0", "p", "v", "sv", "t", "phat", "shat", "tmp", "inv_diag")
+        for name in names:
+            setattr(self, name, ti.field(float, self.capacity))
+        self.s = ti.field(float, NSLOTS)
+        self._first_zero = ti.field(ti.i32, ())
+        self.reducer = Reducer(self.capacity)
+        self.serial_below = serial_below
+
+    # -- helpers ---------------------------------------------------------------------
+    def _norm(self, a, n, slot=RR) -> float:
+        self.reducer.dot(a, a, n, self.s, slot)
+        return math.sqrt(max(self.s[slot], 0.0))
+
+    def _jacobi(self, A: SlotMatrix):
+        """inv_diag = 1 / diag(A); a zero diagonal is an error."""
+        big = 2**31 - 1
+        self._first_zero[None] = big
+        _invert(A.diag, self.inv_diag, A.n, self._first_zero)
+        if self._first_zero[None] != big:
+            raise ZeroDivisionError(
+                f"Jacobi preconditioner: row {self._first_zero[None]} has a zero diagonal")
+
+    def _apply(self, A, x, y):
+        matvec(A, x, y, self.reducer)
+
+    def _true_residual(self, A, b, x, b_norm):
+        self._apply(A, x, self.tmp)
+        _residual(b, self.tmp, self.r, A.n)
+        return self._norm(self.r, A.n) / b_norm if b_norm > 0 else self._norm(self.r, A.n)
+
+    def is_serial(self, n: int) -> bool:
+        """Whether a system of n unknowns runs the serial iterations."""
+        limit = serial_below() if self.serial_below is None else self.serial_below
+        return n < limit
+
+    def solve(self, A: SlotMatrix, b, x, method="bicgstab", rtol=1e-10, maxiter=None,
+              check_every=10):
+        """Solve A x = b, starting from the values in ``x`` (warm start)."""
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
+        if not 0 < rtol < 1:
+            raise ValueError(f"rtol must be in (0, 1); got {rtol!r}")
+        if A.n > self.capacity:
+            raise ValueError(f"operator size {A.n} exceeds solver capacity {self.capacity}")
+        if check_every < 1:
+            raise ValueError(f"check_every must be >= 1; got {check_every!r}")
+        maxiter = default_maxiter(A.n) if maxiter is None else int(maxiter)
+        if maxiter < 1:
+            raise ValueError(f"maxiter must be >= 1; got {maxiter!r}")
+        start = time.perf_counter()
+        self._jacobi(A)
+        b_norm = self._norm(b, A.n, BB)
+        if b_norm == 0.0:
+            fill(x, 0.0, A.n)
+            return SolveInfo(method, True, 0, 0.0, "converged", 0,
+                             time.perf_counter() - start)
+        iterate = self._bicgstab_cycle if method == "bicgstab" else self._cg_cycle
+        iterations, restarts = 0, 0
+        while True:
+            used, reason = iterate(A, b, x, b_norm, rtol, maxiter - iterations, check_every)
+            iterations += used
+            residual = self._true_residual(A, b, x, b_norm)
+            if converged(residual * b_norm, b_norm, rtol):
+                reason = "converged"
+                break
+            if iterations >= maxiter or reason == "diverged" or not math.isfinite(residual):
+                reason = "max_iterations" if reason == "converged" else reason
+                break
+            restarts += 1
+        ti.sync()
+        return SolveInfo(method, reason == "converged", iterations, residual, reason,
+                         restarts, time.perf_counter() - start)
+
+    def _check(self, b_norm, rtol, initial):
+        """At a check point: read ||r|| back and decide whether to stop."""
+        norm = math.sqrt(max(self.s[RR], 0.0))
+        if converged(norm, b_norm, rtol):
+            return "converged"
+        if not math.isfinite(norm) or norm > 1e8 * initial:
+            return "diverged"
+        if self.s[FLAG] != 0.0:
+            return "breakdown"
+        return None
+
+    def _iterate(self, A, budget, check_every, b_norm, rtol, initial, parallel_step,
+                 serial_block):
+        """Run up to ``budget`` iterations, checking every ``check_every`` (and at the
+        last): one parallel iteration at a time, or serial blocks of ``check_every``."""
+        serial = self.is_serial(A.n)
+        it = 0
+        while it < budget:
+            block = min(check_every - it % check_every, budget - it)
+            if serial:
+                serial_block(block)
+            else:
+                for _ in range(block):
+                    parallel_step()
+            it += block
+            reason = self._check(b_norm, rtol, initial)
+            if reason:
+                return it, reason
+        return budget, "max_iterations"
+
+    # -- BiCGSTAB --------------------------------------------------------------------
+    def _bicgstab_cycle(self, A, b, x, b_norm, rtol, budget, check_every):
+        n, s, part = A.n, self.s, self.reducer.partial
+        self._apply(A, x, self.tmp)
+        _residual(b, self.tmp, self.r, n)
+        copy(self.r, self.r0, n)
+        fill(self.p, 0.0, n)
+        fill(self.v, 0.0, n)
+        _bicg_reset(s)
+        initial = self._norm(self.r, n)
+        if converged(initial, b_norm, rtol):
+            return 0, "converged"
+
+        def parallel_step():
+            _bicg_direction(self.r0, self.r, self.p, self.v, self.phat, self.inv_diag, n,
+                            part, s)
+            self._apply(A, self.phat, self.v)
+            _bicg_half(self.r0, self.v, self.r, self.sv, self.shat, self.inv_diag, n,
+                       part, s)
+            self._apply(A, self.shat, self.t)
+            _bicg_update(self.t, self.sv, x, self.r, self.phat, self.shat, n, part, s)
+
+        def serial_block(iterations):
+            _bicg_serial(iterations, self.r0, self.r, self.p, self.v, self.phat, self.sv,
+                         self.shat, self.t, x, self.inv_diag, n, A.diag, A.off, A.index,
+                         A.count, A.shift, s)
+
+        return self._iterate(A, budget, check_every, b_norm, rtol, initial, parallel_step,
+                             serial_block)
+
+    # -- CG --------------------------------------------------------------------------
+    def _cg_cycle(self, A, b, x, b_norm, rtol, budget, check_every):
+        n, s, part = A.n, self.s, self.reducer.partial
+        self._apply(A, x, self.tmp)
+        _residual(b, self.tmp, self.r, n)
+        initial = self._norm(self.r, n)
+        if converged(initial, b_norm, rtol):
+            return 0, "converged"
+        _cg_start(self.r, self.shat, self.p, self.inv_diag, n, part, s)
+
+        def parallel_step():
+            self._apply(A, self.p, self.v)
+            _cg_update(self.p, self.v, x, self.r, self.shat, self.inv_diag, n, part, s)
+
+        def serial_block(iterations):
+            _cg_serial(iterations, self.p, self.v, x, self.r, self.shat, self.inv_diag, n,
+                       A.diag, A.off, A.index, A.count, A.shift, s)
+
+        return self._iterate(A, budget, check_every, b_norm, rtol, initial, parallel_step,
+                             serial_block)

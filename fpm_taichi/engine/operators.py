@@ -1,0 +1,170 @@
+"""Gradient, divergence and Laplacian of particle fields from the least-squares fit.
+
+For particle i, the fit of method.md section 2 over its neighbours j != i gives
+a = M^{-1} sum_j w_j m_j psi_j (scaled unknowns, see :mod:`fpm_taichi.engine.lsq`).  Any
+derivative is a linear functional e^T a, so it is a stencil over the neighbours:
+
+    D psi(x_i) = sum_j c_ij psi_j,   c_ij = w_j m_j^T M^{-1} e / h^k
+
+with e = e_1, e_2 for d/dx, d/dy (k = 1) and e = e_3 + e_5 for the Laplacian (k = 2);
+with ``hessian=True`` also e = e_3, e_4, e_5 for d2/dx2, d2/dxdy, d2/dy2 (k = 2), the
+stencils of the whole second-derivative matrix (the implicit transpose term of
+:mod:`fpm_taichi.flow.flux_viscous` needs them).
+The fit reproduces constants, so sum_j c_ij = 0 and the stencil is applied to the
+differences psi_j - psi_i, which loses less to rounding.  The stencils reproduce every
+quadratic polynomial exactly; on scattered points the gradient is second order and the
+Laplacian first order in h.
+
+``fit="difference"`` fits the differences instead (method.md section 2, the cheaper
+variant): the rows are m_j without their constant, for psi_j - psi_i, and the five
+derivatives are the unknowns (the constant is pinned to psi_i: M gets the row and
+column e_0 e_0^T).  Then sum_j c_ij != 0, and D psi(x_i) = sum_j c_ij (psi_j - psi_i)
+depends on psi_i itself: the Laplacian stencil has the diagonal -sum_j c_ij, which is
+what an operator assembled from it (:mod:`fpm_taichi.flow.flux_pressure`) needs.  These
+stencils reproduce every quadratic too.
+"""
+
+import taichi as ti
+
+from .domain import displacement
+from .lsq import (StencilGuard, cholesky, cholesky_solve, guard_check, taylor_row, unit,
+                  weight, zeros66)
+from .neighbors import NeighborList, SlotTable
+from .runtime import epsilon
+
+DEFAULT_ALPHA = 6.25
+FITS = ("full", "difference")
+
+
+@ti.kernel
+def _build(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.template(),
+           coef: ti.template(), h: float, alpha: float, period_x: float,
+           differences: ti.i32, rcond_min: float, first_bad: ti.template(),
+           rcond: ti.template(), hessian: ti.template(), second: ti.template()):
+    for i in range(n):
+        c = count[i]
+        M = zeros66()
+        for k in range(c):
+            d = displacement(x[i], x[index[i, k]], period_x)
+            m = taylor_row(d, h)
+            if differences:
+                m[0] = 0.0
+            M += weight(d, h, alpha) * m.outer_product(m)
+        if differences:
+            M[0, 0] = 1.0
+        L = cholesky(M)
+        if guard_check(first_bad, rcond, i, L, c, rcond_min):
+            sx = cholesky_solve(L, unit(1))
+            sy = cholesky_solve(L, unit(2))
+            sl = cholesky_solve(L, unit(3) + unit(5))
+            sxx, sxy, syy = sl, sl, sl
+            if ti.static(hessian):
+                sxx = cholesky_solve(L, unit(3))
+                sxy = cholesky_solve(L, unit(4))
+                syy = cholesky_solve(L, unit(5))
+            for k in range(c):
+                d = displacement(x[i], x[index[i, k]], period_x)
+                m = taylor_row(d, h)
+                if differences:
+                    m[0] = 0.0
+                w = weight(d, h, alpha)
+                coef[i, k] = ti.Vector([w * m.dot(sx) / h, w * m.dot(sy) / h,
+                                        w * m.dot(sl) / (h * h)])
+                if ti.static(hessian):
+                    second[i, k] = ti.Vector([w * m.dot(sxx), w * m.dot(sxy),
+                                              w * m.dot(syy)]) / (h * h)
+
+
+@ti.kernel
+def _gradient(f: ti.template(), n: ti.i32, index: ti.template(), count: ti.template(),
+              coef: ti.template(), out: ti.template()):
+    for i in range(n):
+        g = ti.Vector([0.0, 0.0])
+        for k in range(count[i]):
+            df = f[index[i, k]] - f[i]
+            g += df * ti.Vector([coef[i, k][0], coef[i, k][1]])
+        out[i] = g
+
+
+@ti.kernel
+def _divergence(u: ti.template(), n: ti.i32, index: ti.template(), count: ti.template(),
+                coef: ti.template(), out: ti.template()):
+    for i in range(n):
+        s = 0.0
+        for k in range(count[i]):
+            du = u[index[i, k]] - u[i]
+            s += coef[i, k][0] * du[0] + coef[i, k][1] * du[1]
+        out[i] = s
+
+
+@ti.kernel
+def _laplacian(f: ti.template(), n: ti.i32, index: ti.template(), count: ti.template(),
+               coef: ti.template(), out: ti.template()):
+    for i in range(n):
+        s = 0.0
+        for k in range(count[i]):
+            s += coef[i, k][2] * (f[index[i, k]] - f[i])
+        out[i] = s
+
+
+class DerivativeOperators:
+    """Least-squares gradient, divergence and Laplacian on a neighbour list.
+
+    Call :meth:`build` after every neighbour rebuild (the stencils depend on the
+    positions), then apply the operators to any fields of the same particles.
+    ``rcond_min`` defaults to ``100 * eps`` of the running precision; ``fit`` is
+    ``"full"`` or ``"difference"`` (module doc); ``hessian`` adds the stencils of
+    the second derivatives (:meth:`hessian_table`).
+    """
+
+    def __init__(self, neighbors: NeighborList, alpha: float = DEFAULT_ALPHA,
+                 rcond_min: float | None = None, fit: str = "full", hessian: bool = False):
+        if not alpha > 0:
+            raise ValueError(f"alpha must be positive; got {alpha!r}")
+        if fit not in FITS:
+            raise ValueError(f"fit must be one of {', '.join(FITS)}; got {fit!r}")
+        self.fit = fit
+        self.neighbors = neighbors
+        self.alpha = float(alpha)
+        self.rcond_min = 100.0 * epsilon() if rcond_min is None else float(rcond_min)
+        self._coef = SlotTable(neighbors, ti.types.vector(3, float))
+        self.hessian = bool(hessian)
+        self._second = SlotTable(neighbors, ti.types.vector(3, float)) if hessian else None
+        self.guard = StencilGuard(neighbors.capacity)
+        self.n = 0
+
+    def build(self, x):
+        """Compute the stencils for positions ``x`` (the field the list was built on)."""
+        nl = self.neighbors
+        self.n = nl.n
+        self.guard.reset()
+        coef = self._coef.field()
+        second = self._second.field() if self.hessian else coef
+        _build(x, nl.n, nl.index, nl.count, coef, nl.h, self.alpha,
+               nl.box.period, int(self.fit == "difference"), self.rcond_min,
+               self.guard.first_bad, self.guard.rcond, self.hessian, second)
+        self.guard.raise_if_bad(x, nl.count, "derivative stencil", self.rcond_min)
+
+    def stencil_args(self):
+        """(n, neighbour index, neighbour count, stencil table): what a kernel needs to
+        apply the stencils; the table holds (c^x_ij, c^y_ij, c^lap_ij) per slot."""
+        nl = self.neighbors
+        return self.n, nl.index, nl.count, self._coef.field()
+
+    def hessian_table(self):
+        """The table of (c^xx_ij, c^xy_ij, c^yy_ij) per slot (only with ``hessian``)."""
+        if not self.hessian:
+            raise RuntimeError("these operators were built without hessian=True")
+        return self._second.field()
+
+    def gradient(self, f, out):
+        """out_i = (grad f)(x_i) for a scalar field f; out is a vec2 field."""
+        _gradient(f, *self.stencil_args(), out)
+
+    def divergence(self, u, out):
+        """out_i = (div u)(x_i) for a vec2 field u."""
+        _divergence(u, *self.stencil_args(), out)
+
+    def laplacian(self, f, out):
+        """out_i = (lap f)(x_i) for a scalar field f."""
+        _laplacian(f, *self.stencil_args(), out)

@@ -1,0 +1,154 @@
+"""Per-step measurements of a run: speed, kinetic energy, phase areas and centroids,
+neighbour counts.
+
+Two kinds of measurement, so that the one the next time step needs costs little:
+
+* :meth:`Diagnostics.quick`, every step: max |u| over the fluid, kinetic energy,
+  neighbour counts and a finiteness check of positions and velocities, as one device
+  reduction (blocked in a fixed order, so deterministic) that returns five numbers;
+* :meth:`Diagnostics.measure`, when asked (frames, every ``measure_every`` steps, after
+  particle management, the last step): all of that plus the areas and centroids below,
+  which need the particles on the host and a k-d tree.  The columns it alone fills are
+  NaN in the rows of quick steps (:func:`full_only_columns`).
+
+**Areas** are those of the Voronoi cells of the fluid particles: the domain is sampled
+by a fixed lattice of points with spacing ``dx / SAMPLES_PER_DX`` and each sample is
+given to its nearest fluid particle (a k-d tree, periodic in x when the domain is).
+A particle's volume V_i is its number of samples times the sample area, so the
+volumes always add up to the domain's area and A_k = sum of V_i over phase k measures
+the region the phase occupies, whatever the particles' spacing or anisotropy.  The
+sampling error is about (perimeter x sample spacing) / sqrt(samples on the perimeter),
+a few 1e-4 of the area for the scenes here.  Centroids are sum V_i x_i / A_k (not
+unwrapped across a periodic seam).  Kinetic energy is (1/2) sum rho_i V_i |v_i|^2,
+with the volumes of the last full measurement (the particles are the same between
+two, since management forces one).
+"""
+
+import math
+
+import numpy as np
+import taichi as ti
+from scipy.spatial import cKDTree
+
+from ..engine.state import FLUID, numpy_dtype
+from ..engine.vectors import BLOCK
+
+SAMPLES_PER_DX = 4
+_QUICK = 5  # max |v|^2, kinetic energy, non-finite count, min and max neighbour count
+
+
+def full_only_columns(phases) -> list[str]:
+    """The row keys that only a full measurement fills (NaN after a quick one)."""
+    return [f"{q}_{ph.name}" for ph in phases for q in ("area", "cx", "cy")]
+
+
+@ti.func
+def _finite(a):
+    """True unless a component is NaN or infinite (a - a is NaN for both)."""
+    return (a - a).norm_sqr() == 0.0
+
+
+@ti.kernel
+def _quick_reduce(n: ti.i32, x: ti.template(), v: ti.template(), kind: ti.template(),
+                  rho: ti.template(), volume: ti.template(), count: ti.template(),
+                  partial: ti.template(), out: ti.template()):
+    """out = (max |v|^2, sum rho V |v|^2 / 2, non-finite particles, min count, max
+    count) over the fluid particles (the finiteness check over all), blocked."""
+    for blk in range((n + BLOCK - 1) // BLOCK):
+        speed2, energy, bad = 0.0, 0.0, 0.0
+        low, high = 1e30, 0.0
+        for i in range(blk * BLOCK, ti.min(n, (blk + 1) * BLOCK)):
+            if not (_finite(x[i]) and _finite(v[i])):
+                bad += 1.0
+            elif kind[i] == FLUID:
+                s2 = v[i].norm_sqr()
+                speed2 = ti.max(speed2, s2)
+                energy += 0.5 * rho[i] * volume[i] * s2
+                low = ti.min(low, ti.cast(count[i], float))
+                high = ti.max(high, ti.cast(count[i], float))
+        partial[blk] = ti.Vector([speed2, energy, bad, low, high])
+    ti.loop_config(serialize=True)
+    for _ in range(1):
+        total = ti.Vector([0.0, 0.0, 0.0, 1e30, 0.0])
+        for blk in range((n + BLOCK - 1) // BLOCK):
+            p = partial[blk]
+            total = ti.Vector([ti.max(total[0], p[0]), total[1] + p[1], total[2] + p[2],
+                               ti.min(total[3], p[3]), ti.max(total[4], p[4])])
+        out[None] = total
+
+
+class Diagnostics:
+    """Measure a :class:`~fpm_taichi.flow.projection.Stepper`'s particles (see module doc)."""
+
+    def __init__(self, stepper):
+        self.stepper = stepper
+        scene = stepper.scene
+        box = scene.box
+        self.box = box
+        step = scene.dx / SAMPLES_PER_DX
+        nx = int(round(box.width / step))
+        ny = int(round(box.height / step))
+        gx = box.x0 + (np.arange(nx) + 0.5) * box.width / nx
+        gy = box.y0 + (np.arange(ny) + 0.5) * box.height / ny
+        X, Y = np.meshgrid(gx, gy)
+        self.samples = np.column_stack([X.ravel() - box.x0, Y.ravel() - box.y0])
+        self.sample_area = box.width * box.height / (nx * ny)
+        self.volumes = None
+        cap = stepper.capacity
+        self.volume = ti.field(float, cap)  # V_i of the last full measurement
+        self._partial = ti.Vector.field(_QUICK, float, max(1, (cap + BLOCK - 1) // BLOCK))
+        self._out = ti.Vector.field(_QUICK, float, ())
+        self._unmeasured = {key: math.nan
+                            for key in full_only_columns(stepper.scene.phases)}
+
+    def _volumes(self, x, fluid):
+        box = self.box
+        pts = x[fluid] - np.array([box.x0, box.y0])
+        if box.periodic_x:
+            pts[:, 0] %= box.width
+            # periodic in x only: a y period far larger than the box never wraps
+            tree = cKDTree(np.clip(pts, 0, None), boxsize=[box.width, 1e6 * box.height])
+        else:
+            tree = cKDTree(pts)
+        _, owner = tree.query(self.samples, workers=-1)  # all cores; same owners
+        vol = np.zeros(len(x))
+        vol[np.flatnonzero(fluid)] = np.bincount(owner, minlength=pts.shape[0]) \
+            * self.sample_area
+        return vol
+
+    def quick(self) -> dict:
+        """The per-step row without areas and centroids (NaN there); see module doc."""
+        st = self.stepper
+        n = st.state.n
+        _quick_reduce(n, st.state.x, st.state.v, st.state.kind, st.fields.rho, self.volume,
+                      st.neighbors.count, self._partial, self._out)
+        speed2, energy, bad, low, high = (float(a) for a in self._out.to_numpy())
+        if bad:
+            speed2 = energy = math.nan
+        return {"max_speed": math.sqrt(speed2), "kinetic_energy": energy,
+                "n_particles": int(n), "min_neighbours": int(low) if high else 0,
+                "max_neighbours": int(high), **self._unmeasured}
+
+    def measure(self) -> dict:
+        """The full row: :meth:`quick` with fresh volumes, areas and centroids."""
+        st = self.stepper
+        n = st.state.n
+        x = st.state.x.to_numpy()[:n]
+        phase = st.state.phase.to_numpy()[:n]
+        fluid = st.state.kind.to_numpy()[:n] == FLUID
+        if not np.isfinite(x[fluid]).all():
+            return self.quick()
+        vol = self._volumes(x, fluid)
+        self.volumes = vol
+        padded = np.zeros(self.volume.shape[0], dtype=numpy_dtype(self.volume.dtype))
+        padded[:n] = vol
+        self.volume.from_numpy(padded)
+        row = self.quick()
+        for k, ph in enumerate(st.scene.phases):
+            sel = fluid & (phase == k)
+            area = float(vol[sel].sum())
+            row[f"area_{ph.name}"] = area
+            for axis, name in ((0, "cx"), (1, "cy")):
+                row[f"{name}_{ph.name}"] = float((vol[sel] * x[sel, axis]).sum() / area) \
+                    if area > 0 else math.nan
+        return row

@@ -1,0 +1,773 @@
+"""The time step (method.md section 5): Chorin projection, implicit in velocity and
+pressure, assembled at set-up from only the stages a scene needs.
+
+From step n to n+1, with F_s the interface force (below) and F = dt g_b the body
+force, g_b the part of gravity not absorbed into the pressure (see *Gravity*: zero,
+or g_x e_x along a periodic x axis, or all of g with three or more phases):
+
+1. **move**: x^{n+1} = x^n + dt v^n for fluid particles; put back those that left
+   the domain; rebuild the neighbour lists; manage particles (:mod:`.management`).
+2. **stencils**: least-squares gradient, divergence and Laplacian at the new positions.
+3. **interface** (:mod:`.interface`): rho, mu, c~, normal, curvature, the strength s of
+   F_s (F_s itself is formed where the correction uses it).
+4. **viscous** (implicit, per velocity component k):
+
+       v~_k - (dt/rho) (mu lap v~_k + grad mu . grad v~_k)
+           = v^n_k + F_k + (dt/rho) ((grad v^n)^T grad mu)_k,
+
+   an FPM elliptic problem with A = 1, B = -(dt/rho) grad mu, C = -(dt/rho) mu, whose
+   PDE row carries the weight ``Numerics.viscous_pde_weight`` (1e6: a near-constraint,
+   so that mu = 0 gives v~ = v^n to about 1e-6 instead of a least-squares filter of
+   v^n).  v~ = 0 where a component is Dirichlet (no-slip walls; the normal component on
+   every wall) and dv~/dn = 0 for the tangential component on a free-slip wall.
+   Then v* = v~.  The body force F is on the right-hand side, so a flow that F drives
+   against viscosity settles at the discrete steady solution; added after the solve
+   (v* = v~ + F) it would leave the steady state off by dt F (11 % in the channel of
+   docs/validation.md at dt = 0.01).  Without a viscous solve v* = v^n + F; at walls always.
+   With ``Numerics.viscous_form = "flux"`` the operator is in flux form instead
+   (:mod:`.flux_viscous`): v~_i - (dt/rho_i) sum_j mu_ij l_ij (v~_j - v~_i) = v^n_i + F_i
+   + (dt/rho_i) div(mu d_k v^n)_i with the harmonic pair viscosity mu_ij on
+   difference stencils, so the shear stress is continuous across a viscosity jump;
+   with ``Numerics.viscous_transpose = "implicit"`` the transpose part is in the
+   operator instead, v~_i - (dt/rho_i) sum_j mu_ij (l_ij I + 2 S_ij)(v~_j - v~_i)
+   = v^n_i + F_i (S_ij the stencils of d_a d_b; one system for both components), and
+   ``Numerics.pair_viscosity = "phase"`` takes mu_ij from the particles' own phases.
+5. **pressure** (A = 0, B = -grad rho / rho, C = 1), *balanced force*:
+
+       lap p - (grad rho / rho) . grad p = (rho / dt) div v*  +  [CSF source],
+
+   with dp/dn = rho F . n / dt on every wall (consistent with v* . n = F . n there, so
+   v^{n+1} . n = 0 after the correction).  The interface force F_s = s grad c~ is *not*
+   put into v*; its pressure is built into the discrete system instead: the source at
+   particle i is s_i [(I - beta) c~]_i, the assembled FPM operator applied to the field
+   s_i c~ as particle i sees it.  Where s is constant, p = q + s c~ solves the discrete
+   system exactly, so the least-squares gradient of p cancels F_s exactly (measured:
+   1e-10 velocities; docs/validation.md).  The problem is pure Neumann: p is fixed to
+   zero mean (:mod:`.elliptic`).
+   With ``Numerics.move_jacobian`` the constraint is div v^{n+1} = -dt J instead of 0,
+   J = det(grad v*) (least-squares gradients of the stencils of the form in use): the
+   next move x -> x + dt v has the Jacobian det(I + dt grad v) = 1 + dt div v
+   + dt^2 det(grad v) (exact in 2D), so with div v = 0 every step changes areas by
+   dt^2 det(grad v) (> 0 where the flow turns: a bubble's inner circulation grows the
+   bubble); with the constraint the change is O(dt^3), v* standing in for v^{n+1} in J.  The source's div v* becomes div v* + dt J (both forms).
+   With ``Numerics.pressure_form = "flux"`` steps 5 and 6 use the flux form instead
+   (:mod:`.flux_pressure`): L_k(q) = div v* / dt + s L_k(c~) with pair coefficients k_ij = 2 / (rho_i + rho_j), and v^{n+1} = v* - dt G_k(q)
+   + dt s G_k(c~); it stays stable at density ratios where the form above gains
+   energy (1000 and above).
+6. **correct**: v^{n+1} = v* + (dt / rho) (F_s - grad q) at fluid particles, and the
+   reported pressure p = q + rho g_r . (x - x_ref), g_r = g - g_b; wall particles get
+   their boundary values (the wall's own velocity for Dirichlet components: zero,
+   or ``Scene.wall_velocity`` along a moving no-slip wall, :func:`wall_speeds`; the
+   Shepard average of the fluid neighbours for a free-slip tangential component).
+
+*Interface force.*  s = sigma kappa^ - [rho] Phi^ ([rho] = rho_1 - rho_0).  *Gravity*
+(one or two phases) is written in reduced form: with Phi = g . (x - x_ref) and
+rho = rho_0 + [rho] c~,
+
+    rho g = grad(rho Phi) - [rho] Phi grad c~,
+
+and the gradient is absorbed into the pressure, p = q + rho Phi.  What remains is an
+interface force, with the potential taken at the nearest interface point and
+averaged across the band (Phi^, :func:`fpm_taichi.flow.interface.potential`), so a flat
+interface at rest is balanced like a drop of constant curvature, and a single fluid at
+rest stays at rest with the hydrostatic pressure.
+Along a periodic x axis Phi = g_x (x - x_ref) is not periodic, so the component g_x
+cannot be absorbed: it is a body force, g_b = g_x e_x (F = dt g_x e_x in v*: the
+force per unit volume rho g_x drives a channel along its axis), and only g_r = g_y e_y
+is reduced.  With three or more phases all of gravity is a body force in v*
+(g_b = g, not balanced).  :func:`gravity_parts` makes the split.
+
+Skipped when the scene does not need them (decided once, in :class:`Features`): the
+whole interface stage when one phase has the same density and viscosity everywhere;
+normal, curvature and CSF when sigma = 0; the grad rho term when the densities are
+equal; the viscous solve when every viscosity is zero; the grad mu terms when the
+viscosities are equal.  ``all_stages=True`` runs the general path with the
+coefficients as they are (zero where a feature is off), for testing that skipping
+changes nothing.
+"""
+
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import taichi as ti
+
+from ..engine import runtime, vectors
+from ..engine.clouds import BOTTOM, FIXED, FREE, LEFT, RIGHT, TOP
+from ..engine.domain import wall_lines
+from ..engine.elliptic import DIRICHLET, INTERIOR, NEUMANN, EllipticSolver
+from ..engine.neighbors import NeighborList
+from ..engine.operators import DerivativeOperators
+from ..engine.runtime import epsilon
+from ..engine.state import FLUID, ParticleState, numpy_dtype
+from ..io.output import MEASURE_EVERY
+from . import interface
+from .diagnostics import Diagnostics
+from .flux_pressure import FluxPressure
+from .flux_viscous import FluxViscous
+from .management import ParticleManager, keep_inside, move_fluid
+from .scene import SIDE_BITS, InitialParticles, Scene, pressure_form, wall_components
+from .timestep import TimeStepLimits
+
+
+def gravity_parts(scene: Scene) -> tuple[tuple, tuple]:
+    """(g_r, g_b): the scene's gravity split into the part absorbed into the pressure
+    and the body force (module doc, *Gravity*); g_r + g_b = g."""
+    gx, gy = (float(g) for g in scene.gravity)
+    if len(scene.phases) > 2:
+        return (0.0, 0.0), (gx, gy)
+    if scene.box.periodic_x:
+        return (0.0, gy), (gx, 0.0)
+    return (gx, gy), (0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Features:
+    """Which stages a scene needs (all True for the general path)."""
+
+    interface: bool  # smoothed rho, mu, c~ (two phases that differ)
+    surface_tension: bool  # normal, curvature, CSF
+    variable_density: bool  # the grad rho term of the pressure equation
+    viscous: bool  # the implicit viscous solve
+    variable_viscosity: bool  # the grad mu terms
+    reduced_gravity: bool  # gravity g_r absorbed into the pressure (one or two phases)
+    buoyancy: bool  # ... and its remainder as an interface force (two densities)
+    body_gravity: bool  # gravity g_b as a body force in v* (three or more phases, or
+    # its x component along a periodic x axis; see gravity_parts)
+    management: bool
+
+    @classmethod
+    def of(cls, scene: Scene, all_stages: bool = False) -> "Features":
+        reduced, body = gravity_parts(scene)
+        gravity = any(g != 0 for g in reduced)
+        nph = len(scene.phases)
+        manage = scene.numerics.manage_every > 0
+        if all_stages:
+            return cls(True, True, True, True, True, nph <= 2, nph == 2, True, manage)
+        rho, mu = scene.densities, scene.viscosities
+        variable_density = bool(np.ptp(rho) > 0)
+        variable_viscosity = bool(np.ptp(mu) > 0)
+        tension = scene.sigma > 0
+        return cls(interface=variable_density or variable_viscosity or tension,
+                   surface_tension=tension, variable_density=variable_density,
+                   viscous=bool(mu.max() > 0), variable_viscosity=variable_viscosity,
+                   reduced_gravity=gravity,
+                   buoyancy=gravity and nph == 2 and variable_density,
+                   body_gravity=any(g != 0 for g in body), management=manage)
+
+    @property
+    def interface_force(self) -> bool:
+        return self.surface_tension or self.buoyancy
+
+    def stage_names(self) -> list[str]:
+        names = ["move", "neighbours"]
+        names += ["management"] if self.management else []
+        names += ["stencils"]
+        names += ["interface"] if self.interface else ["properties"]
+        names += ["interface_force"] if self.interface_force else []
+        names += ["body_force"]
+        names += ["viscous"] if self.viscous else []
+        names += ["pressure", "correct"]
+        return names
+
+
+# ------------------------------------------------------------------------ kernels
+@ti.kernel
+def _uniform_properties(n: ti.i32, kind: ti.template(), phase: ti.template(),
+                        density: ti.template(), viscosity: ti.template(),
+                        rho: ti.template(), mu: ti.template()):
+    for i in range(n):
+        k = 0
+        if kind[i] == FLUID:
+            k = phase[i]
+        rho[i] = density[k]
+        mu[i] = viscosity[k]
+
+
+@ti.kernel
+def _wall_velocity(x: ti.template(), v: ti.template(), n_walls: ti.i32,
+                   index: ti.template(), count: ti.template(), kind: ti.template(),
+                   fixed: ti.template(), wall_speed: ti.template(), h: float,
+                   alpha: float, period_x: float):
+    """Boundary values of the wall particles' velocity (see module doc, step 6): the
+    wall's own velocity (``wall_speed``, zero at rest) on the fixed components."""
+    for i in range(n_walls):
+        avg = interface.fluid_average(x, i, index, count, kind, v, h, alpha, period_x)
+        out = wall_speed[i]
+        for c in ti.static(range(2)):
+            if fixed[i][c] == FREE:
+                out[c] = avg[c]
+        v[i] = out
+
+
+@ti.kernel
+def _body_force(n: ti.i32, n_walls: ti.i32, dt: float, gx: float, gy: float,
+                fixed: ti.template(), wall_normal_axis: ti.template(),
+                force: ti.template()):
+    """F = dt g at fluid particles; at walls dt g on the wall-normal and free
+    components, zero on no-slip tangential ones."""
+    for i in range(n):
+        g = ti.Vector([gx, gy])
+        f = dt * g
+        if i < n_walls:
+            for c in ti.static(range(2)):
+                if fixed[i][c] == FIXED and wall_normal_axis[i][c] == 0:
+                    f[c] = 0.0
+        force[i] = f
+
+
+@ti.kernel
+def _split(v: ti.template(), n: ti.i32, vx: ti.template(), vy: ti.template()):
+    for i in range(n):
+        vx[i] = v[i][0]
+        vy[i] = v[i][1]
+
+
+@ti.kernel
+def _viscous_problem(n: ti.i32, n_walls: ti.i32, dt: float, rho: ti.template(),
+                     mu: ti.template(), grad_mu: ti.template(), v_comp: ti.template(),
+                     force: ti.template(),
+                     grad_vx: ti.template(), grad_vy: ti.template(),
+                     component: ti.template(), fixed: ti.template(), A: ti.template(),
+                     B: ti.template(),
+                     C: ti.template(), f: ti.template(), bc: ti.template(),
+                     bval: ti.template(), guess: ti.template()):
+    """Coefficients and data of the implicit viscous equation for one component."""
+    for i in range(n):
+        s = dt / rho[i]
+        A[i] = 1.0
+        B[i] = -s * grad_mu[i]
+        C[i] = -s * mu[i]
+        transpose = grad_mu[i][0] * grad_vx[i][component] \
+            + grad_mu[i][1] * grad_vy[i][component]
+        f[i] = v_comp[i] + force[i][component] + s * transpose
+        guess[i] = v_comp[i]
+        bval[i] = 0.0
+        bc[i] = INTERIOR
+        if i < n_walls:
+            bc[i] = DIRICHLET
+            bval[i] = v_comp[i]
+            if fixed[i][component] == FREE:
+                bc[i] = NEUMANN
+                bval[i] = 0.0
+
+
+@ti.kernel
+def _add_move_jacobian(n: ti.i32, n_walls: ti.i32, dt: float, grad_ux: ti.template(),
+                       grad_uy: ti.template(), div: ti.template()):
+    """div_i += dt J_i, J = det(grad v*) = d_x u d_y v - d_y u d_x v, at fluid particles
+    (step 5: the constraint that keeps the next move's areas)."""
+    for i in range(n_walls, n):
+        div[i] += dt * (grad_ux[i][0] * grad_uy[i][1] - grad_ux[i][1] * grad_uy[i][0])
+
+
+@ti.kernel
+def _vstar(n: ti.i32, n_walls: ti.i32, v: ti.template(), force: ti.template(),
+           vx: ti.template(), vy: ti.template(), use_viscous: ti.i32,
+           vstar: ti.template()):
+    """v* = the viscous solution (which holds F) at fluid particles, or v^n + F
+    without one; v^n + F at walls."""
+    for i in range(n):
+        u = v[i] + force[i]
+        if use_viscous and i >= n_walls:
+            u = ti.Vector([vx[i], vy[i]])
+        vstar[i] = u
+
+
+@ti.kernel
+def _pressure_problem(n: ti.i32, n_walls: ti.i32, dt: float, gx: float, gy: float,
+                      rho: ti.template(), grad_rho: ti.template(), use_grad_rho: ti.i32,
+                      div_vstar: ti.template(), wall_normal: ti.template(),
+                      A: ti.template(), B: ti.template(), C: ti.template(),
+                      f: ti.template(), bc: ti.template(), bval: ti.template()):
+    for i in range(n):
+        A[i] = 0.0
+        b = ti.Vector([0.0, 0.0])
+        if use_grad_rho:
+            b = -grad_rho[i] / rho[i]
+        B[i] = b
+        C[i] = 1.0
+        f[i] = rho[i] / dt * div_vstar[i]
+        bc[i] = INTERIOR
+        bval[i] = 0.0
+        if i < n_walls:
+            bc[i] = NEUMANN
+            bval[i] = rho[i] * (gx * wall_normal[i][0] + gy * wall_normal[i][1])
+
+
+@ti.kernel
+def _correct(n: ti.i32, n_walls: ti.i32, dt: float, vstar: ti.template(),
+             rho: ti.template(), grad_p: ti.template(), fs: ti.template(),
+             use_fs: ti.i32, v: ti.template()):
+    """v^{n+1} = v* + (dt/rho)(F - grad q) at fluid particles."""
+    for i in range(n_walls, n):
+        u = vstar[i] - dt / rho[i] * grad_p[i]
+        if use_fs:
+            u += dt / rho[i] * fs[i]
+        v[i] = u
+
+
+@ti.kernel
+def _hydrostatic_shift(x: ti.template(), n: ti.i32, rho: ti.template(),
+                       src: ti.template(), sign: float, gx: float, gy: float,
+                       x_ref: float, y_ref: float, dst: ti.template()):
+    """dst = src + sign rho g_r . (x - x_ref): with sign 1 the reported pressure
+    p = q + rho g_r . (x - x_ref) from the unknown q, with sign -1 q from p."""
+    for i in range(n):
+        dst[i] = src[i] + sign * (rho[i] * (gx * (x[i][0] - x_ref)
+                                            + gy * (x[i][1] - y_ref)))
+
+
+def wall_speeds(side: np.ndarray, normal_axis: np.ndarray, wall_velocity: dict):
+    """(n_walls, 2) velocities of the wall particles: the sum of their sides'
+    ``Scene.wall_velocity``, with every component normal to one of their sides zero (a
+    corner of a moving lid and a wall at rest does not move)."""
+    speed = np.zeros((len(side), 2))
+    for name, velocity in wall_velocity.items():
+        speed[(side & SIDE_BITS[name]) != 0] += velocity
+    speed[normal_axis.astype(bool)] = 0.0
+    return speed
+
+
+# ------------------------------------------------------------------------ stepper
+@dataclass
+class StepReport:
+    """What one step did (the solver part of the diagnostics)."""
+
+    step: int
+    t: float
+    dt: float
+    limit: str  # which time-step limit was active
+    solves: dict  # name -> SolveInfo
+    inserted: int
+    merged: int
+    put_back: int
+    measured: dict  # Diagnostics.measure() after the step
+
+
+# SNode trees a Stepper allocates (8 measured for the Laplace drop and for the rising
+# bubble in either pressure form), with a margin: runtime.check_room
+FIELD_TREES = 16
+FLAT_FILTER = (3.0, -3.0, 1.0)  # kappa^ = 3 B^n kappa - 3 B^2n kappa + B^3n kappa
+
+
+class Stepper:
+    """Advance a scene's particles in time.
+
+    ``stepper.step()`` advances one adaptive step and returns a :class:`StepReport`;
+    ``stepper.state`` holds the particles (wall particles first, then fluid),
+    ``stepper.fields`` the derived per-particle fields (rho, mu, colour, kappa, ...).
+    ``stage_seconds`` accumulates the wall-clock time of each stage.
+    ``measure_every`` (default :data:`~fpm_taichi.io.output.MEASURE_EVERY`) sets how
+    often a step's diagnostics are a full measurement with areas and centroids (0: only
+    when :meth:`step` is asked to or must); the others are the quick reduction that the
+    time step needs.
+    """
+
+    def __init__(self, scene: Scene, particles: InitialParticles | None = None,
+                 capacity: int | None = None, all_stages: bool = False):
+        runtime.ensure_initialized()
+        runtime.check_room(FIELD_TREES, "Stepper")
+        self.scene = scene
+        num = scene.numerics
+        particles = scene.initial_particles() if particles is None else particles
+        self.features = Features.of(scene, all_stages)
+        self.n_walls = particles.n_walls
+        cap = int(capacity or max(2 * particles.n, particles.n + 1000))
+        self.capacity = cap
+        self.state = ParticleState(cap)
+        self.state.set_particles(particles.x, kind=particles.kind,
+                                 normal=particles.normal, v=particles.v,
+                                 phase=particles.phase)
+        box = scene.box
+        self.h = scene.h
+        self.alpha = num.alpha
+        self.period = box.period
+        self.neighbors = NeighborList(cap, box, self.h)
+        self.ops = DerivativeOperators(self.neighbors, num.alpha)
+        self.rcond_min = 100.0 * epsilon()
+
+        nw = max(self.n_walls, 1)
+        comp = wall_components(particles.side[: self.n_walls], scene.walls)
+        side = particles.side[: self.n_walls]
+        self.wall_side = np.array(side)  # the wall-side bits of the wall particles
+        normal_axis = np.column_stack([(side & (LEFT | RIGHT)) != 0,
+                                       (side & (BOTTOM | TOP)) != 0])
+        self.fixed = ti.Vector.field(2, ti.i32, nw)
+        self.wall_normal_axis = ti.Vector.field(2, ti.i32, nw)
+        self.wall_speed = ti.Vector.field(2, float, nw)
+        speed = wall_speeds(side, normal_axis, scene.wall_velocity)
+        self._wall_speed_max = float(np.linalg.norm(speed, axis=1).max(initial=0.0))
+        if self.n_walls:
+            fixed = np.where(comp, FIXED, FREE).astype(np.int32)
+            self.fixed.from_numpy(fixed)
+            self.wall_normal_axis.from_numpy(normal_axis.astype(np.int32))
+            self.wall_speed.from_numpy(speed.astype(numpy_dtype(self.wall_speed.dtype)))
+        nph = len(scene.phases)
+        self.density = ti.field(float, nph)
+        self.viscosity = ti.field(float, nph)
+        self.density.from_numpy(scene.densities.astype(numpy_dtype(self.density.dtype)))
+        self.viscosity.from_numpy(scene.viscosities.astype(numpy_dtype(self.density.dtype)))
+
+        self.fields = _Fields(cap)
+        self.pressure_form = pressure_form(scene)
+        flux_viscous = self.features.viscous and num.viscous_form == "flux"
+        implicit_transpose = flux_viscous and num.viscous_transpose == "implicit"
+        self.flux = FluxPressure(self.neighbors, num.alpha, self.n_walls,
+                                 hessian=implicit_transpose) \
+            if self.pressure_form == "flux" else None
+        self.pressure = None if self.flux else EllipticSolver(self.neighbors, num.alpha)
+        self.viscous = [EllipticSolver(self.neighbors, num.alpha,
+                                       pde_weight=num.viscous_pde_weight)
+                        for _ in range(2)] \
+            if self.features.viscous and not flux_viscous else []
+        # one set of difference-fit stencils when both steps are in flux form
+        self.flux_viscous = FluxViscous(self.neighbors, num.alpha, self.n_walls,
+                                        self.fixed,
+                                        ops=self.flux.ops if self.flux else None,
+                                        transpose=num.viscous_transpose,
+                                        pair_viscosity=num.pair_viscosity) \
+            if flux_viscous else None
+        # the viscous solution v~ (None without a viscous solve)
+        self.viscous_velocity = tuple(self.flux_viscous.psi) if flux_viscous else \
+            (self.viscous[0].psi, self.viscous[1].psi) if self.viscous else None
+        self.manager = ParticleManager(cap, self.neighbors, num, self.h, scene.dx,
+                                       len(scene.phases)) \
+            if self.features.management else None
+        self.limits = TimeStepLimits(scene)
+        x0, y0, x1, y1 = scene.domain
+        self._x_ref = (0.5 * (x0 + x1), 0.5 * (y0 + y1))
+        self._g_reduced, self._g_body = gravity_parts(scene)
+        self._drho = float(scene.densities[1] - scene.densities[0]) \
+            if len(scene.phases) == 2 else 0.0
+        # the wall lines across which the interface fields see the fluid's mirror
+        # image (Numerics.mirror_walls); _mirror is set per step by _properties: on
+        # only while some particle within 3 h of a wall sees both phases (the mirror
+        # kernels are compiled only for scenes where that happens)
+        self._walls = ti.math.vec4(*wall_lines(box))
+        self._contact = ti.field(ti.i32, ())
+        self._mirror = (self._walls, 0)
+        self._counter = ti.field(ti.i32, ())
+        self._unknown_from_p = False  # set by particle management (_manage)
+        self.t = 0.0
+        self.step_index = 0
+        self.max_speed = max(float(np.abs(particles.v).max(initial=0.0)),
+                             self._wall_speed_max)
+        self.stage_seconds = {name: 0.0 for name in self.features.stage_names()}
+        self.measure_every = MEASURE_EVERY
+        self._stages = self._compose()
+        # boundary values and derived fields at t = 0 (for the first frame)
+        self.neighbors.build(self.state.x, self.state.n)
+        self._wall_velocity()
+        self._properties()
+        self.diagnostics = Diagnostics(self)
+        self.last = self.diagnostics.measure()
+        self.initial = dict(self.last)
+
+    # ---------------------------------------------------------------- composition
+    def _compose(self):
+        table = {"move": self._move, "neighbours": self._neighbours,
+                 "management": self._manage, "stencils": self._stencils,
+                 "interface": self._properties, "properties": self._properties,
+                 "interface_force": self._interface_force,
+                 "body_force": self._body_force,
+                 "viscous": self._viscous_flux if self.flux_viscous else self._viscous,
+                 "pressure": self._pressure,
+                 "correct": self._correct_flux if self.flux else self._correct}
+        return [(name, table[name]) for name in self.features.stage_names()]
+
+    @property
+    def n(self) -> int:
+        return self.state.n
+
+    def step(self, remaining: float = float("inf"), measure: bool = False) -> StepReport:
+        """Advance one step with the adaptive dt (at most ``remaining``).
+
+        The step's diagnostics are a full measurement (areas and centroids) when
+        ``measure`` is true, every ``measure_every`` steps, after particle management
+        changed the particles, and on the step that ends at ``remaining``; otherwise the
+        quick device reduction (:mod:`.diagnostics`)."""
+        dt, limit = self.limits.dt(self.max_speed, remaining)
+        self._dt = dt
+        self._solves = {}
+        self._inserted = self._merged = self._put_back = 0
+        for name, stage in self._stages:
+            start = time.perf_counter()
+            stage()
+            ti.sync()
+            self.stage_seconds[name] += time.perf_counter() - start
+        self.t += dt
+        self.step_index += 1
+        full = measure or limit == "end" or self._inserted or self._merged or \
+            (self.measure_every and self.step_index % self.measure_every == 0)
+        self.last = self.diagnostics.measure() if full else self.diagnostics.quick()
+        self.max_speed = self.last["max_speed"]  # NaN stays NaN: the run stops
+        if self._wall_speed_max > self.max_speed:  # a moving wall limits the step too
+            self.max_speed = self._wall_speed_max
+        return StepReport(self.step_index, self.t, dt, limit, self._solves,
+                          self._inserted, self._merged, self._put_back, self.last)
+
+    def interface_fields(self) -> dict:
+        """The interface quantities at the current positions, without a step: the
+        properties, stencils and interface stages as a step runs them.  NumPy copies,
+        for the active particles, of colour (c~), grad_c, normal, has_normal, kappa_raw
+        (-div n) and kappa (after the band average); needs sigma > 0."""
+        if not self.features.surface_tension:
+            raise ValueError("interface_fields needs a scene with sigma > 0 (no "
+                             "curvature is computed without surface tension)")
+        self._properties()
+        self._stencils()
+        self._interface_force()
+        f = self.fields
+        return {name: getattr(f, name).to_numpy()[:self.n]
+                for name in ("colour", "grad_c", "normal", "has_normal", "kappa_raw",
+                             "kappa")}
+
+    def project(self, dt: float):
+        """Apply the pressure projection alone to the current velocities, v <- P v,
+        with dt, the stencils and the smoothed properties at the current positions:
+        no move, force, interface force or viscous step (a test of the projection:
+        tests/test_flux_pressure.py).  Returns the pressure solve's SolveInfo."""
+        if self.features.interface_force:
+            raise ValueError("project() takes a scene without surface tension or "
+                             "buoyancy (sigma = 0, no gravity)")
+        self._dt = float(dt)
+        self._solves = {}
+        self._stencils()
+        self._properties()
+        self.fields.vstar.copy_from(self.state.v)
+        if self.flux:
+            self._solve_pressure_flux(move_jacobian=False)
+            self._correct_flux()
+        else:
+            self._solve_pressure_fpm(move_jacobian=False)
+            self._correct()
+        return self._solves["pressure"]
+
+    # ---------------------------------------------------------------- stages
+    def _move(self):
+        s = self.state
+        move_fluid(s.x, s.v, self.n_walls, s.n, self._dt)
+        self._put_back = keep_inside(s.x, s.v, self.n_walls, s.n, self.scene.box,
+                                     self.scene.dx, self._counter)
+
+    def _neighbours(self):
+        self.neighbors.build(self.state.x, self.state.n)
+
+    def _manage(self):
+        if self.step_index % self.scene.numerics.manage_every:
+            return
+        inserted, merged = self.manager.manage(self.state)
+        self._inserted, self._merged = inserted, merged
+        if inserted or merged:
+            self.neighbors.build(self.state.x, self.state.n)
+            # the particles are new: the pressure solve starts from their p, less the
+            # hydrostatic part, once rho is known (_pressure); the viscous solves start
+            # from v^n anyway
+            self._unknown_from_p = True
+
+    @property
+    def pressure_unknown(self):
+        """The field of q (psi of the pressure solve, either form)."""
+        return (self.flux or self.pressure).psi
+
+    def _stencils(self):
+        self.ops.build(self.state.x)
+        if self.flux:
+            self.flux.build(self.state.x)
+
+    def _properties(self):
+        """rho, mu (and c~) at the current positions."""
+        s, f, nl = self.state, self.fields, self.neighbors
+        if self.features.interface:
+            args = (s.x, s.n, nl.index, nl.count, s.kind, s.phase, self.density,
+                    self.viscosity, f.colour, f.rho, f.mu, self.h, self.alpha,
+                    self.period, self._walls)
+            self._contact[None] = 0
+            interface.smooth_phase_fields(*args, 0, self._contact)
+            mirror = int(self.scene.numerics.mirror_walls and self._contact[None] > 0)
+            if mirror:
+                interface.smooth_phase_fields(*args, 1, self._contact)
+            self._mirror = (self._walls, mirror)
+        else:
+            _uniform_properties(s.n, s.kind, s.phase, self.density, self.viscosity,
+                                f.rho, f.mu)
+
+    def _interface_force(self):
+        s, f, nl, feat = self.state, self.fields, self.neighbors, self.features
+        num = self.scene.numerics
+        for _ in range(num.colour_passes - 1):
+            interface.resmooth_colour(s.x, s.n, nl.index, nl.count, s.kind, f.colour,
+                                      f.scratch, self.h, self.alpha, self.period,
+                                      *self._mirror)
+            f.colour.copy_from(f.scratch)
+        self.ops.gradient(f.colour, f.grad_c)
+        interface.normals(s.x, s.n, nl.index, nl.count, s.kind, f.colour, f.grad_c,
+                          num.normal_threshold / self.h, self.h, self.alpha, self.period,
+                          self.rcond_min, *self._mirror, f.normal, f.has_normal)
+        interface.mark_band(s.n, nl.index, nl.count, s.kind, f.has_normal, f.near_band)
+        if feat.surface_tension:
+            interface.curvature(s.x, s.n, nl.index, nl.count, s.kind, f.normal,
+                                f.has_normal, f.kappa_raw, self.h, self.alpha,
+                                self.period, self.rcond_min, *self._mirror)
+            self._band_average(f.kappa_raw, f.kappa, num.curvature_passes,
+                               num.smooth_curvature, False,
+                               num.curvature_filter == "flat" and num.smooth_curvature)
+        if feat.buoyancy:
+            gx, gy = self._g_reduced
+            interface.potential(s.x, s.n, f.has_normal, f.colour, f.normal, gx, gy,
+                                *self._x_ref, self.h, self.alpha, f.phi_raw)
+            self._band_average(f.phi_raw, f.phi, num.potential_passes, True, True)
+        interface.interface_coefficient(s.n, self.scene.sigma, f.kappa, self._drho,
+                                        f.phi, f.coef)
+
+    def _band_average(self, raw, out, passes, smooth, along_normal, flat=False):
+        """``passes`` band averages B of ``raw`` into ``out`` (B^n raw), or with
+        ``flat`` (3 B^n - 3 B^2n + B^3n) raw, 3 n passes (see
+        ``Numerics.curvature_filter``).  The passes alternate between two work
+        fields, the same for every band field, so that the kernel is compiled for
+        those two (src, dst) pairs only."""
+        s, f, nl = self.state, self.fields, self.neighbors
+        passes = passes if smooth else 1
+        f.band_work.copy_from(raw)
+        src, dst = f.band_work, f.scratch
+        for block, factor in enumerate(FLAT_FILTER if flat else (1.0,)):
+            for _ in range(passes):
+                interface.band_average(s.x, s.n, nl.index, nl.count, s.kind,
+                                       f.has_normal, f.near_band, f.grad_c, f.normal, src,
+                                       dst, int(smooth), int(along_normal), self.h,
+                                       self.alpha, self.period, *self._mirror)
+                src, dst = dst, src
+            vectors.scale_add(out, float(block > 0), src, factor, s.n)  # out (+)= f B^k
+
+    def _body_force(self):
+        s, f = self.state, self.fields
+        _split(s.v, s.n, f.vx, f.vy)
+        gx, gy = self._g_body
+        _body_force(s.n, self.n_walls, self._dt, gx, gy, self.fixed,
+                    self.wall_normal_axis, f.force)
+
+    def _viscous(self):
+        s, f, ops = self.state, self.fields, self.ops
+        if self.features.variable_viscosity:
+            ops.gradient(f.mu, f.grad_mu)
+            ops.gradient(f.vx, f.grad_vx)
+            ops.gradient(f.vy, f.grad_vy)
+        else:
+            f.grad_mu.fill(0.0)
+        for k, (solver, comp) in enumerate(zip(self.viscous, (f.vx, f.vy))):
+            _viscous_problem(s.n, self.n_walls, self._dt, f.rho, f.mu, f.grad_mu, comp,
+                             f.force, f.grad_vx, f.grad_vy, k, self.fixed, solver.A,
+                             solver.B, solver.C, solver.f, solver.bc, solver.bval,
+                             solver.psi)
+            # the second component's rows are the first's except at some walls
+            solver.assemble(s.x, s.normal, like=self.viscous[0] if k else None)
+            self._solves["viscous_" + "xy"[k]] = solver.solve(rtol=self.scene.numerics.rtol)
+
+    def _viscous_flux(self):
+        """Step 4 in flux form (``Numerics.viscous_form = "flux"``, :mod:`.flux_viscous`)."""
+        s, f, fv = self.state, self.fields, self.flux_viscous
+        fv.build(s.x)
+        self._solves.update(fv.solve(self._dt, f.rho, f.mu, s.x, s.kind, f.vx, f.vy,
+                                     f.force, self.features.variable_viscosity,
+                                     self.scene.numerics.rtol, s.phase, self.viscosity))
+
+    def _pressure(self):
+        s, f = self.state, self.fields
+        if self._unknown_from_p:
+            gx, gy = self._g_reduced
+            _hydrostatic_shift(s.x, s.n, f.rho, s.p, -1.0, gx, gy, *self._x_ref,
+                               self.pressure_unknown)
+            self._unknown_from_p = False
+        vx, vy = self.viscous_velocity or (f.vx, f.vy)
+        _vstar(s.n, self.n_walls, s.v, f.force, vx, vy,
+               int(self.viscous_velocity is not None), f.vstar)
+        move_jacobian = self.scene.numerics.move_jacobian
+        if self.flux:
+            self._solve_pressure_flux(move_jacobian)
+        else:
+            self._solve_pressure_fpm(move_jacobian)
+
+    def _solve_pressure_fpm(self, move_jacobian: bool):
+        s, f, ops, solver = self.state, self.fields, self.ops, self.pressure
+        ops.divergence(f.vstar, f.scratch)
+        if move_jacobian:
+            self._add_move_jacobian(ops)
+        if self.features.variable_density:
+            ops.gradient(f.rho, f.grad_rho)
+        gx, gy = self._g_body
+        _pressure_problem(s.n, self.n_walls, self._dt, gx, gy, f.rho, f.grad_rho,
+                          int(self.features.variable_density), f.scratch, s.normal,
+                          solver.A, solver.B, solver.C, solver.f, solver.bc, solver.bval)
+        solver.assemble(s.x, s.normal)
+        if self.features.interface_force:
+            solver.apply_stencil(f.colour, f.scratch)
+            interface.add_interface_source(s.n, f.coef, f.scratch, solver.rhs)
+        self._solves["pressure"] = solver.solve(rtol=self.scene.numerics.rtol)
+
+    def _add_move_jacobian(self, ops):
+        """scratch (div v*) += dt det(grad v*), with the gradient of ``ops``."""
+        s, f = self.state, self.fields
+        _split(f.vstar, s.n, f.vx, f.vy)
+        ops.gradient(f.vx, f.grad_vx)
+        ops.gradient(f.vy, f.grad_vy)
+        _add_move_jacobian(s.n, self.n_walls, self._dt, f.grad_vx, f.grad_vy, f.scratch)
+
+    def _solve_pressure_flux(self, move_jacobian: bool):
+        s, f, flux = self.state, self.fields, self.flux
+        flux.divergence(f.vstar, f.scratch)
+        if move_jacobian:
+            self._add_move_jacobian(flux.ops)
+        flux.assemble(f.rho, s.x, s.kind, s.normal)
+        self._solves["pressure"] = flux.solve(
+            f.scratch, self._dt, f.coef, f.colour, self.features.interface_force,
+            self._g_body, self.scene.numerics.rtol)
+
+    def _correct(self):
+        s, f = self.state, self.fields
+        self.ops.gradient(self.pressure.psi, f.grad_p)
+        if self.features.interface_force:  # F_s = s grad c~ (the flux form has its own)
+            interface.interface_force(s.n, s.kind, f.coef, f.grad_c, f.fs)
+        _correct(s.n, self.n_walls, self._dt, f.vstar, f.rho, f.grad_p, f.fs,
+                 int(self.features.interface_force), s.v)
+        self._finish_correction()
+
+    def _correct_flux(self):
+        s, f = self.state, self.fields
+        self.flux.correct(self._dt, f.vstar, f.coef, self.features.interface_force,
+                          s.kind, s.v)
+        self._finish_correction()
+
+    def _finish_correction(self):
+        """The reported pressure and the wall particles' velocities."""
+        s, f = self.state, self.fields
+        gx, gy = self._g_reduced
+        _hydrostatic_shift(s.x, s.n, f.rho, self.pressure_unknown, 1.0, gx, gy,
+                           *self._x_ref, s.p)
+        self._wall_velocity()
+
+    def _wall_velocity(self):
+        s, nl = self.state, self.neighbors
+        if self.n_walls:
+            _wall_velocity(s.x, s.v, self.n_walls, nl.index, nl.count, s.kind,
+                           self.fixed, self.wall_speed, self.h, self.alpha, self.period)
+
+
+class _Fields:
+    """Per-particle work and derived fields of the stepper."""
+
+    def __init__(self, cap: int):
+        scalar = lambda: ti.field(float, cap)  # noqa: E731
+        vector = lambda: ti.Vector.field(2, float, cap)  # noqa: E731
+        self.rho, self.mu, self.colour = scalar(), scalar(), scalar()
+        self.kappa_raw, self.kappa = scalar(), scalar()
+        self.phi_raw, self.phi, self.coef = scalar(), scalar(), scalar()
+        self.vx, self.vy, self.scratch = scalar(), scalar(), scalar()
+        self.band_work = scalar()  # the band averages' second work field
+        self.grad_c, self.normal, self.fs, self.force = vector(), vector(), vector(), \
+            vector()
+        self.grad_mu, self.grad_rho, self.grad_p = vector(), vector(), vector()
+        self.grad_vx, self.grad_vy, self.vstar = vector(), vector(), vector()
+        self.has_normal = ti.field(ti.i32, cap)
+        self.near_band = ti.field(ti.i32, cap)  # interface.mark_band

@@ -1,2 +1,0 @@
-"""Preset scenes: each module builds a :class:`~fpm_taichi.scene.Scene` and knows its
-exact or theoretical answer."""
