@@ -1,4 +1,5 @@
-"""Point clouds built in NumPy: jittered lattices with wall particles.
+"""Point clouds built in NumPy: jittered lattices with wall particles (docs/method.md
+section 5.3).
 
 ``jittered_box(box, m)`` fills ``box`` with spacing dx = box.width / m: interior points
 at cell centres

@@ -1,4 +1,5 @@
-"""The rectangular domain and the minimum-image displacement used by every kernel.
+"""The rectangular domain and the minimum-image displacement used by every kernel
+(docs/method.md sections 5.1 and 5.5).
 
 With ``periodic_x`` the domain is periodic in x with period ``L = x1 - x0``, and the
 displacement from particle i to particle j is the minimum image
@@ -62,6 +63,9 @@ def wall_lines(box: Box) -> tuple:
     """(x0, x1, y0, y1): the lines across which :func:`mirror_image` reflects (the
     side lines are not used when the box is periodic in x)."""
     return (box.x0, box.x1, box.y0, box.y1)
+
+
+NO_WALLS = (0.0, 0.0, 0.0, 0.0)  # the ``walls`` of a caller that takes only image 0
 
 
 @ti.func

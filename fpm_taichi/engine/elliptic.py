@@ -1,4 +1,4 @@
-"""The FPM elliptic solver (method.md section 3).
+"""The FPM elliptic solver (docs/method.md section 4).
 
 Solves, on the particles,
 
@@ -42,13 +42,15 @@ constant.  psi is then shifted to zero mean, which leaves (I - beta) psi unchang
 ``null_space="auto"`` detects this case (no Dirichlet particle and A = 0 everywhere).
 """
 
+from typing import NamedTuple
+
 import numpy as np
 import taichi as ti
 
 from .domain import displacement
 from .krylov import KrylovSolver, SlotMatrix, SolveInfo, matvec
-from .lsq import (StencilGuard, cholesky, cholesky_solve, guard_check, taylor_row, unit,
-                  weight, zeros66)
+from .lsq import (StencilGuard, cholesky_solve, guarded_factor, moment_matrix, taylor_row,
+                  unit, weight)
 from .neighbors import NeighborList, SlotTable
 from .operators import DEFAULT_ALPHA
 from .runtime import epsilon
@@ -60,109 +62,112 @@ NEUMANN = 2
 NULL_SPACE_CHOICES = ("auto", "constant", "none")
 
 
+class Problem(NamedTuple):
+    """The coefficients and boundary data of A psi + B . grad psi + C lap psi = f, one
+    value per particle (the fields of :class:`EllipticSolver` a caller fills)."""
+
+    A: object
+    B: object     # vec2
+    C: object
+    f: object
+    bc: object    # INTERIOR, DIRICHLET or NEUMANN
+    bval: object  # g at Dirichlet particles, phi at Neumann ones
+
+
+class Rows(NamedTuple):
+    """The assembled system: the unit diagonal, the off-diagonal entries -beta_ik per
+    neighbour slot, the right-hand side c, and per row the coefficients ``factors`` =
+    (w_pde (r . s), |r|, w_n (q . s)) that give c from f and bval (:func:`_row_rhs`)."""
+
+    diag: object
+    off: object
+    rhs: object
+    factors: object
+
+
 @ti.func
-def _assemble_row(i, x: ti.template(), normal: ti.template(), index: ti.template(),
-                  count: ti.template(), A: ti.template(), B: ti.template(),
-                  C: ti.template(), f: ti.template(), bc: ti.template(),
-                  bval: ti.template(), diag: ti.template(), off: ti.template(),
-                  rhs: ti.template(), factors: ti.template(), h, alpha, period_x, w_pde,
-                  w_neu, rcond_min, first_bad: ti.template(), rcond: ti.template(),
-                  stats: ti.template()):
-    """Row i of the system (module doc); ``factors[i]`` keeps (w_pde (r . s), |r|,
-    w_n (q . s)), the right-hand side's coefficients, for :func:`_assemble_like`."""
-    diag[i] = 1.0
-    if bc[i] == DIRICHLET:
-        rhs[i] = bval[i]
-        rcond[i] = 1.0
-        for k in range(count[i]):
-            off[i, k] = 0.0
+def _assemble_row(i, nb: ti.template(), normal: ti.template(), pb: ti.template(),
+                  rows: ti.template(), h, alpha, period_x, w_pde, w_neu, rcond_min,
+                  guard: ti.template(), stats: ti.template()):
+    """Row i of the system (module doc) into ``rows``, for the problem ``pb`` on the
+    Neighborhood ``nb``."""
+    rows.diag[i] = 1.0
+    if pb.bc[i] == DIRICHLET:
+        rows.rhs[i] = pb.bval[i]
+        guard.rcond[i] = 1.0
+        for k in range(nb.count[i]):
+            rows.off[i, k] = 0.0
         ti.atomic_add(stats[0], 1)
     else:
-        if A[i] != 0.0:
+        if pb.A[i] != 0.0:
             ti.atomic_add(stats[1], 1)
-        c = count[i]
-        M = zeros66()
-        for k in range(c):
-            d = displacement(x[i], x[index[i, k]], period_x)
-            m = taylor_row(d, h)
-            M += weight(d, h, alpha) * m.outer_product(m)
-        r = ti.Vector([A[i], B[i][0] / h, B[i][1] / h, C[i] / (h * h), 0.0,
-                       C[i] / (h * h)], dt=float)
+        c = nb.count[i]
+        M = moment_matrix(nb, i, h, alpha, period_x, 0)
+        r = ti.Vector([pb.A[i], pb.B[i][0] / h, pb.B[i][1] / h, pb.C[i] / (h * h), 0.0,
+                       pb.C[i] / (h * h)], dt=float)
         r_norm = r.norm()
-        rows = c
+        n_rows = c
         if r_norm > 0.0:
             r /= r_norm
             M += w_pde * r.outer_product(r)
-            rows += 1
+            n_rows += 1
         q = ti.Vector([0.0, normal[i][0], normal[i][1], 0.0, 0.0, 0.0], dt=float)
-        if bc[i] == NEUMANN:
+        if pb.bc[i] == NEUMANN:
             M += w_neu * q.outer_product(q)
-            rows += 1
-        L = cholesky(M)
-        if guard_check(first_bad, rcond, i, L, rows, rcond_min) and r_norm > 0.0:
+            n_rows += 1
+        L, ok = guarded_factor(guard, i, M, n_rows, rcond_min)
+        if ok and r_norm > 0.0:
             sol = cholesky_solve(L, unit(0))
             for k in range(c):
-                d = displacement(x[i], x[index[i, k]], period_x)
-                off[i, k] = -weight(d, h, alpha) * taylor_row(d, h).dot(sol)
-            factors[i] = ti.Vector([w_pde * r.dot(sol), r_norm, w_neu * q.dot(sol)])
-            rhs[i] = _row_rhs(i, factors, f, bc, bval, h)
+                d = displacement(nb.x[i], nb.x[nb.index[i, k]], period_x)
+                rows.off[i, k] = -weight(d, h, alpha) * taylor_row(d, h).dot(sol)
+            rows.factors[i] = ti.Vector([w_pde * r.dot(sol), r_norm, w_neu * q.dot(sol)])
+            rows.rhs[i] = _row_rhs(i, rows.factors, pb, h)
         elif r_norm == 0.0:
-            ti.atomic_min(first_bad[None], i)
+            ti.atomic_min(guard.first_bad[None], i)
 
 
 @ti.func
-def _row_rhs(i, factors: ti.template(), f: ti.template(), bc: ti.template(),
-             bval: ti.template(), h):
+def _row_rhs(i, factors: ti.template(), pb: ti.template(), h):
     """c_i = w_pde (r . s) f_i / |r| (+ w_n (q . s) h phi_i at a Neumann row)."""
-    value = factors[i][0] * f[i] / factors[i][1]
-    if bc[i] == NEUMANN:
-        value += factors[i][2] * h * bval[i]
+    value = factors[i][0] * pb.f[i] / factors[i][1]
+    if pb.bc[i] == NEUMANN:
+        value += factors[i][2] * h * pb.bval[i]
     return value
 
 
 @ti.kernel
-def _assemble(x: ti.template(), normal: ti.template(), n: ti.i32, index: ti.template(),
-              count: ti.template(), A: ti.template(), B: ti.template(), C: ti.template(),
-              f: ti.template(), bc: ti.template(), bval: ti.template(),
-              diag: ti.template(), off: ti.template(), rhs: ti.template(),
-              factors: ti.template(), h: float, alpha: float, period_x: float,
-              w_pde: float, w_neu: float, rcond_min: float, first_bad: ti.template(),
-              rcond: ti.template(), stats: ti.template()):
+def _assemble(nb: ti.template(), normal: ti.template(), n: ti.i32, pb: ti.template(),
+              rows: ti.template(), h: float, alpha: float, period_x: float, w_pde: float,
+              w_neu: float, rcond_min: float, guard: ti.template(), stats: ti.template()):
     for i in range(n):
-        _assemble_row(i, x, normal, index, count, A, B, C, f, bc, bval, diag, off, rhs,
-                      factors, h, alpha, period_x, w_pde, w_neu, rcond_min, first_bad,
-                      rcond, stats)
+        _assemble_row(i, nb, normal, pb, rows, h, alpha, period_x, w_pde, w_neu,
+                      rcond_min, guard, stats)
 
 
 @ti.kernel
-def _assemble_like(x: ti.template(), normal: ti.template(), n: ti.i32,
-                   index: ti.template(), count: ti.template(), A: ti.template(),
-                   B: ti.template(), C: ti.template(), f: ti.template(), bc: ti.template(),
-                   bval: ti.template(), diag: ti.template(), off: ti.template(),
-                   rhs: ti.template(), factors: ti.template(), h: float, alpha: float,
-                   period_x: float, w_pde: float, w_neu: float, rcond_min: float,
-                   first_bad: ti.template(), rcond: ti.template(), stats: ti.template(),
-                   ref_A: ti.template(), ref_B: ti.template(), ref_C: ti.template(),
-                   ref_bc: ti.template(), ref_off: ti.template(),
-                   ref_factors: ti.template(), ref_rcond: ti.template()):
+def _assemble_like(nb: ti.template(), normal: ti.template(), n: ti.i32, pb: ti.template(),
+                   rows: ti.template(), h: float, alpha: float, period_x: float,
+                   w_pde: float, w_neu: float, rcond_min: float, guard: ti.template(),
+                   stats: ti.template(), ref_pb: ti.template(), ref_rows: ti.template(),
+                   ref_guard: ti.template()):
     """As :func:`_assemble`, copying from a solver assembled at the same positions each
     non-Dirichlet row whose A, B, C and boundary type are the same there; only the
     right-hand side is recomputed for it (the same arithmetic as a fresh row)."""
     for i in range(n):
-        if bc[i] != DIRICHLET and bc[i] == ref_bc[i] and A[i] == ref_A[i] \
-                and (B[i] == ref_B[i]).all() and C[i] == ref_C[i]:
-            diag[i] = 1.0
-            if A[i] != 0.0:
+        if pb.bc[i] != DIRICHLET and pb.bc[i] == ref_pb.bc[i] and pb.A[i] == ref_pb.A[i] \
+                and (pb.B[i] == ref_pb.B[i]).all() and pb.C[i] == ref_pb.C[i]:
+            rows.diag[i] = 1.0
+            if pb.A[i] != 0.0:
                 ti.atomic_add(stats[1], 1)
-            for k in range(count[i]):
-                off[i, k] = ref_off[i, k]
-            factors[i] = ref_factors[i]
-            rcond[i] = ref_rcond[i]
-            rhs[i] = _row_rhs(i, factors, f, bc, bval, h)
+            for k in range(nb.count[i]):
+                rows.off[i, k] = ref_rows.off[i, k]
+            rows.factors[i] = ref_rows.factors[i]
+            guard.rcond[i] = ref_guard.rcond[i]
+            rows.rhs[i] = _row_rhs(i, rows.factors, pb, h)
         else:
-            _assemble_row(i, x, normal, index, count, A, B, C, f, bc, bval, diag, off,
-                          rhs, factors, h, alpha, period_x, w_pde, w_neu, rcond_min,
-                          first_bad, rcond, stats)
+            _assemble_row(i, nb, normal, pb, rows, h, alpha, period_x, w_pde, w_neu,
+                          rcond_min, guard, stats)
 
 
 class EllipticSolver:
@@ -210,7 +215,8 @@ class EllipticSolver:
         self.psi = ti.field(float, cap)
         self.diag = ti.field(float, cap)
         self.off = SlotTable(neighbors, float)  # -beta
-        self.factors = ti.Vector.field(3, float, cap)  # of c: see _assemble_row
+        self.factors = ti.Vector.field(3, float, cap)  # of c: see Rows
+        self.problem = Problem(self.A, self.B, self.C, self.f, self.bc, self.bval)
         self.guard = StencilGuard(cap)
         self.krylov = KrylovSolver(cap)
         self.reducer = Reducer(cap)
@@ -230,10 +236,9 @@ class EllipticSolver:
         self.n = nl.n
         self.guard.reset()
         self._stats.fill(0)
-        args = (x, normal, nl.n, nl.index, nl.count, self.A, self.B, self.C, self.f,
-                self.bc, self.bval, self.diag, self.off.field(), self.rhs, self.factors,
-                nl.h, self.alpha, nl.box.period, self.pde_weight, self.neumann_weight,
-                self.rcond_min, self.guard.first_bad, self.guard.rcond, self._stats)
+        args = (nl.neighborhood(x), normal, nl.n, self.problem, self._rows(), nl.h,
+                self.alpha, nl.box.period, self.pde_weight, self.neumann_weight,
+                self.rcond_min, self.guard.fields, self._stats)
         if like is None:
             _assemble(*args)
         else:
@@ -243,8 +248,7 @@ class EllipticSolver:
             if not all(same):
                 raise ValueError("assemble(like=...) needs a solver on the same "
                                  "neighbour list, weights and size, assembled first")
-            _assemble_like(*args, like.A, like.B, like.C, like.bc, like.off.field(),
-                           like.factors, like.guard.rcond)
+            _assemble_like(*args, like.problem, like._rows(), like.guard.fields)
         self.guard.raise_if_bad(x, nl.count, "elliptic stencil (or a row with "
                                 "A = B = C = 0)", self.rcond_min)
         dirichlet, with_a = self._stats[0], self._stats[1]
@@ -252,6 +256,11 @@ class EllipticSolver:
             self.constant_null_space = dirichlet == 0 and with_a == 0
         else:
             self.constant_null_space = self.null_space == "constant"
+
+    def _rows(self) -> Rows:
+        """The assembled system's fields (the slot table follows the neighbour list's
+        width)."""
+        return Rows(self.diag, self.off.field(), self.rhs, self.factors)
 
     def matrix(self, null_space_term: bool = True) -> SlotMatrix:
         """The assembled I - beta (with the rank-one term of a pure Neumann problem

@@ -1,4 +1,5 @@
-"""Jacobi-preconditioned Krylov solvers for A x = b on particle fields.
+"""Jacobi-preconditioned Krylov solvers for A x = b on particle fields (docs/method.md
+sections 4.6 and 4.7).
 
 The matrix is a :class:`SlotMatrix`: one row per particle with its off-diagonal
 entries on the particle's neighbour slots,
@@ -29,9 +30,9 @@ recurrence residual decides when to stop iterating; the true residual is then co
 and is what :class:`SolveInfo` reports.  If it misses the tolerance (or BiCGSTAB breaks
 down), the method restarts from the current iterate while iterations remain.
 
-* :meth:`KrylovSolver.bicgstab`: van der Vorst's BiCGSTAB, right-preconditioned.  For
-  the nonsymmetric FPM operators.
-* :meth:`KrylovSolver.cg`: preconditioned conjugate gradients.  Correct only for
+* ``KrylovSolver.solve(method="bicgstab")``: van der Vorst's BiCGSTAB,
+  right-preconditioned.  For the nonsymmetric FPM operators.
+* ``KrylovSolver.solve(method="cg")``: preconditioned conjugate gradients.  Correct only for
   symmetric positive definite operators; on the (nonsymmetric) FPM operator it
   typically fails, which it reports as ``diverged`` or ``max_iterations``.
 """
@@ -39,6 +40,7 @@ down), the method restarts from the current iterate while iterations remain.
 import math
 import time
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import taichi as ti
 
@@ -71,6 +73,39 @@ def set_serial_below(n: int | None):
     _serial_below_cpu = SERIAL_BELOW_CPU if n is None else n
 
 
+class MatrixFields(NamedTuple):
+    """The fields of a :class:`SlotMatrix`, as one kernel argument."""
+
+    diag: object
+    off: object
+    index: object
+    count: object
+
+
+class BicgWork(NamedTuple):
+    """BiCGSTAB's work vectors (r0 the shadow residual; ``inv`` = 1 / diag(A))."""
+
+    r0: object
+    r: object
+    p: object
+    v: object
+    phat: object
+    sv: object
+    shat: object
+    t: object
+    inv: object
+
+
+class CgWork(NamedTuple):
+    """CG's work vectors (q = A p, z = inv r)."""
+
+    p: object
+    q: object
+    r: object
+    z: object
+    inv: object
+
+
 @dataclass
 class SlotMatrix:
     """The matrix of the module doc: ``diag`` (d_i), ``off`` (a_ik, shape capacity x
@@ -83,6 +118,10 @@ class SlotMatrix:
     index: object
     count: object
     shift: float = 0.0
+
+    @property
+    def fields(self) -> MatrixFields:
+        return MatrixFields(self.diag, self.off, self.index, self.count)
 
     def to_scipy(self, dtype=None):
         """(CSR copy of the sparse part, without the rank-one term and with explicit
@@ -135,39 +174,35 @@ def converged(residual_norm: float, b_norm: float, rtol: float) -> bool:
 
 # ------------------------------------------------------------------ the matrix
 @ti.func
-def _row(x: ti.template(), i, diag: ti.template(), off: ti.template(),
-         index: ti.template(), count: ti.template()):
-    """d_i x_i + sum_k a_ik x_{index_ik}."""
-    value = diag[i] * x[i]
-    for k in range(count[i]):
-        value += off[i, k] * x[index[i, k]]
+def _row(x: ti.template(), i, A: ti.template()):
+    """d_i x_i + sum_k a_ik x_{index_ik} (``A`` the MatrixFields of a SlotMatrix)."""
+    value = A.diag[i] * x[i]
+    for k in range(A.count[i]):
+        value += A.off[i, k] * x[A.index[i, k]]
     return value
 
 
 @ti.kernel
-def _matvec(x: ti.template(), y: ti.template(), n: ti.i32, diag: ti.template(),
-            off: ti.template(), index: ti.template(), count: ti.template()):
+def _matvec(x: ti.template(), y: ti.template(), n: ti.i32, A: ti.template()):
     for i in range(n):
-        y[i] = _row(x, i, diag, off, index, count)
+        y[i] = _row(x, i, A)
 
 
 @ti.kernel
-def _matvec_shifted(x: ti.template(), y: ti.template(), n: ti.i32, diag: ti.template(),
-                    off: ti.template(), index: ti.template(), count: ti.template(),
+def _matvec_shifted(x: ti.template(), y: ti.template(), n: ti.i32, A: ti.template(),
                     shift: float, partial: ti.template(), total: ti.template()):
     """y = A x with the rank-one term (sum_j x_j blocked into total[0] first)."""
     blocked_sum(x, n, partial, total, 0)
     for i in range(n):
-        y[i] = _row(x, i, diag, off, index, count) + shift * total[0]
+        y[i] = _row(x, i, A) + shift * total[0]
 
 
 def matvec(A: SlotMatrix, x, y, reducer: Reducer):
     """y = A x with parallel loops (the reducer sums x for the rank-one term)."""
     if A.shift != 0.0:
-        _matvec_shifted(x, y, A.n, A.diag, A.off, A.index, A.count, A.shift,
-                        reducer.partial, reducer.scratch)
+        _matvec_shifted(x, y, A.n, A.fields, A.shift, reducer.partial, reducer.scratch)
     else:
-        _matvec(x, y, A.n, A.diag, A.off, A.index, A.count)
+        _matvec(x, y, A.n, A.fields)
 
 
 @ti.func
@@ -195,15 +230,13 @@ def _dot_serial(a: ti.template(), b: ti.template(), n):
 
 
 @ti.func
-def _matvec_serial(x: ti.template(), y: ti.template(), n, diag: ti.template(),
-                   off: ti.template(), index: ti.template(), count: ti.template(),
-                   shift):
+def _matvec_serial(x: ti.template(), y: ti.template(), n, A: ti.template(), shift):
     """y = A x as :func:`matvec` computes it, on one thread."""
     total = 0.0
     if shift != 0.0:
         total = _sum_serial(x, n)
     for i in range(n):
-        value = _row(x, i, diag, off, index, count)
+        value = _row(x, i, A)
         if shift != 0.0:
             value += shift * total
         y[i] = value
@@ -306,14 +339,13 @@ def _bicg_update(t: ti.template(), sv: ti.template(), x: ti.template(), r: ti.te
 
 
 @ti.kernel
-def _bicg_serial(iterations: ti.i32, r0: ti.template(), r: ti.template(),
-                 p: ti.template(), v: ti.template(), phat: ti.template(),
-                 sv: ti.template(), shat: ti.template(), t: ti.template(),
-                 x: ti.template(), inv: ti.template(), n: ti.i32, diag: ti.template(),
-                 off: ti.template(), index: ti.template(), count: ti.template(),
-                 shift: float, s: ti.template()):
+def _bicg_serial(iterations: ti.i32, w: ti.template(), x: ti.template(), n: ti.i32,
+                 A: ti.template(), shift: float, s: ti.template()):
     """``iterations`` BiCGSTAB iterations on one thread: the parallel kernels' steps
-    (direction, A phat, half, A shat, update) in the same order."""
+    (direction, A phat, half, A shat, update) in the same order (``w`` the solver's
+    BicgWork, ``A`` the MatrixFields)."""
+    r0, r, p, v, phat, sv, shat, t, inv = ti.static(w.r0, w.r, w.p, w.v, w.phat, w.sv,
+                                                    w.shat, w.t, w.inv)
     ti.loop_config(serialize=True)
     for _ in range(iterations):
         s[RHO] = _dot_serial(r0, r, n)
@@ -321,13 +353,13 @@ def _bicg_serial(iterations: ti.i32, r0: ti.template(), r: ti.template(),
         for i in range(n):
             p[i] = r[i] + s[BETA] * (p[i] - s[OMEGA] * v[i])
             phat[i] = inv[i] * p[i]
-        _matvec_serial(phat, v, n, diag, off, index, count, shift)
+        _matvec_serial(phat, v, n, A, shift)
         s[R0V] = _dot_serial(r0, v, n)
         _bicg_alpha(s)
         for i in range(n):
             sv[i] = r[i] - s[ALPHA] * v[i]
             shat[i] = inv[i] * sv[i]
-        _matvec_serial(shat, t, n, diag, off, index, count, shift)
+        _matvec_serial(shat, t, n, A, shift)
         s[TS] = _dot_serial(t, sv, n)
         s[TT] = _dot_serial(t, t, n)
         _bicg_omega(s)
@@ -388,15 +420,14 @@ def _cg_update(p: ti.template(), q: ti.template(), x: ti.template(), r: ti.templ
 
 
 @ti.kernel
-def _cg_serial(iterations: ti.i32, p: ti.template(), q: ti.template(), x: ti.template(),
-               r: ti.template(), z: ti.template(), inv: ti.template(), n: ti.i32,
-               diag: ti.template(), off: ti.template(), index: ti.template(),
-               count: ti.template(), shift: float, s: ti.template()):
+def _cg_serial(iterations: ti.i32, w: ti.template(), x: ti.template(), n: ti.i32,
+               A: ti.template(), shift: float, s: ti.template()):
     """``iterations`` CG iterations on one thread (q = A p, then :func:`_cg_update`'s
-    steps in the same order)."""
+    steps in the same order; ``w`` the solver's CgWork, ``A`` the MatrixFields)."""
+    p, q, r, z, inv = ti.static(w.p, w.q, w.r, w.z, w.inv)
     ti.loop_config(serialize=True)
     for _ in range(iterations):
-        _matvec_serial(p, q, n, diag, off, index, count, shift)
+        _matvec_serial(p, q, n, A, shift)
         s[PQ] = _dot_serial(p, q, n)
         _cg_alpha(s)
         for i in range(n):
@@ -423,6 +454,11 @@ class KrylovSolver:
         for name in names:
             setattr(self, name, ti.field(float, self.capacity))
         self.s = ti.field(float, NSLOTS)
+        # the serial iterations' work fields, one kernel argument each (the parallel
+        # steps use the same fields: CG's q is v, its z is shat)
+        self.bicg_work = BicgWork(self.r0, self.r, self.p, self.v, self.phat, self.sv,
+                                  self.shat, self.t, self.inv_diag)
+        self.cg_work = CgWork(self.p, self.v, self.r, self.shat, self.inv_diag)
         self._first_zero = ti.field(ti.i32, ())
         self.reducer = Reducer(self.capacity)
         self.serial_below = serial_below
@@ -545,9 +581,7 @@ class KrylovSolver:
             _bicg_update(self.t, self.sv, x, self.r, self.phat, self.shat, n, part, s)
 
         def serial_block(iterations):
-            _bicg_serial(iterations, self.r0, self.r, self.p, self.v, self.phat, self.sv,
-                         self.shat, self.t, x, self.inv_diag, n, A.diag, A.off, A.index,
-                         A.count, A.shift, s)
+            _bicg_serial(iterations, self.bicg_work, x, n, A.fields, A.shift, s)
 
         return self._iterate(A, budget, check_every, b_norm, rtol, initial, parallel_step,
                              serial_block)
@@ -567,8 +601,7 @@ class KrylovSolver:
             _cg_update(self.p, self.v, x, self.r, self.shat, self.inv_diag, n, part, s)
 
         def serial_block(iterations):
-            _cg_serial(iterations, self.p, self.v, x, self.r, self.shat, self.inv_diag, n,
-                       A.diag, A.off, A.index, A.count, A.shift, s)
+            _cg_serial(iterations, self.cg_work, x, n, A.fields, A.shift, s)
 
         return self._iterate(A, budget, check_every, b_norm, rtol, initial, parallel_step,
                              serial_block)

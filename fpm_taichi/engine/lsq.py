@@ -1,4 +1,4 @@
-"""Weighted least-squares building blocks of FPM (method.md section 2).
+"""Weighted least-squares building blocks of FPM (docs/method.md section 2).
 
 Neighbour j of particle i, with d = x_j - x_i and (xi, eta) = d / h, contributes the
 Taylor row
@@ -19,10 +19,26 @@ Conditioning guard: the squared ratio of the smallest to the largest Cholesky pi
 ``rcond_min`` (or whose M is not positive definite, or who has fewer than ``MIN_ROWS``
 rows) is recorded in a :class:`StencilGuard`, and the build raises
 :class:`IllConditionedStencil` naming the particle.
+
+This module is the one least-squares core of the package (docs/method.md section 2):
+every fit builds M from :func:`moment` terms (:func:`moment_matrix` over a whole
+neighbour list), factors it with :func:`factor` (or :func:`guarded_factor`, which records
+the guard), and every Shepard average
+
+    <a>_c = sum_j w(x_j - c) a_j / sum_j w(x_j - c)
+
+over the fluid particles around a point c takes its terms from :func:`shepard_weight`.
+Neighbour loops read a :class:`~fpm_taichi.engine.neighbors.Neighborhood` (positions,
+kinds and the neighbour table as one kernel argument).
 """
+
+from typing import NamedTuple
 
 import numpy as np
 import taichi as ti
+
+from .domain import displacement, mirror_image
+from .state import FLUID
 
 NUNK = 6  # unknowns of the quadratic fit
 MIN_ROWS = 6  # a quadratic fit needs at least six independent rows
@@ -49,7 +65,9 @@ class IllConditionedStencil(RuntimeError):
 
 @ti.func
 def weight(d, h, alpha):
-    """Gaussian weight exp(-alpha |d|^2 / h^2) (the caller ensures |d| <= h)."""
+    """Gaussian weight exp(-alpha |d|^2 / h^2).  The cut-off at |d| = h is the caller's:
+    neighbour loops see only |d| <= h (the hole filling's Shepard averages about a
+    point off the particles take the neighbours' weights a little beyond)."""
     return ti.exp(-alpha * d.dot(d) / (h * h))
 
 
@@ -59,6 +77,36 @@ def taylor_row(d, h):
     xi = d[0] / h
     eta = d[1] / h
     return ti.Vector([1.0, xi, eta, 0.5 * xi * xi, xi * eta, 0.5 * eta * eta], dt=float)
+
+
+@ti.func
+def fit_row(d, h, differences):
+    """The Taylor row of d, its constant term 0 in a difference fit (``differences``
+    true: the unknowns are the derivatives only, the fit of f_j - f_i)."""
+    m = taylor_row(d, h)
+    if differences:
+        m[0] = 0.0
+    return m
+
+
+@ti.func
+def moment(d, h, alpha, differences):
+    """w(d) m m^T: the term of one neighbour at displacement d in M = sum_j w_j m_j m_j^T."""
+    m = fit_row(d, h, differences)
+    return weight(d, h, alpha) * m.outer_product(m)
+
+
+@ti.func
+def moment_matrix(nb: ti.template(), i, h, alpha, period_x, differences):
+    """M of particle i over all its neighbours (``nb`` a Neighborhood); in a difference
+    fit, whose unknown 0 is absent, M_00 = 1 keeps the factor regular."""
+    M = zeros66()
+    for k in range(nb.count[i]):
+        M += moment(displacement(nb.x[i], nb.x[nb.index[i, k]], period_x), h, alpha,
+                    differences)
+    if differences:
+        M[0, 0] = 1.0
+    return M
 
 
 @ti.func
@@ -94,6 +142,16 @@ def pivot_ratio(L):
 
 
 @ti.func
+def factor(M, rows, rcond_min):
+    """(L, ratio, ok): the Cholesky factor of M, its 1/cond estimate
+    :func:`pivot_ratio`, and whether the fit passes the guard (at least ``MIN_ROWS``
+    rows and ratio >= ``rcond_min``)."""
+    L = cholesky(M)
+    ratio = pivot_ratio(L)
+    return L, ratio, rows >= MIN_ROWS and ratio >= rcond_min
+
+
+@ti.func
 def cholesky_solve(L, b):
     """Solve L L^T s = b by forward and back substitution (L must be non-singular)."""
     y = zeros6()
@@ -120,6 +178,13 @@ def unit(k):
     return e
 
 
+class GuardFields(NamedTuple):
+    """The fields a stencil build records its guard in (:func:`guarded_factor`)."""
+
+    first_bad: object  # the lowest failing particle (int32 scalar)
+    rcond: object      # each particle's 1/cond estimate
+
+
 class StencilGuard:
     """Per-particle 1/cond estimates of a stencil build, and its first failure."""
 
@@ -128,6 +193,7 @@ class StencilGuard:
     def __init__(self, capacity: int):
         self.rcond = ti.field(float, capacity)
         self.first_bad = ti.field(ti.i32, ())
+        self.fields = GuardFields(self.first_bad, self.rcond)  # the kernels' argument
 
     def reset(self):
         self.first_bad[None] = self._NONE
@@ -154,11 +220,40 @@ class StencilGuard:
 
 
 @ti.func
-def guard_check(first_bad: ti.template(), rcond: ti.template(), i, L, rows, rcond_min):
-    """True if particle i's factor passes the guard; records its 1/cond estimate."""
-    ratio = pivot_ratio(L)
-    rcond[i] = ratio
-    ok = rows >= MIN_ROWS and ratio >= rcond_min
+def guarded_factor(guard: ti.template(), i, M, rows, rcond_min):
+    """(L, ok) of :func:`factor`, with particle i's 1/cond estimate recorded in
+    ``guard.rcond`` and a failure in ``guard.first_bad`` (``guard`` a GuardFields)."""
+    L, ratio, ok = factor(M, rows, rcond_min)
+    guard.rcond[i] = ratio
     if not ok:
-        ti.atomic_min(first_bad[None], i)
-    return ok
+        ti.atomic_min(guard.first_bad[None], i)
+    return L, ok
+
+
+@ti.func
+def neighbour_or_self(nb: ti.template(), i, k):
+    """Slot k of particle i's neighbours, or i itself for k = count[i]."""
+    j = i
+    if k < nb.count[i]:
+        j = nb.index[i, k]
+    return j
+
+
+@ti.func
+def shepard_weight(nb: ti.template(), i, k, centre, image, walls, h, alpha, period_x,
+                   cutoff: ti.template()):
+    """(j, w, ok) for slot k around particle i (``nb`` a Neighborhood): j the particle
+    there (i itself for k = count[i]), ok whether it counts in a Shepard average about
+    ``centre`` (a fluid particle; with ``cutoff``, one within h of it), and its weight
+    w = exp(-alpha |x_j' - c|^2 / h^2) (0 if it does not count), x_j' its mirror image
+    ``image`` across ``walls`` (0: x_j itself; :func:`~fpm_taichi.engine.domain.mirror_image`)."""
+    j = neighbour_or_self(nb, i, k)
+    w = 0.0
+    ok = nb.kind[j] == FLUID
+    if ok:
+        d = displacement(centre, mirror_image(nb.x[j], centre, image, walls), period_x)
+        if ti.static(cutoff):
+            ok = d.dot(d) <= h * h
+        if ok:
+            w = weight(d, h, alpha)
+    return j, w, ok

@@ -1,4 +1,5 @@
-"""Fixed-radius neighbour search with a cell list built by counting sort.
+"""Fixed-radius neighbour search with a cell list built by counting sort
+(docs/method.md section 5.2).
 
 For particles ``0 .. n-1`` with positions ``x`` the list holds, for each particle i, every
 j != i with |x_j - x_i| <= h (minimum image when the box is periodic in x), in a
@@ -26,6 +27,7 @@ so that no neighbour is seen through two images.
 
 import math
 import numbers
+from typing import NamedTuple
 
 import numpy as np
 import taichi as ti
@@ -126,6 +128,18 @@ def _fill(x: ti.template(), n: ti.i32, cell_of: ti.template(), cell_start: ti.te
                                     found += 1
         count[i] = found
         ti.atomic_max(max_count[None], found)
+
+
+class Neighborhood(NamedTuple):
+    """What a neighbour loop reads, as one kernel argument: positions, particle kinds
+    (None where a kernel needs none) and the neighbour table of a :class:`NeighborList`
+    (:meth:`NeighborList.neighborhood`).  A kernel compiles once per set of fields:
+    take a new one after every build, whose table may have grown."""
+
+    x: object      # vec2 positions
+    kind: object   # FLUID / WALL per particle, or None
+    index: object  # index[i, k]: neighbour k of particle i
+    count: object  # count[i]: how many
 
 
 class NeighborList:
@@ -231,6 +245,10 @@ class NeighborList:
                 return
             self._allocate(4 * ((most + 4) // 4))  # room for a few more, multiple of 4
             self.grown += 1
+
+    def neighborhood(self, x, kind=None) -> Neighborhood:
+        """Positions ``x``, kinds ``kind`` and this list's current table, bundled."""
+        return Neighborhood(x, kind, self.index, self.count)
 
     def counts(self) -> np.ndarray:
         """Neighbour counts of the active particles (NumPy copy)."""

@@ -1,6 +1,7 @@
-"""Gradient, divergence and Laplacian of particle fields from the least-squares fit.
+"""Gradient, divergence and Laplacian of particle fields from the least-squares fit
+(docs/method.md section 3).
 
-For particle i, the fit of method.md section 2 over its neighbours j != i gives
+For particle i, the fit of docs/method.md section 2 over its neighbours j != i gives
 a = M^{-1} sum_j w_j m_j psi_j (scaled unknowns, see :mod:`fpm_taichi.engine.lsq`).  Any
 derivative is a linear functional e^T a, so it is a stencil over the neighbours:
 
@@ -15,7 +16,7 @@ differences psi_j - psi_i, which loses less to rounding.  The stencils reproduce
 quadratic polynomial exactly; on scattered points the gradient is second order and the
 Laplacian first order in h.
 
-``fit="difference"`` fits the differences instead (method.md section 2, the cheaper
+``fit="difference"`` fits the differences instead (docs/method.md section 2.5, the cheaper
 variant): the rows are m_j without their constant, for psi_j - psi_i, and the five
 derivatives are the unknowns (the constant is pinned to psi_i: M gets the row and
 column e_0 e_0^T).  Then sum_j c_ij != 0, and D psi(x_i) = sum_j c_ij (psi_j - psi_i)
@@ -27,8 +28,8 @@ stencils reproduce every quadratic too.
 import taichi as ti
 
 from .domain import displacement
-from .lsq import (StencilGuard, cholesky, cholesky_solve, guard_check, taylor_row, unit,
-                  weight, zeros66)
+from .lsq import (StencilGuard, cholesky_solve, fit_row, guarded_factor, moment_matrix, unit,
+                  weight)
 from .neighbors import NeighborList, SlotTable
 from .runtime import epsilon
 
@@ -37,23 +38,14 @@ FITS = ("full", "difference")
 
 
 @ti.kernel
-def _build(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.template(),
-           coef: ti.template(), h: float, alpha: float, period_x: float,
-           differences: ti.i32, rcond_min: float, first_bad: ti.template(),
-           rcond: ti.template(), hessian: ti.template(), second: ti.template()):
+def _build(nb: ti.template(), n: ti.i32, coef: ti.template(), h: float, alpha: float,
+           period_x: float, differences: ti.i32, rcond_min: float, guard: ti.template(),
+           hessian: ti.template(), second: ti.template()):
     for i in range(n):
-        c = count[i]
-        M = zeros66()
-        for k in range(c):
-            d = displacement(x[i], x[index[i, k]], period_x)
-            m = taylor_row(d, h)
-            if differences:
-                m[0] = 0.0
-            M += weight(d, h, alpha) * m.outer_product(m)
-        if differences:
-            M[0, 0] = 1.0
-        L = cholesky(M)
-        if guard_check(first_bad, rcond, i, L, c, rcond_min):
+        c = nb.count[i]
+        L, ok = guarded_factor(guard, i, moment_matrix(nb, i, h, alpha, period_x,
+                                                       differences), c, rcond_min)
+        if ok:
             sx = cholesky_solve(L, unit(1))
             sy = cholesky_solve(L, unit(2))
             sl = cholesky_solve(L, unit(3) + unit(5))
@@ -63,10 +55,8 @@ def _build(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.template
                 sxy = cholesky_solve(L, unit(4))
                 syy = cholesky_solve(L, unit(5))
             for k in range(c):
-                d = displacement(x[i], x[index[i, k]], period_x)
-                m = taylor_row(d, h)
-                if differences:
-                    m[0] = 0.0
+                d = displacement(nb.x[i], nb.x[nb.index[i, k]], period_x)
+                m = fit_row(d, h, differences)
                 w = weight(d, h, alpha)
                 coef[i, k] = ti.Vector([w * m.dot(sx) / h, w * m.dot(sy) / h,
                                         w * m.dot(sl) / (h * h)])
@@ -140,9 +130,9 @@ class DerivativeOperators:
         self.guard.reset()
         coef = self._coef.field()
         second = self._second.field() if self.hessian else coef
-        _build(x, nl.n, nl.index, nl.count, coef, nl.h, self.alpha,
-               nl.box.period, int(self.fit == "difference"), self.rcond_min,
-               self.guard.first_bad, self.guard.rcond, self.hessian, second)
+        _build(nl.neighborhood(x), nl.n, coef, nl.h, self.alpha, nl.box.period,
+               int(self.fit == "difference"), self.rcond_min, self.guard.fields,
+               self.hessian, second)
         self.guard.raise_if_bad(x, nl.count, "derivative stencil", self.rcond_min)
 
     def stencil_args(self):

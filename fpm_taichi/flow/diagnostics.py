@@ -1,5 +1,5 @@
 """Per-step measurements of a run: speed, kinetic energy, phase areas and centroids,
-neighbour counts.
+neighbour counts (docs/method.md section 11.1).
 
 Two kinds of measurement, so that the one the next time step needs costs little:
 

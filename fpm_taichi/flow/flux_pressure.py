@@ -1,4 +1,4 @@
-"""The pressure projection in flux form, for any density ratio
+"""The pressure projection in flux form, for any density ratio (docs/method.md section 8.12)
 (``Numerics.pressure_form = "flux"``, and what ``"auto"``, the default, picks from a
 density ratio of 100 up; the FPM form is :mod:`fpm_taichi.engine.elliptic`).
 
@@ -61,9 +61,9 @@ a_ij = -w_ij / sum_j w_ij over the fluid neighbours).
 
 import taichi as ti
 
-from ..engine.domain import displacement
+from ..engine.domain import NO_WALLS, displacement
 from ..engine.krylov import KrylovSolver, SlotMatrix, SolveInfo
-from ..engine.lsq import weight
+from ..engine.lsq import IllConditionedStencil, shepard_weight
 from ..engine.neighbors import SlotTable
 from ..engine.operators import DerivativeOperators
 from ..engine.state import FLUID
@@ -93,9 +93,8 @@ def _gradient_k(f: ti.template(), n: ti.i32, index: ti.template(), count: ti.tem
 
 
 @ti.kernel
-def _assemble_rows(n: ti.i32, n_walls: ti.i32, index: ti.template(), count: ti.template(),
-                   coef: ti.template(), rho: ti.template(), x: ti.template(),
-                   kind: ti.template(), h: float, alpha: float, period_x: float,
+def _assemble_rows(n: ti.i32, n_walls: ti.i32, nb: ti.template(), coef: ti.template(),
+                   rho: ti.template(), h: float, alpha: float, period_x: float,
                    diag: ti.template(), off: ti.template(), first_bad: ti.template()):
     """The rows of the module doc; the lowest fluid row whose diagonal is not positive
     goes to first_bad."""
@@ -103,10 +102,10 @@ def _assemble_rows(n: ti.i32, n_walls: ti.i32, index: ti.template(), count: ti.t
         d = 0.0
         if i < n_walls:
             d = 1.0
-            fluid_average_row(x, i, index, count, kind, h, alpha, period_x, True, off, i)
+            fluid_average_row(nb, i, h, alpha, period_x, True, off, i)
         else:
-            for k in range(count[i]):
-                w = -pair_coefficient(rho, i, index[i, k]) * coef[i, k][2]
+            for k in range(nb.count[i]):
+                w = -pair_coefficient(rho, i, nb.index[i, k]) * coef[i, k][2]
                 off[i, k] = w
                 d -= w
             if not d > 0.0:
@@ -115,20 +114,19 @@ def _assemble_rows(n: ti.i32, n_walls: ti.i32, index: ti.template(), count: ti.t
 
 
 @ti.kernel
-def _wall_offset(n_walls: ti.i32, x: ti.template(), index: ti.template(),
-                 count: ti.template(), kind: ti.template(), normal: ti.template(),
-                 h: float, alpha: float, period_x: float, out: ti.template()):
-    """<n_i . (x - x_i)>_i at wall particles (negative: the fluid is inside)."""
+def _wall_offset(n_walls: ti.i32, nb: ti.template(), normal: ti.template(), h: float,
+                 alpha: float, period_x: float, out: ti.template()):
+    """<n_i . (x - x_i)>_i at wall particles (negative: the fluid is inside), the
+    Shepard average over the fluid neighbours."""
     for i in range(n_walls):
         sw = 0.0
         s = 0.0
-        for k in range(count[i]):
-            j = index[i, k]
-            if kind[j] == FLUID:
-                d = displacement(x[i], x[j], period_x)
-                w = weight(d, h, alpha)
+        for k in range(nb.count[i]):
+            j, w, ok = shepard_weight(nb, i, k, nb.x[i], 0, NO_WALLS, h, alpha, period_x,
+                                      False)
+            if ok:
                 sw += w
-                s += w * normal[i].dot(d)
+                s += w * normal[i].dot(displacement(nb.x[i], nb.x[j], period_x))
         value = 0.0
         if sw > 0.0:
             value = s / sw
@@ -213,21 +211,22 @@ class FluxPressure:
     def assemble(self, rho, x, kind, normal):
         """The rows for densities ``rho``, positions ``x``, kinds and wall normals."""
         self.rho, self.x, self.kind, self.normal = rho, x, kind, normal
-        n, index, count, coef = self.ops.stencil_args()
+        n, _, _, coef = self.ops.stencil_args()
         nl = self.ops.neighbors
+        nb = nl.neighborhood(x, kind)
         none = 2**31 - 1
         self._first_bad[None] = none
-        _assemble_rows(n, self.n_walls, index, count, coef, rho, x, kind, nl.h,
-                       self.ops.alpha, nl.box.period, self.diag, self.off.field(),
-                       self._first_bad)
-        _wall_offset(self.n_walls, x, index, count, kind, normal, nl.h, self.ops.alpha,
-                     nl.box.period, self.wall_offset)
+        _assemble_rows(n, self.n_walls, nb, coef, rho, nl.h, self.ops.alpha, nl.box.period,
+                       self.diag, self.off.field(), self._first_bad)
+        _wall_offset(self.n_walls, nb, normal, nl.h, self.ops.alpha, nl.box.period,
+                     self.wall_offset)
         bad = self._first_bad[None]
         if bad != none:
             pos = x[bad]
-            raise ValueError(f"flux pressure: row {bad} at ({pos[0]:.6g}, {pos[1]:.6g}) "
-                             f"has a diagonal {self.diag[bad]:.3g} <= 0: its stencil "
-                             f"does not see its own value; increase h")
+            raise IllConditionedStencil(
+                f"flux pressure: row {bad} at ({pos[0]:.6g}, {pos[1]:.6g}) has a "
+                f"diagonal {self.diag[bad]:.3g} <= 0: its stencil does not see its own "
+                f"value; increase h")
         self.reducer.sum(self.diag, n, self.scalars, 0)
         self.mean_diagonal = self.scalars[0] / n
 

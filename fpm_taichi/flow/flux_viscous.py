@@ -1,4 +1,5 @@
-"""The implicit viscous step in flux form, for large viscosity ratios
+"""The implicit viscous step in flux form, for large viscosity ratios (docs/method.md
+section 8.10)
 (``Numerics.viscous_form = "flux"``; the default ``"fpm"`` is the FPM elliptic problem
 of :mod:`fpm_taichi.flow.projection`, step 4).
 
@@ -137,14 +138,12 @@ def _fluid_rows(n: ti.i32, n_walls: ti.i32, index: ti.template(), count: ti.temp
 
 
 @ti.kernel
-def _wall_rows(n_walls: ti.i32, index: ti.template(), count: ti.template(),
-               x: ti.template(), kind: ti.template(), fixed: ti.template(),
+def _wall_rows(n_walls: ti.i32, nb: ti.template(), fixed: ti.template(),
                component: ti.template(), h: float, alpha: float, period_x: float,
                diag: ti.template(), off: ti.template()):
     """The wall rows of one component (module doc)."""
     for i in range(n_walls):
-        fluid_average_row(x, i, index, count, kind, h, alpha, period_x,
-                          fixed[i][component] == FREE, off, i)
+        fluid_average_row(nb, i, h, alpha, period_x, fixed[i][component] == FREE, off, i)
         diag[i] = 1.0
 
 
@@ -190,47 +189,44 @@ def _phase_viscosity(n: ti.i32, phase: ti.template(), viscosity: ti.template(),
 
 
 @ti.kernel
-def _coupled_rows(n: ti.i32, n_walls: ti.i32, index: ti.template(), count: ti.template(),
-                  coef: ti.template(), second: ti.template(), mu: ti.template(),
-                  rho: ti.template(), dt: float, mean: ti.template(), x: ti.template(),
-                  kind: ti.template(), fixed: ti.template(), h: float, alpha: float,
-                  period_x: float, rows_index: ti.template(), rows_count: ti.template(),
-                  diag: ti.template(), off: ti.template()):
-    """The rows of the coupled system (module doc): row r = k n + i holds component k
-    of particle i; slots m < c_i: v_k at neighbour m, c_i + m: the other component
-    there, 2 c_i: the other component of i itself."""
+def _coupled_rows(n: ti.i32, n_walls: ti.i32, nb: ti.template(), coef: ti.template(),
+                  second: ti.template(), mu: ti.template(), rho: ti.template(), dt: float,
+                  mean: ti.template(), fixed: ti.template(), h: float, alpha: float,
+                  period_x: float, rows: ti.template()):
+    """The rows of the coupled system (module doc) into the MatrixFields ``rows``: row
+    r = k n + i holds component k of particle i; slots m < c_i: v_k at neighbour m,
+    c_i + m: the other component there, 2 c_i: the other component of i itself."""
     for r in range(2 * n):
         i = r % n
         k = r // n
         other = (1 - k) * n
-        c = count[i]
-        rows_count[r] = 2 * c + 1
+        c = nb.count[i]
+        rows.count[r] = 2 * c + 1
         for m in range(c):
-            rows_index[r, m] = index[i, m] + k * n
-            rows_index[r, c + m] = index[i, m] + other
-            off[r, c + m] = 0.0
-        rows_index[r, 2 * c] = i + other
-        off[r, 2 * c] = 0.0
+            rows.index[r, m] = nb.index[i, m] + k * n
+            rows.index[r, c + m] = nb.index[i, m] + other
+            rows.off[r, c + m] = 0.0
+        rows.index[r, 2 * c] = i + other
+        rows.off[r, 2 * c] = 0.0
         if i < n_walls:
-            fluid_average_row(x, i, index, count, kind, h, alpha, period_x,
-                              fixed[i][k] == FREE, off, r)
-            diag[r] = 1.0
+            fluid_average_row(nb, i, h, alpha, period_x, fixed[i][k] == FREE, rows.off, r)
+            rows.diag[r] = 1.0
         else:
             scale = dt / rho[i]
             d = 1.0
             own_other = 0.0
             for m in range(c):
-                mu_ij = pair_viscosity(mu, i, index[i, m], mean)
+                mu_ij = pair_viscosity(mu, i, nb.index[i, m], mean)
                 s2 = second[i, m]
                 same = scale * (mu_ij * coef[i, m][2]
                                 + (2.0 * mu_ij) * (s2[0] * (1 - k) + s2[2] * k))
                 cross = scale * (2.0 * mu_ij) * s2[1]
-                off[r, m] = -same
-                off[r, c + m] = -cross
+                rows.off[r, m] = -same
+                rows.off[r, c + m] = -cross
                 d += same
                 own_other += cross
-            diag[r] = d
-            off[r, 2 * c] = own_other
+            rows.diag[r] = d
+            rows.off[r, 2 * c] = own_other
 
 
 @ti.kernel
@@ -327,7 +323,7 @@ class FluxViscous:
                 self.ops.divergence(self.flux, self.transpose)
             _rhs(n, self.n_walls, dt, comp, force, rho, self.transpose,
                  int(use_transpose), self.fixed, k, 0, self.rhs, psi)
-            _wall_rows(self.n_walls, index, count, x, kind, self.fixed, k, nl.h,
+            _wall_rows(self.n_walls, nl.neighborhood(x, kind), self.fixed, k, nl.h,
                        self.ops.alpha, nl.box.period, self.diag, self.off.field())
             matrix = SlotMatrix(n, self.diag, self.off.field(), index, count)
             info: SolveInfo = self.krylov.solve(matrix, self.rhs, psi, rtol=rtol)
@@ -337,13 +333,14 @@ class FluxViscous:
     def coupled_matrix(self, dt: float, rho, mu, x, kind) -> SlotMatrix:
         """The matrix of the coupled system (module doc) for the current stencils, with
         the pair viscosities from ``mu`` as given."""
-        n, index, count, coef = self.ops.stencil_args()
+        n, _, _, coef = self.ops.stencil_args()
         nl = self.ops.neighbors
-        rows_index, off = self.coupled_index.field(), self.coupled_off.field()
-        _coupled_rows(n, self.n_walls, index, count, coef, self.ops.hessian_table(), mu,
-                      rho, float(dt), self.mean, x, kind, self.fixed, nl.h, self.ops.alpha,
-                      nl.box.period, rows_index, self.coupled_count, self.coupled_diag, off)
-        return SlotMatrix(2 * n, self.coupled_diag, off, rows_index, self.coupled_count)
+        matrix = SlotMatrix(2 * n, self.coupled_diag, self.coupled_off.field(),
+                            self.coupled_index.field(), self.coupled_count)
+        _coupled_rows(n, self.n_walls, nl.neighborhood(x, kind), coef,
+                      self.ops.hessian_table(), mu, rho, float(dt), self.mean, self.fixed,
+                      nl.h, self.ops.alpha, nl.box.period, matrix.fields)
+        return matrix
 
     def _solve_coupled(self, dt, rho, mu, x, kind, vx, vy, force, rtol):
         """One system of 2 n unknowns, the transpose term implicit (module doc)."""

@@ -1,4 +1,4 @@
-"""Interface quantities (method.md section 4): smoothed colour, density and viscosity;
+"""Interface quantities (docs/method.md sections 6 and 7): smoothed colour, density and viscosity;
 normal; curvature; the CSF surface-tension force.
 
 With w_ij the least-squares weight (:func:`fpm_taichi.engine.lsq.weight`, w_ii = 1) and the sums
@@ -24,116 +24,126 @@ normal of their own, always get that average (:func:`band_average`).  The CSF fo
 
 With gravity and two densities the buoyancy is an interface force too (see
 :mod:`fpm_taichi.flow.projection`): F = s grad c~ with s = sigma kappa^ - [rho] Phi^, Phi the
-gravity potential g . x at the nearest point of the interface (:func:`potential`),
+gravity potential g_r . (x - x_ref) at the nearest point of the interface (:func:`potential`),
 then averaged across the band (:func:`band_average` weighted towards the normal).
 """
 
+from typing import NamedTuple
+
 import taichi as ti
 
-from ..engine.domain import (displacement, image_allowed, images_near, mirror_image,
-                             mirror_point, reflect, wall_distance)
-from ..engine.lsq import (MIN_ROWS, cholesky, cholesky_solve, pivot_ratio, taylor_row, unit,
-                          weight, zeros66)
+from ..engine.domain import (NO_WALLS, displacement, image_allowed, images_near,
+                             mirror_image, mirror_point, reflect, wall_distance)
+from ..engine.lsq import (cholesky_solve, factor, moment, neighbour_or_self, shepard_weight,
+                          taylor_row, unit, weight, zeros66)
 from ..engine.state import FLUID
 
 
-@ti.func
-def neighbour_or_self(index: ti.template(), count: ti.template(), i, k):
-    """Slot k of particle i's neighbours, or i itself for k = count[i]."""
-    j = i
-    if k < count[i]:
-        j = index[i, k]
-    return j
+class Phases(NamedTuple):
+    """Each particle's phase, and the phases' densities and viscosities (tables indexed
+    by phase), as one kernel argument."""
+
+    phase: object
+    density: object
+    viscosity: object
+
+
+class Properties(NamedTuple):
+    """The smoothed fields :func:`smooth_phase_fields` writes."""
+
+    colour: object
+    rho: object
+    mu: object
+
+
+class Band(NamedTuple):
+    """What the band averages weigh with (:func:`band_average`)."""
+
+    has_normal: object
+    near_band: object  # :func:`mark_band`
+    grad_c: object
+    normal: object
 
 
 @ti.func
-def _phase_sums(x: ti.template(), i, centre, first_image, index: ti.template(),
-                count: ti.template(), kind: ti.template(), phase: ti.template(),
-                density: ti.template(), viscosity: ti.template(), h, alpha, period_x,
-                walls, images):
+def _phase_sums(nb: ti.template(), i, centre, first_image, ph: ti.template(), h, alpha,
+                period_x, walls, images):
     """[sum w, sum w c, sum w rho, sum w mu, lowest phase, highest phase] with
     w = w(x_j - centre), over the fluid particles j among the neighbours of i and i
     itself (w = 1 when centre = x_i), as seen in images ``first_image`` to
     ``images - 1`` (:func:`fpm_taichi.engine.domain.mirror_image`; 0 is the particles
-    themselves), those within h of centre."""
+    themselves), those within h of centre (:func:`~fpm_taichi.engine.lsq.shepard_weight`)."""
     s = ti.Vector([0.0, 0.0, 0.0, 0.0, 1e9, -1e9])
-    if first_image == 0 and kind[i] == FLUID:
-        s = ti.Vector([1.0, ti.cast(phase[i], float), density[phase[i]],
-                       viscosity[phase[i]], ti.cast(phase[i], float),
-                       ti.cast(phase[i], float)])
+    if first_image == 0 and nb.kind[i] == FLUID:
+        s = ti.Vector([1.0, ti.cast(ph.phase[i], float), ph.density[ph.phase[i]],
+                       ph.viscosity[ph.phase[i]], ti.cast(ph.phase[i], float),
+                       ti.cast(ph.phase[i], float)])
     for m in range(first_image, images):
         if image_allowed(m, period_x):
-            for k in range(count[i] + ti.min(m, 1)):
-                j = neighbour_or_self(index, count, i, k)
-                if kind[j] == FLUID:
-                    d = displacement(centre, mirror_image(x[j], centre, m, walls), period_x)
-                    if d.dot(d) <= h * h:
-                        w = weight(d, h, alpha)
-                        p = ti.cast(phase[j], float)
-                        s[0] += w
-                        s[1] += w * p
-                        s[2] += w * density[phase[j]]
-                        s[3] += w * viscosity[phase[j]]
-                        s[4] = ti.min(s[4], p)
-                        s[5] = ti.max(s[5], p)
+            for k in range(nb.count[i] + ti.min(m, 1)):
+                j, w, ok = shepard_weight(nb, i, k, centre, m, walls, h, alpha, period_x,
+                                          True)
+                if ok:
+                    p = ti.cast(ph.phase[j], float)
+                    s[0] += w
+                    s[1] += w * p
+                    s[2] += w * ph.density[ph.phase[j]]
+                    s[3] += w * ph.viscosity[ph.phase[j]]
+                    s[4] = ti.min(s[4], p)
+                    s[5] = ti.max(s[5], p)
     return s
 
 
 @ti.kernel
-def smooth_phase_fields(x: ti.template(), n: ti.i32, index: ti.template(),
-                        count: ti.template(), kind: ti.template(), phase: ti.template(),
-                        density: ti.template(), viscosity: ti.template(),
-                        colour: ti.template(), rho: ti.template(), mu: ti.template(),
-                        h: float, alpha: float, period_x: float, walls: ti.math.vec4,
-                        mirror: ti.template(), contact: ti.template()):
-    """Shepard averages c~, rho, mu over the fluid particles around each particle.
-    Without ``mirror`` (a compile-time switch), ``contact`` counts the particles
-    within 3 h of a wall line that see both phases: where there is none, the mirror
-    changes nothing here or in the normals, curvature and band averages.  With ``mirror``, there the sums take in the mirror images of the
-    fluid particles across the wall as well (module doc)."""
+def smooth_phase_fields(nb: ti.template(), n: ti.i32, ph: ti.template(),
+                        out: ti.template(), h: float, alpha: float, period_x: float,
+                        walls: ti.math.vec4, mirror: ti.template(), contact: ti.template()):
+    """Shepard averages c~, rho, mu (into the Properties ``out``) over the fluid
+    particles around each particle.  Without ``mirror`` (a compile-time switch),
+    ``contact`` counts the particles within 3 h of a wall line that see both phases:
+    where there is none, the mirror changes nothing here or in the normals, curvature
+    and band averages.  With ``mirror``, there the sums take in the mirror images of
+    the fluid particles across the wall as well (module doc)."""
     for i in range(n):
-        s = _phase_sums(x, i, x[i], 0, index, count, kind, phase, density, viscosity,
-                        h, alpha, period_x, walls, 1)
+        s = _phase_sums(nb, i, nb.x[i], 0, ph, h, alpha, period_x, walls, 1)
         if ti.static(not mirror):
             # 3 h: a normal, and a band value, can reach a particle within h of a wall
             # from a particle that sees both phases up to 2 h further in
-            if s[4] < s[5] and wall_distance(x[i], walls, period_x) < 3.0 * h:
+            if s[4] < s[5] and wall_distance(nb.x[i], walls, period_x) < 3.0 * h:
                 ti.atomic_add(contact[None], 1)
         elif s[4] < s[5]:
-            images = images_near(x[i], walls, period_x, h)
+            images = images_near(nb.x[i], walls, period_x, h)
             if images > 1:
-                centre = mirror_point(x[i], walls, period_x)
-                if kind[i] != FLUID:
-                    s = _phase_sums(x, i, centre, 0, index, count, kind, phase, density,
-                                    viscosity, h, alpha, period_x, walls, 1)
-                seen = _phase_sums(x, i, centre, 1, index, count, kind, phase, density,
-                                   viscosity, h, alpha, period_x, walls, images)
+                centre = mirror_point(nb.x[i], walls, period_x)
+                if nb.kind[i] != FLUID:
+                    s = _phase_sums(nb, i, centre, 0, ph, h, alpha, period_x, walls, 1)
+                seen = _phase_sums(nb, i, centre, 1, ph, h, alpha, period_x, walls,
+                                   images)
                 for q in ti.static(range(4)):
                     s[q] += seen[q]
         if s[0] > 0.0:
-            colour[i] = s[1] / s[0]
-            rho[i] = s[2] / s[0]
-            mu[i] = s[3] / s[0]
+            out.colour[i] = s[1] / s[0]
+            out.rho[i] = s[2] / s[0]
+            out.mu[i] = s[3] / s[0]
         else:  # a wall particle with no fluid near it
-            colour[i] = 0.0
-            rho[i] = density[0]
-            mu[i] = viscosity[0]
+            out.colour[i] = 0.0
+            out.rho[i] = ph.density[0]
+            out.mu[i] = ph.viscosity[0]
 
 
 @ti.func
-def fluid_average(x: ti.template(), i, index: ti.template(), count: ti.template(),
-                  kind: ti.template(), values: ti.template(), h, alpha, period_x):
+def fluid_average(nb: ti.template(), i, values: ti.template(), h, alpha, period_x):
     """sum_j w_ij a_j / sum_j w_ij over the fluid particles j among the neighbours of i
     and i itself (zero when there is none); a scalar or vector field ``values``."""
     sw = 0.0
     s = values[i] * 0.0
-    if kind[i] == FLUID:
+    if nb.kind[i] == FLUID:
         sw = 1.0
         s = values[i]
-    for k in range(count[i]):
-        j = index[i, k]
-        if kind[j] == FLUID:
-            w = weight(displacement(x[i], x[j], period_x), h, alpha)
+    for k in range(nb.count[i]):
+        j, w, ok = shepard_weight(nb, i, k, nb.x[i], 0, NO_WALLS, h, alpha, period_x,
+                                  False)
+        if ok:
             sw += w
             s += w * values[j]
     avg = s * 0.0
@@ -143,100 +153,90 @@ def fluid_average(x: ti.template(), i, index: ti.template(), count: ti.template(
 
 
 @ti.func
-def fluid_average_row(x: ti.template(), i, index: ti.template(), count: ti.template(),
-                      kind: ti.template(), h, alpha, period_x, active, off: ti.template(),
+def fluid_average_row(nb: ti.template(), i, h, alpha, period_x, active, off: ti.template(),
                       row):
     """The row of ``a_i - fluid_average(a)_i`` at a wall particle i as matrix entries:
     off[row, k] = -w_ij / sum_j w_ij over its fluid neighbours j (zero where there is
     none, or where ``active`` is false, leaving the unit row a_i); ``row`` is i, or the
     row of one of i's components in a coupled system."""
     sw = 0.0
-    for k in range(count[i]):
-        j = index[i, k]
+    for k in range(nb.count[i]):
         w = 0.0
-        if active and kind[j] == FLUID:
-            w = weight(displacement(x[i], x[j], period_x), h, alpha)
+        if active:
+            _, w, _ = shepard_weight(nb, i, k, nb.x[i], 0, NO_WALLS, h, alpha, period_x,
+                                     False)
         off[row, k] = w
         sw += w
-    for k in range(count[i]):
+    for k in range(nb.count[i]):
         if sw > 0.0:
             off[row, k] = -off[row, k] / sw
 
 
 @ti.kernel
-def resmooth_colour(x: ti.template(), n: ti.i32, index: ti.template(),
-                    count: ti.template(), kind: ti.template(), src: ti.template(),
-                    dst: ti.template(), h: float, alpha: float, period_x: float,
-                    walls: ti.math.vec4, mirror: ti.template()):
+def resmooth_colour(nb: ti.template(), n: ti.i32, src: ti.template(), dst: ti.template(),
+                    h: float, alpha: float, period_x: float, walls: ti.math.vec4,
+                    mirror: ti.template()):
     """One more Shepard pass over the fluid particles: dst_i = sum_j w_ij src_j /
     sum_j w_ij; with ``mirror`` (compile-time), at band particles (0 < src_i < 1)
     within h of a wall, over the mirror images of the fluid particles as well (at a
     wall particle: around its mirror point)."""
     for i in range(n):
-        value = fluid_average(x, i, index, count, kind, src, h, alpha, period_x)
+        value = fluid_average(nb, i, src, h, alpha, period_x)
         images = 1
         if ti.static(mirror):
             if 0.0 < value < 1.0:
-                images = images_near(x[i], walls, period_x, h)
+                images = images_near(nb.x[i], walls, period_x, h)
             if images > 1:
-                centre = mirror_point(x[i], walls, period_x)
+                centre = mirror_point(nb.x[i], walls, period_x)
                 sw = 0.0
                 sc = 0.0
                 for m in range(images):
                     if image_allowed(m, period_x):
-                        for k in range(count[i] + 1):
-                            j = neighbour_or_self(index, count, i, k)
-                            if kind[j] == FLUID:
-                                d = displacement(centre,
-                                                 mirror_image(x[j], centre, m, walls),
-                                                 period_x)
-                                if d.dot(d) <= h * h:
-                                    w = weight(d, h, alpha)
-                                    sw += w
-                                    sc += w * src[j]
+                        for k in range(nb.count[i] + 1):
+                            j, w, ok = shepard_weight(nb, i, k, centre, m, walls, h, alpha,
+                                                      period_x, True)
+                            if ok:
+                                sw += w
+                                sc += w * src[j]
                 if sw > 0.0:
                     value = sc / sw
         dst[i] = value
 
 
 @ti.func
-def _candidate(x: ti.template(), i, k, m, index: ti.template(), count: ti.template(),
-               kind: ti.template(), has_normal: ti.template(), need_normal: ti.template(),
-               h, period_x, walls):
+def _candidate(nb: ti.template(), i, k, m, has_normal: ti.template(),
+               need_normal: ti.template(), h, period_x, walls):
     """(j, d, ok) for slot k of image m around particle i: j the neighbour in slot k
     (i itself for k = count[i], which only images use), d = x_j' - x_i with x_j' its
-    image m (:func:`fpm_taichi.engine.domain.mirror_image`), ok when j is a fluid particle
-    (with a normal, if ``need_normal``) and 0 < |d| <= h."""
-    j = neighbour_or_self(index, count, i, k)
-    d = displacement(x[i], mirror_image(x[j], x[i], m, walls), period_x)
-    ok = kind[j] == FLUID and 0.0 < d.dot(d) <= h * h
+    image m (:func:`fpm_taichi.engine.domain.mirror_image`), ok when j is a fluid
+    particle (with a normal, if ``need_normal``) and 0 < |d| <= h."""
+    j = neighbour_or_self(nb, i, k)
+    d = displacement(nb.x[i], mirror_image(nb.x[j], nb.x[i], m, walls), period_x)
+    ok = nb.kind[j] == FLUID and 0.0 < d.dot(d) <= h * h
     if ti.static(need_normal):
         ok = ok and has_normal[j] == 1
     return j, d, ok
 
 
 @ti.func
-def _add_image_rows(M, rows, x: ti.template(), i, images, index: ti.template(),
-                    count: ti.template(), kind: ti.template(), has_normal: ti.template(),
+def _add_image_rows(M, rows, nb: ti.template(), i, images, has_normal: ti.template(),
                     need_normal: ti.template(), h, alpha, period_x, walls):
     """(M, rows) with the least-squares rows w m_j m_j^T of the candidates of
     :func:`_candidate` in the mirror images 1 to ``images`` - 1 added, and their
     count."""
     for m in range(1, images):
         if image_allowed(m, period_x):
-            for k in range(count[i] + 1):
-                _, d, ok = _candidate(x, i, k, m, index, count, kind, has_normal,
-                                      need_normal, h, period_x, walls)
+            for k in range(nb.count[i] + 1):
+                _, d, ok = _candidate(nb, i, k, m, has_normal, need_normal, h, period_x,
+                                      walls)
                 if ok:
-                    mr = taylor_row(d, h)
-                    M += weight(d, h, alpha) * mr.outer_product(mr)
+                    M += moment(d, h, alpha, 0)
                     rows += 1
     return M, rows
 
 
 @ti.kernel
-def normals(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.template(),
-            kind: ti.template(), colour: ti.template(), grad_c: ti.template(),
+def normals(nb: ti.template(), n: ti.i32, colour: ti.template(), grad_c: ti.template(),
             threshold: float, h: float, alpha: float, period_x: float, rcond_min: float,
             walls: ti.math.vec4, mirror: ti.template(), normal: ti.template(),
             has_normal: ti.template()):
@@ -250,11 +250,11 @@ def normals(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.templat
         g = grad_c[i]
         if ti.static(mirror):
             images = 1
-            if kind[i] == FLUID and (g.norm() > threshold or 0.0 < colour[i] < 1.0):
-                images = images_near(x[i], walls, period_x, h)
+            if nb.kind[i] == FLUID and (g.norm() > threshold or 0.0 < colour[i] < 1.0):
+                images = images_near(nb.x[i], walls, period_x, h)
             if images > 1:
-                g = _mirrored_gradient(x, i, images, index, count, kind, has_normal,
-                                       colour, h, alpha, period_x, rcond_min, walls)
+                g = _mirrored_gradient(nb, i, images, has_normal, colour, h, alpha,
+                                       period_x, rcond_min, walls)
         mag = g.norm()
         if mag > threshold:
             normal[i] = g / mag
@@ -265,46 +265,42 @@ def normals(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.templat
 
 
 @ti.func
-def _mirrored_gradient(x: ti.template(), i, images, index: ti.template(),
-                       count: ti.template(), kind: ti.template(), has_normal: ti.template(),
+def _mirrored_gradient(nb: ti.template(), i, images, has_normal: ti.template(),
                        colour: ti.template(), h, alpha, period_x, rcond_min, walls):
     """The least-squares gradient of c~ at particle i over its fluid neighbours and
     their mirror images 1 to ``images`` - 1 (zero when the fit is singular); every
     fluid neighbour counts, with a normal or not."""
     M = zeros66()
     rows = 0
-    for k in range(count[i]):
-        _, d, ok = _candidate(x, i, k, 0, index, count, kind, has_normal, False, h, period_x,
-                              walls)
+    for k in range(nb.count[i]):
+        _, d, ok = _candidate(nb, i, k, 0, has_normal, False, h, period_x, walls)
         if ok:
-            mr = taylor_row(d, h)
-            M += weight(d, h, alpha) * mr.outer_product(mr)
+            M += moment(d, h, alpha, 0)
             rows += 1
-    M, rows = _add_image_rows(M, rows, x, i, images, index, count, kind, has_normal, False, h,
-                              alpha, period_x, walls)
+    M, rows = _add_image_rows(M, rows, nb, i, images, has_normal, False, h, alpha,
+                              period_x, walls)
     g = ti.Vector([0.0, 0.0])
-    if rows >= MIN_ROWS:
-        L = cholesky(M)
-        if pivot_ratio(L) >= rcond_min:
-            sx = cholesky_solve(L, unit(1))
-            sy = cholesky_solve(L, unit(2))
-            for m in range(images):
-                if image_allowed(m, period_x):
-                    for k in range(count[i] + ti.min(m, 1)):
-                        j, d, ok = _candidate(x, i, k, m, index, count, kind, has_normal,
-                                              False, h, period_x, walls)
-                        if ok:
-                            mr = taylor_row(d, h)
-                            dc = weight(d, h, alpha) * (colour[j] - colour[i])
-                            g += dc * ti.Vector([mr.dot(sx), mr.dot(sy)]) / h
+    L, _, ok = factor(M, rows, rcond_min)
+    if ok:
+        sx = cholesky_solve(L, unit(1))
+        sy = cholesky_solve(L, unit(2))
+        for m in range(images):
+            if image_allowed(m, period_x):
+                for k in range(nb.count[i] + ti.min(m, 1)):
+                    j, d, ok_j = _candidate(nb, i, k, m, has_normal, False, h, period_x,
+                                            walls)
+                    if ok_j:
+                        mr = taylor_row(d, h)
+                        dc = weight(d, h, alpha) * (colour[j] - colour[i])
+                        g += dc * ti.Vector([mr.dot(sx), mr.dot(sy)]) / h
     return g
 
 
 @ti.kernel
-def curvature(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.template(),
-              kind: ti.template(), normal: ti.template(), has_normal: ti.template(),
-              kappa: ti.template(), h: float, alpha: float, period_x: float,
-              rcond_min: float, walls: ti.math.vec4, mirror: ti.template()):
+def curvature(nb: ti.template(), n: ti.i32, normal: ti.template(),
+              has_normal: ti.template(), kappa: ti.template(), h: float, alpha: float,
+              period_x: float, rcond_min: float, walls: ti.math.vec4,
+              mirror: ti.template()):
     """kappa = -div n at the fluid particles, by a least-squares fit over the fluid
     neighbours that have a normal (wall particles, whose c~ is an average of their
     fluid neighbours', would flatten the normals near a wall); with ``mirror``
@@ -312,52 +308,46 @@ def curvature(x: ti.template(), n: ti.i32, index: ti.template(), count: ti.templ
     normal reflected."""
     for i in range(n):
         value = 0.0
-        if has_normal[i] and kind[i] == FLUID:
+        if has_normal[i] and nb.kind[i] == FLUID:
             images = 1
             if ti.static(mirror):
-                images = images_near(x[i], walls, period_x, h)
+                images = images_near(nb.x[i], walls, period_x, h)
             M = zeros66()
             rows = 0
-            for k in range(count[i]):
-                j = index[i, k]
-                if has_normal[j] and kind[j] == FLUID:
-                    d = displacement(x[i], x[j], period_x)
-                    m = taylor_row(d, h)
-                    M += weight(d, h, alpha) * m.outer_product(m)
+            for k in range(nb.count[i]):
+                j = nb.index[i, k]
+                if has_normal[j] and nb.kind[j] == FLUID:
+                    M += moment(displacement(nb.x[i], nb.x[j], period_x), h, alpha, 0)
                     rows += 1
             if ti.static(mirror):
                 if images > 1:
-                    M, rows = _add_image_rows(M, rows, x, i, images, index, count, kind,
-                                              has_normal, True, h, alpha, period_x,
-                                              walls)
-            if rows >= MIN_ROWS:
-                L = cholesky(M)
-                if pivot_ratio(L) >= rcond_min:
-                    sx = cholesky_solve(L, unit(1))
-                    sy = cholesky_solve(L, unit(2))
-                    div = 0.0
-                    for k in range(count[i]):
-                        j = index[i, k]
-                        if has_normal[j] and kind[j] == FLUID:
-                            d = displacement(x[i], x[j], period_x)
-                            m = taylor_row(d, h)
-                            w = weight(d, h, alpha)
-                            dn = normal[j] - normal[i]
-                            div += w * (m.dot(sx) * dn[0] + m.dot(sy) * dn[1])
-                    if ti.static(mirror):
-                        for m in range(1, images):
-                            if image_allowed(m, period_x):
-                                for k in range(count[i] + 1):
-                                    j, d, ok = _candidate(x, i, k, m, index, count, kind,
-                                                          has_normal, True, h, period_x,
-                                                          walls)
-                                    if ok:
-                                        mr = taylor_row(d, h)
-                                        w = weight(d, h, alpha)
-                                        dn = reflect(normal[j], m) - normal[i]
-                                        div += w * (mr.dot(sx) * dn[0]
-                                                    + mr.dot(sy) * dn[1])
-                    value = -div / h
+                    M, rows = _add_image_rows(M, rows, nb, i, images, has_normal, True, h,
+                                              alpha, period_x, walls)
+            L, _, ok = factor(M, rows, rcond_min)
+            if ok:
+                sx = cholesky_solve(L, unit(1))
+                sy = cholesky_solve(L, unit(2))
+                div = 0.0
+                for k in range(nb.count[i]):
+                    j = nb.index[i, k]
+                    if has_normal[j] and nb.kind[j] == FLUID:
+                        d = displacement(nb.x[i], nb.x[j], period_x)
+                        m = taylor_row(d, h)
+                        w = weight(d, h, alpha)
+                        dn = normal[j] - normal[i]
+                        div += w * (m.dot(sx) * dn[0] + m.dot(sy) * dn[1])
+                if ti.static(mirror):
+                    for m in range(1, images):
+                        if image_allowed(m, period_x):
+                            for k in range(nb.count[i] + 1):
+                                j, d, ok_j = _candidate(nb, i, k, m, has_normal, True, h,
+                                                        period_x, walls)
+                                if ok_j:
+                                    mr = taylor_row(d, h)
+                                    w = weight(d, h, alpha)
+                                    dn = reflect(normal[j], m) - normal[i]
+                                    div += w * (mr.dot(sx) * dn[0] + mr.dot(sy) * dn[1])
+                value = -div / h
         kappa[i] = value
 
 
@@ -371,28 +361,26 @@ def _band_weight(d, h, alpha, grad_c_j, normal_i, along_normal):
 
 
 @ti.kernel
-def mark_band(n: ti.i32, index: ti.template(), count: ti.template(), kind: ti.template(),
-              has_normal: ti.template(), near_band: ti.template()):
+def mark_band(nb: ti.template(), n: ti.i32, has_normal: ti.template(),
+              near_band: ti.template()):
     """near_band_i = 1 at the fluid particles that have a normal or a fluid neighbour
     with one (the particles :func:`band_average` gives a value), 0 elsewhere."""
     for i in range(n):
         near = 0
-        if kind[i] == FLUID:
+        if nb.kind[i] == FLUID:
             near = has_normal[i]
-            for k in range(count[i]):
-                j = index[i, k]
-                if kind[j] == FLUID and has_normal[j]:
+            for k in range(nb.count[i]):
+                j = nb.index[i, k]
+                if nb.kind[j] == FLUID and has_normal[j]:
                     near = 1
         near_band[i] = near
 
 
 @ti.kernel
-def band_average(x: ti.template(), n: ti.i32, index: ti.template(),
-                 count: ti.template(), kind: ti.template(), has_normal: ti.template(),
-                 near_band: ti.template(), grad_c: ti.template(), normal: ti.template(),
-                 values: ti.template(), out: ti.template(), smooth: ti.i32,
-                 along_normal: ti.i32, h: float, alpha: float, period_x: float,
-                 walls: ti.math.vec4, mirror: ti.template()):
+def band_average(nb: ti.template(), n: ti.i32, band: ti.template(), values: ti.template(),
+                 out: ti.template(), smooth: ti.i32, along_normal: ti.i32, h: float,
+                 alpha: float, period_x: float, walls: ti.math.vec4,
+                 mirror: ti.template()):
     """a^_i = sum_j W_ij a_j / sum_j W_ij over the fluid neighbours j (and i) that have
     a normal, W_ij = w_ij |grad c~_j|, and with ``along_normal``
     W_ij = w_ij |grad c~_j| (n_i . e_ij)^4 (e_ij the unit vector from i to j): an
@@ -407,11 +395,12 @@ def band_average(x: ti.template(), n: ti.i32, index: ti.template(),
     have no normal of their own (the rim of the band), so that every particle whose
     stencil sees the interface has a value.  Wall particles and the fluid particles
     away from the band (``near_band`` 0, :func:`mark_band`) get zero, without a look
-    at their neighbours.
+    at their neighbours.  ``band`` is the Band of fields the weights read.
     """
+    has_normal, grad_c, normal = ti.static(band.has_normal, band.grad_c, band.normal)
     for i in range(n):
         value = 0.0
-        if kind[i] == FLUID and near_band[i]:
+        if nb.kind[i] == FLUID and band.near_band[i]:
             if has_normal[i] and not smooth:
                 value = values[i]
             else:
@@ -420,10 +409,10 @@ def band_average(x: ti.template(), n: ti.i32, index: ti.template(),
                 if has_normal[i]:
                     sw = grad_c[i].norm()
                     sk = sw * values[i]
-                for k in range(count[i]):
-                    j = index[i, k]
-                    if has_normal[j] and kind[j] == FLUID:
-                        d = displacement(x[i], x[j], period_x)
+                for k in range(nb.count[i]):
+                    j = nb.index[i, k]
+                    if has_normal[j] and nb.kind[j] == FLUID:
+                        d = displacement(nb.x[i], nb.x[j], period_x)
                         w = _band_weight(d, h, alpha, grad_c[j], normal[i],
                                          along_normal and has_normal[i])
                         sw += w
@@ -431,13 +420,12 @@ def band_average(x: ti.template(), n: ti.i32, index: ti.template(),
                 if ti.static(mirror):
                     images = 1
                     if sw > 0.0:  # an image is only near where a neighbour has a normal
-                        images = images_near(x[i], walls, period_x, h)
+                        images = images_near(nb.x[i], walls, period_x, h)
                     for m in range(1, images):
                         if image_allowed(m, period_x):
-                            for k in range(count[i] + 1):
-                                j, d, ok = _candidate(x, i, k, m, index, count, kind,
-                                                      has_normal, True, h, period_x,
-                                                      walls)
+                            for k in range(nb.count[i] + 1):
+                                j, d, ok = _candidate(nb, i, k, m, has_normal, True, h,
+                                                      period_x, walls)
                                 if ok:
                                     w = _band_weight(d, h, alpha, grad_c[j], normal[i],
                                                      along_normal and has_normal[i])

@@ -1,4 +1,5 @@
-"""Moving particles, keeping them inside, and particle management (method.md section 6).
+"""Moving particles, keeping them inside, and particle management (docs/method.md
+section 10).
 
 * :func:`move_fluid`: x <- x + dt v for fluid particles (wall particles are fixed).
 * :func:`keep_inside`: a fluid particle closer than ``dx / 4`` to a wall line (or past
@@ -13,20 +14,22 @@
     particle and direction), each only if no accepted one lies closer than r, and
     become fluid particles with the Shepard averages of their fluid neighbours'
     velocity and pressure and the phase with the largest weight around them.
-  - **crowding**: a fluid particle and its nearest fluid neighbour of the same phase
-    closer than ``merge_radius`` h are replaced by one particle at their midpoint with
-    the averaged velocity and pressure (pairs taken in index order, each particle in
-    at most one pair).
+  - **crowding**: a fluid particle and the nearest of its fluid neighbours of the same
+    phase and a higher index, if closer than ``merge_radius`` h, are replaced by one
+    particle at their midpoint with the averaged velocity and pressure (pairs taken in
+    index order, each particle in at most one pair).
 
-Detection runs in kernels every step; only when something is found do the particles
+Detection runs in kernels every ``Numerics.manage_every`` steps (default 1); only when something is found do the particles
 go through the host (once) to be added or removed.  Wall particles stay first.
 """
+
+from typing import NamedTuple
 
 import numpy as np
 import taichi as ti
 
-from ..engine.domain import Box, displacement
-from ..engine.lsq import weight
+from ..engine.domain import NO_WALLS, Box, displacement
+from ..engine.lsq import shepard_weight
 from ..engine.state import FLUID, ParticleState
 
 DIRECTIONS = 6
@@ -81,22 +84,34 @@ def keep_inside(x, v, n_walls: int, n: int, box: Box, dx: float, counter) -> int
     return int(counter[None])
 
 
+class Candidates(NamedTuple):
+    """The hole filling's candidate particles: how many were found, a key that orders
+    them (particle and direction), and their position, velocity, pressure and phase."""
+
+    found: object
+    key: object
+    x: object
+    v: object
+    p: object
+    phase: object
+
+
 @ti.kernel
-def _find_holes(x: ti.template(), v: ti.template(), p: ti.template(),
-                kind: ti.template(), phase: ti.template(), normal: ti.template(),
-                n: ti.i32, index: ti.template(), count: ti.template(), r: float,
+def _find_holes(nb: ti.template(), v: ti.template(), p: ti.template(),
+                phase: ti.template(), normal: ti.template(), n: ti.i32, r: float,
                 h: float, alpha: float, x0: float, y0: float, x1: float, y1: float,
-                periodic: ti.i32, margin: float, found: ti.template(),
-                key: ti.template(), cx: ti.template(), cv: ti.template(),
-                cp: ti.template(), cphase: ti.template(), cap: ti.i32):
+                periodic: ti.i32, margin: float, out: ti.template(), cap: ti.i32):
+    """The candidates (``out``) of the module doc: points at distance r from a particle
+    in DIRECTIONS directions that lie further than r from all its neighbours, with
+    the Shepard averages of velocity and pressure there and the phase of most weight."""
     for i in range(n):
         for m in range(DIRECTIONS):
             t = m * (2.0 * 3.141592653589793 / DIRECTIONS)
             e = ti.Vector([ti.cos(t), ti.sin(t)])
             ok = True
-            if kind[i] != FLUID and e.dot(normal[i]) > -0.5:
+            if nb.kind[i] != FLUID and e.dot(normal[i]) > -0.5:
                 ok = False
-            c = x[i] + r * e
+            c = nb.x[i] + r * e
             if not periodic and (c[0] < x0 + margin or c[0] > x1 - margin):
                 ok = False
             if c[1] < y0 + margin or c[1] > y1 - margin:
@@ -106,8 +121,8 @@ def _find_holes(x: ti.template(), v: ti.template(), p: ti.template(),
                 period = x1 - x0
                 c[0] = x0 + (c[0] - x0) - period * ti.floor((c[0] - x0) / period)
             if ok:
-                for k in range(count[i]):
-                    d = displacement(c, x[index[i, k]], period)
+                for k in range(nb.count[i]):
+                    d = displacement(c, nb.x[nb.index[i, k]], period)
                     if d.dot(d) < r * r:
                         ok = False
             if ok:
@@ -115,28 +130,26 @@ def _find_holes(x: ti.template(), v: ti.template(), p: ti.template(),
                 sv = ti.Vector([0.0, 0.0])
                 sp = 0.0
                 votes = ti.Vector.zero(float, MAX_PHASES)
-                for k in range(count[i] + 1):
-                    j = i
-                    if k < count[i]:
-                        j = index[i, k]
-                    if kind[j] == FLUID:
-                        w = weight(displacement(c, x[j], period), h, alpha)
+                for k in range(nb.count[i] + 1):
+                    j, w, fluid = shepard_weight(nb, i, k, c, 0, NO_WALLS, h, alpha,
+                                                 period, False)
+                    if fluid:
                         sw += w
                         sv += w * v[j]
                         sp += w * p[j]
                         votes[phase[j]] += w
                 if sw > 0.0:
-                    slot = ti.atomic_add(found[None], 1)
+                    slot = ti.atomic_add(out.found[None], 1)
                     if slot < cap:
                         best = 0
                         for q in range(1, MAX_PHASES):
                             if votes[q] > votes[best]:
                                 best = q
-                        key[slot] = i * DIRECTIONS + m
-                        cx[slot] = c
-                        cv[slot] = sv / sw
-                        cp[slot] = sp / sw
-                        cphase[slot] = best
+                        out.key[slot] = i * DIRECTIONS + m
+                        out.x[slot] = c
+                        out.v[slot] = sv / sw
+                        out.p[slot] = sp / sw
+                        out.phase[slot] = best
 
 
 @ti.kernel
@@ -182,15 +195,16 @@ class ParticleManager:
         self.cp = ti.field(float, cap)
         self.cphase = ti.field(ti.i32, cap)
         self.pair = ti.Vector.field(2, ti.i32, cap)
+        self.candidates = Candidates(self.found, self.key, self.cx, self.cv, self.cp,
+                                     self.cphase)
 
     def manage(self, state: ParticleState):
         """Fill holes and merge crowded pairs; returns (inserted, merged)."""
         nl, box, margin = self.neighbors, self.neighbors.box, self.margin
         self.found[None] = 0
-        _find_holes(state.x, state.v, state.p, state.kind, state.phase, state.normal,
-                    state.n, nl.index, nl.count, self.hole_r, self.h, self.alpha, box.x0,
-                    box.y0, box.x1, box.y1, int(box.periodic_x), margin, self.found,
-                    self.key, self.cx, self.cv, self.cp, self.cphase, self.cap)
+        _find_holes(nl.neighborhood(state.x, state.kind), state.v, state.p, state.phase,
+                    state.normal, state.n, self.hole_r, self.h, self.alpha, box.x0, box.y0,
+                    box.x1, box.y1, int(box.periodic_x), margin, self.candidates, self.cap)
         holes = min(int(self.found[None]), self.cap)
         self.found[None] = 0
         _find_crowded(state.x, state.kind, state.phase, state.n, nl.index, nl.count,

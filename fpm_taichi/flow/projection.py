@@ -1,4 +1,4 @@
-"""The time step (method.md section 5): Chorin projection, implicit in velocity and
+"""The time step (docs/method.md section 8): Chorin projection, implicit in velocity and
 pressure, assembled at set-up from only the stages a scene needs.
 
 From step n to n+1, with F_s the interface force (below) and F = dt g_b the body
@@ -18,8 +18,8 @@ or g_x e_x along a periodic x axis, or all of g with three or more phases):
    an FPM elliptic problem with A = 1, B = -(dt/rho) grad mu, C = -(dt/rho) mu, whose
    PDE row carries the weight ``Numerics.viscous_pde_weight`` (1e6: a near-constraint,
    so that mu = 0 gives v~ = v^n to about 1e-6 instead of a least-squares filter of
-   v^n).  v~ = 0 where a component is Dirichlet (no-slip walls; the normal component on
-   every wall) and dv~/dn = 0 for the tangential component on a free-slip wall.
+   v^n).  v~ is the wall particle's velocity where a component is Dirichlet (no-slip
+   walls, zero unless the wall moves; the normal component on every wall) and dv~/dn = 0 for the tangential component on a free-slip wall.
    Then v* = v~.  The body force F is on the right-hand side, so a flow that F drives
    against viscosity settles at the discrete steady solution; added after the solve
    (v* = v~ + F) it would leave the steady state off by dt F (11 % in the channel of
@@ -186,14 +186,13 @@ def _uniform_properties(n: ti.i32, kind: ti.template(), phase: ti.template(),
 
 
 @ti.kernel
-def _wall_velocity(x: ti.template(), v: ti.template(), n_walls: ti.i32,
-                   index: ti.template(), count: ti.template(), kind: ti.template(),
+def _wall_velocity(nb: ti.template(), v: ti.template(), n_walls: ti.i32,
                    fixed: ti.template(), wall_speed: ti.template(), h: float,
                    alpha: float, period_x: float):
     """Boundary values of the wall particles' velocity (see module doc, step 6): the
     wall's own velocity (``wall_speed``, zero at rest) on the fixed components."""
     for i in range(n_walls):
-        avg = interface.fluid_average(x, i, index, count, kind, v, h, alpha, period_x)
+        avg = interface.fluid_average(nb, i, v, h, alpha, period_x)
         out = wall_speed[i]
         for c in ti.static(range(2)):
             if fixed[i][c] == FREE:
@@ -229,28 +228,27 @@ def _viscous_problem(n: ti.i32, n_walls: ti.i32, dt: float, rho: ti.template(),
                      mu: ti.template(), grad_mu: ti.template(), v_comp: ti.template(),
                      force: ti.template(),
                      grad_vx: ti.template(), grad_vy: ti.template(),
-                     component: ti.template(), fixed: ti.template(), A: ti.template(),
-                     B: ti.template(),
-                     C: ti.template(), f: ti.template(), bc: ti.template(),
-                     bval: ti.template(), guess: ti.template()):
-    """Coefficients and data of the implicit viscous equation for one component."""
+                     component: ti.template(), fixed: ti.template(), pb: ti.template(),
+                     guess: ti.template()):
+    """Coefficients and data of the implicit viscous equation for one component, into
+    the elliptic Problem ``pb``."""
     for i in range(n):
         s = dt / rho[i]
-        A[i] = 1.0
-        B[i] = -s * grad_mu[i]
-        C[i] = -s * mu[i]
+        pb.A[i] = 1.0
+        pb.B[i] = -s * grad_mu[i]
+        pb.C[i] = -s * mu[i]
         transpose = grad_mu[i][0] * grad_vx[i][component] \
             + grad_mu[i][1] * grad_vy[i][component]
-        f[i] = v_comp[i] + force[i][component] + s * transpose
+        pb.f[i] = v_comp[i] + force[i][component] + s * transpose
         guess[i] = v_comp[i]
-        bval[i] = 0.0
-        bc[i] = INTERIOR
+        pb.bval[i] = 0.0
+        pb.bc[i] = INTERIOR
         if i < n_walls:
-            bc[i] = DIRICHLET
-            bval[i] = v_comp[i]
+            pb.bc[i] = DIRICHLET
+            pb.bval[i] = v_comp[i]
             if fixed[i][component] == FREE:
-                bc[i] = NEUMANN
-                bval[i] = 0.0
+                pb.bc[i] = NEUMANN
+                pb.bval[i] = 0.0
 
 
 @ti.kernel
@@ -279,21 +277,21 @@ def _vstar(n: ti.i32, n_walls: ti.i32, v: ti.template(), force: ti.template(),
 def _pressure_problem(n: ti.i32, n_walls: ti.i32, dt: float, gx: float, gy: float,
                       rho: ti.template(), grad_rho: ti.template(), use_grad_rho: ti.i32,
                       div_vstar: ti.template(), wall_normal: ti.template(),
-                      A: ti.template(), B: ti.template(), C: ti.template(),
-                      f: ti.template(), bc: ti.template(), bval: ti.template()):
+                      pb: ti.template()):
+    """Coefficients and data of the pressure equation, into the elliptic Problem ``pb``."""
     for i in range(n):
-        A[i] = 0.0
+        pb.A[i] = 0.0
         b = ti.Vector([0.0, 0.0])
         if use_grad_rho:
             b = -grad_rho[i] / rho[i]
-        B[i] = b
-        C[i] = 1.0
-        f[i] = rho[i] / dt * div_vstar[i]
-        bc[i] = INTERIOR
-        bval[i] = 0.0
+        pb.B[i] = b
+        pb.C[i] = 1.0
+        pb.f[i] = rho[i] / dt * div_vstar[i]
+        pb.bc[i] = INTERIOR
+        pb.bval[i] = 0.0
         if i < n_walls:
-            bc[i] = NEUMANN
-            bval[i] = rho[i] * (gx * wall_normal[i][0] + gy * wall_normal[i][1])
+            pb.bc[i] = NEUMANN
+            pb.bval[i] = rho[i] * (gx * wall_normal[i][0] + gy * wall_normal[i][1])
 
 
 @ti.kernel
@@ -581,8 +579,9 @@ class Stepper:
         """rho, mu (and c~) at the current positions."""
         s, f, nl = self.state, self.fields, self.neighbors
         if self.features.interface:
-            args = (s.x, s.n, nl.index, nl.count, s.kind, s.phase, self.density,
-                    self.viscosity, f.colour, f.rho, f.mu, self.h, self.alpha,
+            args = (nl.neighborhood(s.x, s.kind), s.n,
+                    interface.Phases(s.phase, self.density, self.viscosity),
+                    interface.Properties(f.colour, f.rho, f.mu), self.h, self.alpha,
                     self.period, self._walls)
             self._contact[None] = 0
             interface.smooth_phase_fields(*args, 0, self._contact)
@@ -595,22 +594,21 @@ class Stepper:
                                 f.rho, f.mu)
 
     def _interface_force(self):
-        s, f, nl, feat = self.state, self.fields, self.neighbors, self.features
+        s, f, feat = self.state, self.fields, self.features
+        nb = self.neighbors.neighborhood(s.x, s.kind)
         num = self.scene.numerics
         for _ in range(num.colour_passes - 1):
-            interface.resmooth_colour(s.x, s.n, nl.index, nl.count, s.kind, f.colour,
-                                      f.scratch, self.h, self.alpha, self.period,
-                                      *self._mirror)
+            interface.resmooth_colour(nb, s.n, f.colour, f.scratch, self.h, self.alpha,
+                                      self.period, *self._mirror)
             f.colour.copy_from(f.scratch)
         self.ops.gradient(f.colour, f.grad_c)
-        interface.normals(s.x, s.n, nl.index, nl.count, s.kind, f.colour, f.grad_c,
-                          num.normal_threshold / self.h, self.h, self.alpha, self.period,
-                          self.rcond_min, *self._mirror, f.normal, f.has_normal)
-        interface.mark_band(s.n, nl.index, nl.count, s.kind, f.has_normal, f.near_band)
+        interface.normals(nb, s.n, f.colour, f.grad_c, num.normal_threshold / self.h,
+                          self.h, self.alpha, self.period, self.rcond_min, *self._mirror,
+                          f.normal, f.has_normal)
+        interface.mark_band(nb, s.n, f.has_normal, f.near_band)
         if feat.surface_tension:
-            interface.curvature(s.x, s.n, nl.index, nl.count, s.kind, f.normal,
-                                f.has_normal, f.kappa_raw, self.h, self.alpha,
-                                self.period, self.rcond_min, *self._mirror)
+            interface.curvature(nb, s.n, f.normal, f.has_normal, f.kappa_raw, self.h,
+                                self.alpha, self.period, self.rcond_min, *self._mirror)
             self._band_average(f.kappa_raw, f.kappa, num.curvature_passes,
                                num.smooth_curvature, False,
                                num.curvature_filter == "flat" and num.smooth_curvature)
@@ -628,16 +626,17 @@ class Stepper:
         ``Numerics.curvature_filter``).  The passes alternate between two work
         fields, the same for every band field, so that the kernel is compiled for
         those two (src, dst) pairs only."""
-        s, f, nl = self.state, self.fields, self.neighbors
+        s, f = self.state, self.fields
+        nb = self.neighbors.neighborhood(s.x, s.kind)
+        band = interface.Band(f.has_normal, f.near_band, f.grad_c, f.normal)
         passes = passes if smooth else 1
         f.band_work.copy_from(raw)
         src, dst = f.band_work, f.scratch
         for block, factor in enumerate(FLAT_FILTER if flat else (1.0,)):
             for _ in range(passes):
-                interface.band_average(s.x, s.n, nl.index, nl.count, s.kind,
-                                       f.has_normal, f.near_band, f.grad_c, f.normal, src,
-                                       dst, int(smooth), int(along_normal), self.h,
-                                       self.alpha, self.period, *self._mirror)
+                interface.band_average(nb, s.n, band, src, dst, int(smooth),
+                                       int(along_normal), self.h, self.alpha, self.period,
+                                       *self._mirror)
                 src, dst = dst, src
             vectors.scale_add(out, float(block > 0), src, factor, s.n)  # out (+)= f B^k
 
@@ -658,8 +657,7 @@ class Stepper:
             f.grad_mu.fill(0.0)
         for k, (solver, comp) in enumerate(zip(self.viscous, (f.vx, f.vy))):
             _viscous_problem(s.n, self.n_walls, self._dt, f.rho, f.mu, f.grad_mu, comp,
-                             f.force, f.grad_vx, f.grad_vy, k, self.fixed, solver.A,
-                             solver.B, solver.C, solver.f, solver.bc, solver.bval,
+                             f.force, f.grad_vx, f.grad_vy, k, self.fixed, solver.problem,
                              solver.psi)
             # the second component's rows are the first's except at some walls
             solver.assemble(s.x, s.normal, like=self.viscous[0] if k else None)
@@ -699,7 +697,7 @@ class Stepper:
         gx, gy = self._g_body
         _pressure_problem(s.n, self.n_walls, self._dt, gx, gy, f.rho, f.grad_rho,
                           int(self.features.variable_density), f.scratch, s.normal,
-                          solver.A, solver.B, solver.C, solver.f, solver.bc, solver.bval)
+                          solver.problem)
         solver.assemble(s.x, s.normal)
         if self.features.interface_force:
             solver.apply_stencil(f.colour, f.scratch)
@@ -750,8 +748,8 @@ class Stepper:
     def _wall_velocity(self):
         s, nl = self.state, self.neighbors
         if self.n_walls:
-            _wall_velocity(s.x, s.v, self.n_walls, nl.index, nl.count, s.kind,
-                           self.fixed, self.wall_speed, self.h, self.alpha, self.period)
+            _wall_velocity(nl.neighborhood(s.x, s.kind), s.v, self.n_walls, self.fixed,
+                           self.wall_speed, self.h, self.alpha, self.period)
 
 
 class _Fields:

@@ -71,7 +71,7 @@ class Phase:
 
 @dataclass(frozen=True)
 class Numerics:
-    """Choices of the method (method.md marks them **(choice)**), with measured defaults.
+    """Choices of the method (docs/method.md section 1.4 lists them), with measured defaults.
 
     alpha : exponent of the least-squares weight exp(-alpha r^2 / h^2).
     cfl : advection safety, dt <= cfl h / max|v|.
@@ -93,7 +93,7 @@ class Numerics:
         gravity potential taken at the nearest interface point (buoyancy with two
         densities): fewer leave it varying across the band, more smooth it along.
     rtol : relative residual of the pressure and viscous solves.
-    viscous_pde_weight : weight of the PDE row in the viscous solve (method.md sec. 3).
+    viscous_pde_weight : weight of the PDE row in the viscous solve (docs/method.md section 4.2).
     pressure_form : "fpm" (the FPM elliptic rows with B = -grad rho / rho), "flux"
         (pair coefficients 2 / (rho_i + rho_j) on difference stencils;
         :mod:`fpm_taichi.flow.flux_pressure`) or "auto": flux where the largest density is
@@ -107,9 +107,10 @@ class Numerics:
         :mod:`fpm_taichi.flow.flux_viscous`).
     viscous_transpose : with ``viscous_form = "flux"``, the transpose part of the
         viscous stress, div(mu (grad v)^T), "explicit" (from v^n, on the right-hand
-        side: two systems of n unknowns) or "implicit" (in the operator, pair stencils
-        2 (mu_ij - mu_i) d_k d_l: one system of 2 n unknowns that couples the two
-        components; stable with a sharp pair viscosity where the explicit term is not).
+        side: two systems of n unknowns) or "implicit" (in the operator, the pairwise
+        full-strain stencils mu_ij (l_ij I + 2 S_ij) of :mod:`fpm_taichi.flow.flux_viscous`:
+        one system of 2 n unknowns that couples the two components; stable with a
+        sharp pair viscosity where the explicit term is not).
     pair_viscosity : with ``viscous_form = "flux"``, the viscosities mu_ij is formed
         from: "smoothed" (the Shepard-averaged mu of the band) or "phase" (each
         particle's own phase viscosity: a sharp jump between the phases).

@@ -1,4 +1,5 @@
-"""Run a scene: step to the end time, write frames and diagnostics, watch stability.
+"""Run a scene: step to the end time, write frames and diagnostics, watch stability
+(docs/method.md section 11.2).
 
 :func:`run_scene` writes into ``out_dir``
 

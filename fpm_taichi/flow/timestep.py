@@ -1,4 +1,4 @@
-"""The adaptive time step (method.md section 5): the smallest of three limits.
+"""The adaptive time step (docs/method.md section 9): the smallest of three limits.
 
     advection   dt <= C_adv h / max|v|    (fluid, and the speed of a moving wall)
     capillary   dt <= C_cap sqrt((rho_1 + rho_2) h^3 / (4 pi sigma))   (Brackbill et al.)

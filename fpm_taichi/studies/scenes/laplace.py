@@ -1,4 +1,4 @@
-"""Laplace's law: a static circular drop with no gravity (method.md section 7).
+"""Laplace's law: a static circular drop with no gravity (docs/validation.md).
 
 Drop of radius R (phase 1, density ``density_ratio`` rho_out) at the centre of a closed
 box of side ``box_radii`` R with no-slip walls, surrounding fluid of density rho_out;

@@ -1,4 +1,4 @@
-"""Rayleigh-Taylor instability: heavy fluid over light under gravity (method.md sec. 7).
+"""Rayleigh-Taylor instability: heavy fluid over light under gravity (docs/validation.md).
 
 The interface starts at y = H/2 + eta0 cos(k x), k = 2 pi / wavelength: the phases are
 given on the flat interface y = H/2 and the lattice is then moved by a divergence-free
