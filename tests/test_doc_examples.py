@@ -1,4 +1,5 @@
-"""The Python examples of the README and docs/*.md run as written, so they cannot rot.
+"""The Python examples of the README and docs/*.md run as written, and the code the
+documents link to exists, so that neither can rot.
 
 Each ```python block is executed in a fresh namespace, in a temporary directory (its
 ``out/...`` paths land there), with one change: every ``t_end=`` keyword is cut to
@@ -89,3 +90,25 @@ def test_toml_scene_matches_its_python_twin_and_the_demo(tmp_path, monkeypatch):
     from_python = run_block(code, where, short=False)["scene"]
     assert from_doc.describe() == from_demo.describe()
     assert from_doc.describe() == from_python.describe()
+
+
+CODE_LINK = re.compile(r"\[`([\w.]+)`\]\((\.\./fpm_taichi/[\w/]+\.py)\)")
+
+
+def test_every_code_link_of_the_documents_names_what_is_there():
+    """docs/method.md links each equation to ``[`module.function`](../fpm_taichi/...)``:
+    the file must exist and define the function, class or constant the link names."""
+    links = 0
+    missing = []
+    for path in sorted((ROOT / "docs").glob("*.md")):
+        for name, target in CODE_LINK.findall(path.read_text()):
+            links += 1
+            source = (path.parent / target).resolve()
+            leaf = name.split(".")[-1]
+            defined = source.exists() and (leaf == source.stem or re.search(
+                rf"^\s*(def|class) {leaf}\b|^{leaf}\s*[:=]", source.read_text(), re.M))
+            if not defined:
+                missing.append(f"{path.name}: {name} -> {target}")
+    assert links > 150  # docs/method.md alone has about 200
+    assert missing == []
+

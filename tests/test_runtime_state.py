@@ -19,7 +19,7 @@ import pytest
 import taichi as ti
 
 from fpm_taichi.engine import runtime
-from fpm_taichi.engine.state import FLUID, WALL, ParticleState
+from fpm_taichi.engine.state import FLUID, WALL, ParticleState, rounded_capacity
 
 CAP = 64
 
@@ -191,6 +191,16 @@ def test_restart_writes_the_compiled_kernels_to_the_cache(tmp_path):
     assert "init() first" in result["error"]
     assert result["before"] == 0 and result["after"] > 0
     assert result["settings"] == ["cpu", "f64", 1, str(tmp_path)]
+
+
+@pytest.mark.parametrize("needed, capacity", [
+    (1, 256), (256, 256), (257, 512), (1000, 1024), (2048, 2048), (2049, 2560),
+    (4992, 5120), (5121, 6144), (7169, 8192), (8193, 10240), (600_000, 655_360)])
+def test_capacities_round_up_to_a_quarter_octave(needed, capacity):
+    """So that scenes of nearby sizes share field shapes, which key the kernel cache."""
+    assert rounded_capacity(needed) == capacity
+    with pytest.raises(ValueError, match="needed"):
+        rounded_capacity(0)
 
 
 def test_stepper_refuses_to_build_past_taichis_field_limit(monkeypatch):

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 from ..io.output import MEASURE_EVERY
+from ..studies.quality import QUALITIES
 from .args import divisions_list, number_list, positive_float, positive_int, runtime_options
 
 
@@ -30,7 +31,7 @@ def add_commands(commands):
     laplace.add_argument("--viscosity", type=positive_float, default=0.1,
                          help="viscosity of both fluids (default 0.1)")
     laplace.add_argument("--dx", type=positive_float, default=None,
-                         help="initial particle spacing (default R/12)")
+                         help="initial particle spacing (default R/12, or --quality's)")
     laplace.add_argument("--t-end", type=positive_float, default=None,
                          help="end time (default: max(2 viscous, 20 capillary times))")
     laplace.add_argument("--steps", type=positive_int, default=None,
@@ -53,7 +54,7 @@ def add_commands(commands):
                     help="initial amplitude in wavelengths (default 0.002)")
     rt.add_argument("--sides", choices=("free-slip", "periodic"), default="free-slip")
     rt.add_argument("--dx", type=positive_float, default=None,
-                    help="particle spacing (default wavelength / 64)")
+                    help="particle spacing (default wavelength / 64, or --quality's)")
     _run_options(rt, t_end=1.0, default_out="out/rayleigh_taylor")
 
     bubble = kinds.add_parser(
@@ -71,8 +72,8 @@ def add_commands(commands):
     bubble.add_argument("--gravity", type=positive_float, default=0.98,
                         help="|g|, pointing down (default 0.98)")
     bubble.add_argument("--radius", type=positive_float, default=0.25)
-    bubble.add_argument("--dx", type=positive_float, default=1 / 40,
-                        help="particle spacing 1/N (default 1/40 = 0.025)")
+    bubble.add_argument("--dx", type=positive_float, default=None,
+                        help="particle spacing 1/N (default 1/40 = 0.025, or --quality's)")
     _run_options(bubble, t_end=3.0, default_out="out/rising_bubble")
 
     cavity = kinds.add_parser(
@@ -81,8 +82,8 @@ def add_commands(commands):
                     "itself, the others at rest; viscosity 1/Re.  Writes frames, "
                     "diagnostics and PNGs (--png speed shows the vortex).")
     cavity.add_argument("--reynolds", type=positive_float, default=100.0)
-    cavity.add_argument("--dx", type=positive_float, default=1 / 40,
-                        help="particle spacing (default 1/40)")
+    cavity.add_argument("--dx", type=positive_float, default=None,
+                        help="particle spacing (default 1/40, or --quality's)")
     _run_options(cavity, t_end=20.0, default_out="out/lid_driven_cavity")
 
     scene = kinds.add_parser("scene", help="a scene from a TOML file",
@@ -249,6 +250,50 @@ def _output_options(parser, default_out):
                         help="write the frames as VTK point data and a .pvd time series "
                              "for ParaView at the end (DIR/vtk/run.pvd)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    parser.add_argument("--quality", choices=QUALITIES, default="default",
+                        help="a resolution preset from the measured fronts of run time "
+                             "against error (docs/benchmarks.md): draft, default or fine; "
+                             "a TOML scene or the cavity: 1.5 dx, dx or dx / 2")
+
+
+def _given_dx(args):
+    """``--dx`` where the command has it and it was given (an error beside a
+    ``--quality`` other than the default), else None."""
+    dx = getattr(args, "dx", None)
+    if dx is not None and args.quality != "default":
+        raise ValueError("--dx and --quality both set the resolution; give one")
+    return dx
+
+
+def _preset_dx(args, scene: str, length: float) -> float:
+    """dx of a benchmarked scene's run: ``--dx``, or ``length`` over the ``--quality``
+    preset's points per length (:mod:`fpm_taichi.studies.quality`), said on stderr."""
+    from ..studies.quality import resolution
+
+    given = _given_dx(args)
+    if given is not None:
+        return given
+    points = resolution(scene, args.quality)
+    print(f"quality {args.quality}: dx = {length:g} / {points} = {length / points:.6g}",
+          file=sys.stderr)
+    return length / points
+
+
+def _scaled_dx(args, dx: float) -> float:
+    """The spacing of a scene without a front: ``dx`` scaled by the ``--quality`` preset
+    (said on stderr when it is not the default); ``--dx``, where the command has one,
+    instead."""
+    from ..studies.quality import spacing
+
+    given = _given_dx(args)
+    if given is not None:
+        return given
+    if args.quality == "default":
+        return dx
+    scaled = spacing(dx, args.quality)
+    print(f"quality {args.quality}: dx = {dx:g} x {scaled / dx:g} = {scaled:.6g}",
+          file=sys.stderr)
+    return scaled
 
 
 def _run_dir(args) -> bool:
@@ -325,9 +370,10 @@ def run_laplace_command(args):
     from ..studies.laplace_study import run_laplace
 
     numerics = _numerics(args.set)
+    dx = _preset_dx(args, "laplace", args.radius)
     resume = _run_dir(args)
     _init(args)
-    summary = run_laplace(args.radius, args.sigma, args.density_ratio, args.dx, args.out,
+    summary = run_laplace(args.radius, args.sigma, args.density_ratio, dx, args.out,
                           viscosity=args.viscosity, t_end=args.t_end,
                           max_steps=args.steps, frame_every=args.frame_every,
                           numerics=numerics, progress=not args.quiet,
@@ -341,6 +387,8 @@ def run_laplace_command(args):
 
 
 def run_scene_command(args):
+    from dataclasses import replace
+
     from ..flow.scene import scene_from_toml
 
     try:
@@ -348,8 +396,9 @@ def run_scene_command(args):
     except FileNotFoundError:
         raise ValueError(f"scene file {args.file} does not exist")
     if args.set:
-        from dataclasses import replace
         scene = replace(scene, numerics=_numerics(args.set, scene.numerics))
+    if args.quality != "default":
+        scene = replace(scene, dx=_scaled_dx(args, scene.dx))
     _run(args, scene)
     return 0
 
@@ -376,7 +425,8 @@ def run_rayleigh_taylor_command(args):
     scene = rayleigh_taylor_scene(
         wavelength=args.wavelength, rho_heavy=args.rho_heavy, rho_light=args.rho_light,
         reynolds=args.reynolds, gravity=args.gravity, sigma=args.sigma,
-        amplitude=args.amplitude, sides=args.sides, dx=args.dx, t_end=args.t_end,
+        amplitude=args.amplitude, sides=args.sides,
+        dx=_preset_dx(args, "rayleigh-taylor", args.wavelength), t_end=args.t_end,
         numerics=_numerics(args.set))
     rate = linear_growth_rate(scene, args.wavelength)
     _run(args, scene, f" (linear theory: growth rate {rate:.4g} 1/s)")
@@ -384,10 +434,10 @@ def run_rayleigh_taylor_command(args):
 
 
 def run_cavity_command(args):
-    from ..studies.scenes.cavity import lid_driven_cavity_scene
+    from ..studies.scenes.cavity import CAVITY_DX, lid_driven_cavity_scene
 
-    _run(args, lid_driven_cavity_scene(args.reynolds, args.dx, args.t_end,
-                                       numerics=_numerics(args.set)))
+    _run(args, lid_driven_cavity_scene(args.reynolds, _scaled_dx(args, CAVITY_DX),
+                                       args.t_end, numerics=_numerics(args.set)))
     return 0
 
 
@@ -455,9 +505,10 @@ def run_rising_bubble_command(args):
     from ..studies.bubble_study import run_bubble
 
     numerics = _numerics(args.set)
+    dx = _preset_dx(args, "rising-bubble", 1.0)
     resume = _run_dir(args)
     _init(args)
-    s = run_bubble(args.dx, args.out, t_end=args.t_end, max_steps=args.steps,
+    s = run_bubble(dx, args.out, t_end=args.t_end, max_steps=args.steps,
                    frame_every=args.frame_every, progress=not args.quiet,
                    numerics=numerics, resume=resume,
                    rho_liquid=args.rho_liquid, rho_bubble=args.rho_bubble,

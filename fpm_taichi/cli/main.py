@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 from .. import __version__
+from ..bench.accuracy_bench import SCENES as ACCURACY_SCENES
 from ..engine.runtime import RuntimeNotAvailable
 from . import flow
 from .args import divisions_list, positive_float, positive_int, runtime_options, size_list
@@ -113,14 +114,34 @@ def build_parser() -> argparse.ArgumentParser:
     step.add_argument("--serial-below", type=int, default=None, metavar="N",
                       help="run the Krylov iterations serially below N unknowns on the "
                            "CPU (default 40000; 0: always parallel)")
-    step.add_argument("--json", type=Path, default=None, metavar="FILE")
-    step.add_argument("--table", type=Path, default=None, metavar="FILE",
-                      help="write the Markdown table here")
-    step.add_argument("--figure", type=Path, default=None, metavar="FILE",
-                      help="write the log-log figure (PNG) here")
+    _report_options(step)
     runtime_options(step)
+    accuracy = bench_kinds.add_parser(
+        "accuracy", help="run time against error: a sweep of resolution and numerics",
+        description="Run a scene's sweep over resolution and the numerics that trade "
+                    "time for accuracy, and report each point's wall time, "
+                    "particle-steps per second and error, with the Pareto front "
+                    "(docs/benchmarks.md).")
+    accuracy.add_argument("--scene", choices=ACCURACY_SCENES, required=True,
+                          help="poisson: L2 error of a manufactured solution; laplace: "
+                               "pressure-jump error; rayleigh-taylor: growth-rate error; "
+                               "rising-bubble: the benchmark quantities' largest error")
+    accuracy.add_argument("--quick", action="store_true",
+                          help="two small points only (checks the machinery, not the "
+                               "numbers)")
+    _report_options(accuracy)
+    runtime_options(accuracy)
     flow.add_commands(commands)
     return parser
+
+
+def _report_options(parser):
+    """--json, --table and --figure of a benchmark (written by :func:`_report`)."""
+    parser.add_argument("--json", type=Path, default=None, metavar="FILE")
+    parser.add_argument("--table", type=Path, default=None, metavar="FILE",
+                        help="write the Markdown table here")
+    parser.add_argument("--figure", type=Path, default=None, metavar="FILE",
+                        help="write the log-log figure (PNG) here")
 
 
 def _write_json(path, data):
@@ -205,20 +226,38 @@ def _bench_step(args):
                             progress=_progress)
     result.update(command="fpm-taichi " + " ".join(sys.argv[1:]), arch=info.arch,
                   precision=info.precision, version=__version__)
-    table = format_step_table(result)
+    _report(args, result, format_step_table(result), step_figure)
+    return 0
+
+
+def _bench_accuracy(args):
+    from ..bench.accuracy_bench import accuracy_benchmark, accuracy_figure, \
+        format_accuracy_table
+    from ..engine import runtime
+
+    info = runtime.init(args.arch, args.precision, threads=args.threads)
+    result = accuracy_benchmark(args.scene, quick=args.quick, progress=_progress)
+    result.update(command="fpm-taichi " + " ".join(sys.argv[1:]), arch=info.arch,
+                  version=__version__)
+    _report(args, result, format_accuracy_table(result), accuracy_figure)
+    return 0
+
+
+def _report(args, result, table: str, figure):
+    """Print a benchmark's table; write --json, --table and --figure (drawn by
+    ``figure(result, path)``) where asked."""
     print(table)
     _write_json(args.json, result)
     if args.table:
         args.table.parent.mkdir(parents=True, exist_ok=True)
         args.table.write_text(table + "\n")
     if args.figure:
-        print(f"wrote {step_figure(result, args.figure)}", file=sys.stderr)
-    return 0
+        print(f"wrote {figure(result, args.figure)}", file=sys.stderr)
 
 
 HANDLERS = {("verify", "poisson"): _verify_poisson, ("bench", "kernels"): _bench_kernels,
             ("bench", "stages"): _bench_stages, ("bench", "step"): _bench_step,
-            **flow.HANDLERS}
+            ("bench", "accuracy"): _bench_accuracy, **flow.HANDLERS}
 
 
 def resume_command(argv: list[str], out) -> str:

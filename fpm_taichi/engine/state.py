@@ -28,6 +28,22 @@ FLUID = 0
 WALL = 1
 
 
+def rounded_capacity(needed: int) -> int:
+    """The smallest multiple of a quarter octave (of 2^k, 1.25 2^k, 1.5 2^k, 1.75 2^k;
+    of 256 below 2048) that holds ``needed`` particles: from 1024 up, at most a quarter
+    spare.
+
+    Objects sized by it share their fields' shapes with those of nearby sizes.  Taichi's
+    offline kernel cache keys a kernel by the shapes of its fields, so a run whose
+    shapes an earlier run had loads its kernels instead of compiling them again.
+    """
+    needed = int(needed)
+    if needed < 1:
+        raise ValueError(f"needed must be a positive number of particles; got {needed}")
+    quarter = 1 << max(8, (needed - 1).bit_length() - 3)
+    return -(-needed // quarter) * quarter
+
+
 class ParticleState:
     """Fields for up to ``capacity`` particles in 2D."""
 

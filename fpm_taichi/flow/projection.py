@@ -100,7 +100,7 @@ from ..engine.elliptic import DIRICHLET, INTERIOR, NEUMANN, EllipticSolver
 from ..engine.neighbors import NeighborList
 from ..engine.operators import DerivativeOperators
 from ..engine.runtime import epsilon
-from ..engine.state import FLUID, ParticleState, numpy_dtype
+from ..engine.state import FLUID, ParticleState, numpy_dtype, rounded_capacity
 from ..io.output import MEASURE_EVERY
 from . import interface
 from .diagnostics import Diagnostics
@@ -372,7 +372,7 @@ class Stepper:
         particles = scene.initial_particles() if particles is None else particles
         self.features = Features.of(scene, all_stages)
         self.n_walls = particles.n_walls
-        cap = int(capacity or max(2 * particles.n, particles.n + 1000))
+        cap = int(capacity or rounded_capacity(max(2 * particles.n, particles.n + 1000)))
         self.capacity = cap
         self.state = ParticleState(cap)
         self.state.set_particles(particles.x, kind=particles.kind,

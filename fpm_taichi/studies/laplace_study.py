@@ -37,11 +37,12 @@ def run_laplace(radius: float = 0.25, sigma: float = 1.0, density_ratio: float =
                 t_end: float | None = None, max_steps: int | None = None,
                 frame_every: int = 100, numerics: Numerics | None = None,
                 progress: bool = True, measure_every: int = MEASURE_EVERY,
-                resume: bool = False) -> dict:
+                resume: bool = False, h_factor: float = 3.0) -> dict:
     """Run one static drop and return (and write, with ``out_dir``) its summary;
     ``resume`` continues the run in ``out_dir`` (:func:`~fpm_taichi.flow.simulation.run_scene`)."""
     scene = laplace_scene(radius=radius, sigma=sigma, density_ratio=density_ratio, dx=dx,
-                          viscosity=viscosity, t_end=t_end, numerics=numerics)
+                          viscosity=viscosity, t_end=t_end, numerics=numerics,
+                          h_factor=h_factor)
     start = time.perf_counter()
     result = run_scene(scene, out_dir, frame_every=frame_every, max_steps=max_steps,
                        progress=progress, measure_every=measure_every, resume=resume)

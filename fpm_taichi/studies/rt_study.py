@@ -56,9 +56,11 @@ BRACKET_CASES = ((0.9, "grows", 1.0), (1.1, "bounded", 1.0))
 def run_growth_case(sigma_fraction: float, divisions: int, check: str, t_end: float, *,
                     wavelength: float = 0.2, sides: str = "periodic",
                     numerics: Numerics | None = None, out_dir=None,
-                    progress: bool = True) -> dict:
+                    progress: bool = True, h_factor: float = 3.0,
+                    max_steps: int | None = None) -> dict:
     """One small-amplitude run (see the module doc); ``check`` is ``rate``,
-    ``oscillates``, ``grows`` or ``bounded``.  Returns its row."""
+    ``oscillates``, ``grows`` or ``bounded``; ``max_steps`` stops it early.  Returns
+    its row."""
     from ..flow.projection import Stepper
     from ..flow.simulation import run_scene
 
@@ -68,7 +70,7 @@ def run_growth_case(sigma_fraction: float, divisions: int, check: str, t_end: fl
         return rayleigh_taylor_scene(wavelength=wavelength, sigma=sigma,
                                      amplitude=AMPLITUDE, sides=sides,
                                      dx=wavelength / divisions, t_end=t_end,
-                                     numerics=numerics)
+                                     numerics=numerics, h_factor=h_factor)
 
     scene = make(sigma_fraction * critical_sigma(make(0.0), wavelength))
     stepper = Stepper(scene)
@@ -82,6 +84,7 @@ def run_growth_case(sigma_fraction: float, divisions: int, check: str, t_end: fl
     measure(stepper)
     start = time.perf_counter()
     result = run_scene(scene, out_dir, frame_every=10 ** 9, progress=progress,
+                       max_steps=max_steps,
                        stepper=stepper, on_step=measure)
     t, a = np.array(times), np.array(amplitudes)
     theory = linear_growth_rate(scene, wavelength)

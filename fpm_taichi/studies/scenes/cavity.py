@@ -12,9 +12,10 @@ from ...flow.checks import checked_number
 from ...flow.scene import Numerics, Phase, Scene
 
 NAME = "lid-driven-cavity"
+CAVITY_DX = 1 / 40  # the preset's spacing
 
 
-def lid_driven_cavity_scene(reynolds: float = 100.0, dx: float = 1 / 40,
+def lid_driven_cavity_scene(reynolds: float = 100.0, dx: float = CAVITY_DX,
                             t_end: float = 20.0,
                             numerics: Numerics | None = None) -> Scene:
     """The cavity (module doc) at Reynolds number ``reynolds``, spacing ``dx`` (it must

@@ -27,9 +27,9 @@ def rayleigh_taylor_scene(wavelength: float = 0.2, rho_heavy: float = 3.0,
                           gravity: float = 9.81, sigma: float = 0.0,
                           amplitude: float = 0.002, sides: str = "free-slip",
                           dx: float | None = None, t_end: float = 1.0,
-                          numerics: Numerics | None = None) -> Scene:
+                          numerics: Numerics | None = None, h_factor: float = 3.0) -> Scene:
     """The scene; ``amplitude`` is eta0 in wavelengths, ``dx`` defaults to
-    wavelength / 64 (the demo's resolution; the validation's finer one)."""
+    wavelength / 64 (the demo's resolution; the validation's finer one), h = h_factor dx."""
     for name, value in (("wavelength", wavelength), ("rho_heavy", rho_heavy),
                         ("rho_light", rho_light), ("reynolds", reynolds),
                         ("gravity", gravity)):
@@ -58,6 +58,7 @@ def rayleigh_taylor_scene(wavelength: float = 0.2, rho_heavy: float = 3.0,
         return side * eta0 * np.sin(k * x) * decay, eta0 * np.cos(k * x) * decay
 
     return Scene(name="rayleigh-taylor", domain=(0.0, 0.0, width, height), dx=dx,
+                 h_factor=h_factor,
                  walls={"left": sides, "right": sides, "bottom": "no-slip",
                         "top": "no-slip"},
                  phases=(Phase("light", rho_light, rho_light * nu),

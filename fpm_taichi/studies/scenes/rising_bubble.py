@@ -24,8 +24,10 @@ def rising_bubble_scene(rho_liquid: float = 1000.0, rho_bubble: float = 100.0,
                         mu_liquid: float = 10.0, mu_bubble: float = 1.0,
                         sigma: float = 24.5, gravity: float = 0.98, radius: float = 0.25,
                         centre: tuple = (0.5, 0.5), dx: float = 1 / 40,
-                        t_end: float = 3.0, numerics: Numerics | None = None) -> Scene:
-    """The scene; the defaults are test case 1 at 40 spacings per unit length.
+                        t_end: float = 3.0, numerics: Numerics | None = None,
+                        h_factor: float = 3.0) -> Scene:
+    """The scene; the defaults are test case 1 at 40 spacings per unit length
+    (``h_factor``: h / dx).
 
     ``gravity`` is |g| (it points down); the bubble, a circle of ``radius`` at
     ``centre``, must lie inside the box at least 2 dx from every wall.
@@ -53,6 +55,7 @@ def rising_bubble_scene(rho_liquid: float = 1000.0, rho_bubble: float = 100.0,
         raise ValueError(f"{owner}.dx must be 1/N for a whole number N (the box is "
                          f"1 x 2); got {dx!r}")
     return Scene(name="rising-bubble", domain=DOMAIN, dx=1 / round(1 / dx),
+                 h_factor=h_factor,
                  walls={"left": "free-slip", "right": "free-slip", "bottom": "no-slip",
                         "top": "no-slip"},
                  phases=(Phase("liquid", rho_liquid, mu_liquid),
