@@ -1,6 +1,6 @@
 """``fpm-taichi bench accuracy``: the Pareto front, the sweeps, and the quick subset of
-each scene run through the command line (two small points each; the rising bubble and
-Rayleigh-Taylor ones under ``-m slow``)."""
+each scene run through the command line (two small points each; the three flow scenes'
+under ``-m slow``)."""
 
 import json
 import math
@@ -59,9 +59,9 @@ def test_every_sweep_varies_resolution_and_the_numerics_that_trade_time(scene):
     assert len(sweep.points(quick=True)) == 2
 
 
-# each flow point compiles a stepper (10 to 15 s): the suite runs two scenes' quick
-# sweeps, the other two run under -m slow
-QUICK_IN_SUITE = ("poisson", "laplace")
+# each flow point compiles a stepper (10 to 15 s): the suite runs the Poisson quick
+# sweep, the three flow scenes' run under -m slow
+QUICK_IN_SUITE = ("poisson",)
 
 
 @pytest.mark.parametrize("scene", [s if s in QUICK_IN_SUITE else

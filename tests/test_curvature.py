@@ -150,6 +150,7 @@ def test_mode_4_raw_amplitude_converges_and_smoothing_flattens_it(clouds):
         assert abs(row["kappa"]["raw"]["mode_quadrature"]) < 1e-4
 
 
+@pytest.mark.slow  # an option's path with a stepper of its own: kept out of the suite's time
 def test_flat_filter_is_three_gaussian_filters_combined():
     """curvature_filter = "flat" with n passes is 3 B^n kappa - 3 B^2n kappa + B^3n kappa
     (to rounding), B^k kappa the Gaussian filter of k passes, on the mode-4 cloud at

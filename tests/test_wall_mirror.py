@@ -64,6 +64,7 @@ def test_one_sided_sums_at_walls_differ_from_the_periodic_fields(periodic):
     assert diff["kappa"] > 0.05 * scale
 
 
+@pytest.mark.slow  # an option's path with steppers of its own: kept out of the suite's time
 def test_mirror_walls_hold_for_more_colour_passes():
     """A second Shepard pass of c~ sees the images too: c~ and the normals of the half
     box still agree with the periodic box to rounding."""
