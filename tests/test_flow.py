@@ -50,6 +50,7 @@ def test_features_follow_the_scene():
     assert Features.of(two_phase(sigma=0.0), all_stages=True).surface_tension
 
 
+@pytest.mark.slow  # two steppers per scene, about 25 s: beside the other skipping checks
 def test_skipping_surface_tension_changes_nothing():
     scene = two_phase(sigma=0.0)
     skipped, st = advance(scene, 4)

@@ -5,6 +5,7 @@ invisible (a scene shifted along its period gives the shifted result)."""
 import numpy as np
 import pytest
 
+from fpm_taichi.engine import runtime
 from fpm_taichi.flow.projection import Stepper
 from fpm_taichi.flow.scene import Numerics, Phase, Scene
 from fpm_taichi.flow.shapes import Circle
@@ -113,9 +114,14 @@ def test_a_drop_across_the_periodic_seam_moves_like_the_same_drop_inside():
     2.5e-9).  A seam that a stencil or the pressure rows did not see through would
     differ by far more (the ties at r = h, above, give 1e-4 after one step)."""
     shift = 15 * DX
-    (a, x0a), (b, x0b) = advance(_drop(0.0), 6), advance(_drop(shift), 6)
-    assert a.t == b.t and a.n == b.n
-    sa, sb = a.state.to_numpy(), b.state.to_numpy()
+    a, x0a = advance(_drop(0.0), 6)
+    sa, t_a, n_a = a.state.to_numpy(), a.t, a.n
+    # a restart writes the kernels to the cache: the second stepper, of the same shapes,
+    # loads them instead of compiling them again (tests/conftest.py)
+    runtime.restart()
+    b, x0b = advance(_drop(shift), 6)
+    assert t_a == b.t and n_a == b.n
+    sb = b.state.to_numpy()
     # pair the particles by their lattice sites at t = 0
     key = lambda x: [tuple(k) for k in np.round(x / DX * 2).astype(int)]  # noqa: E731
     site = {k: i for i, k in enumerate(key(np.column_stack([(x0b[:, 0] - shift) % 1.0,
