@@ -131,6 +131,7 @@ def test_run_scene_from_toml_and_bad_set(tmp_path, capsys):
     assert "--set takes NAME=VALUE" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # a stepper of its own; the study runs it in the suite (test_rt_growth)
 def test_run_rayleigh_taylor_short(tmp_path, capsys):
     from fpm_taichi.cli.main import main
 
@@ -162,6 +163,7 @@ def test_run_lid_driven_cavity_short(tmp_path, capsys):
     assert "reynolds" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # a stepper of its own; the study runs it in the suite (test_rising_bubble)
 def test_run_rising_bubble_short(tmp_path, capsys):
     assert main(["run", "rising-bubble", "--steps", "2", "--dx", "0.05", "--out",
                  str(tmp_path), "--png", "phase", "--quiet"]) == 0
