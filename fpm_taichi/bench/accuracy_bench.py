@@ -35,7 +35,7 @@ compilation), for the test suite: the machinery, not the numbers.
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 SCENES = ("poisson", "laplace", "rayleigh-taylor", "rising-bubble")
 
@@ -68,7 +68,7 @@ class Sweep:
 
     resolutions: tuple
     middle: int
-    variants: tuple = field(default=())
+    variants: tuple = ()
     quick: tuple = ()
 
     def points(self, quick: bool = False) -> list:

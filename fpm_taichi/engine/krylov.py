@@ -40,6 +40,7 @@ down), the method restarts from the current iterate while iterations remain.
 import math
 import time
 from dataclasses import dataclass
+from functools import cached_property
 from typing import NamedTuple
 
 import taichi as ti
@@ -119,8 +120,10 @@ class SlotMatrix:
     count: object
     shift: float = 0.0
 
-    @property
+    @cached_property
     def fields(self) -> MatrixFields:
+        """The fields as one kernel argument, built once per matrix (a matvec of every
+        Krylov iteration passes it)."""
         return MatrixFields(self.diag, self.off, self.index, self.count)
 
     def to_scipy(self, dtype=None):
