@@ -289,8 +289,10 @@ def test_adaptive_dt_is_the_smallest_limit_and_names_it():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("ratio", [1.0, 10.0])
+@pytest.mark.parametrize("ratio", [pytest.param(1.0, marks=pytest.mark.smoke), 10.0])
 def test_laplace_fine_drop_jump_within_one_percent(ratio):
+    """25 spacings per radius, 400 steps: the jump within 1 % (validation.md's target at
+    this resolution).  The ratio-1 drop is in CI's smoke run (``pytest -m smoke``)."""
     from fpm_taichi.studies.laplace_study import run_laplace
 
     s = run_laplace(0.25, 1.0, ratio, 0.01, None, max_steps=400, progress=False)

@@ -1,7 +1,8 @@
 """Command line for flows: ``run laplace``, ``run rayleigh-taylor``, ``run
 rising-bubble``, ``run lid-driven-cavity``, ``run scene FILE.toml``, ``render DIR``,
 ``export DIR --vtk``, ``validate laplace-sweep``, ``validate rt-growth``, ``validate rising-bubble``,
-``validate curvature`` and ``validate channel`` (registered by :mod:`fpm_taichi.cli.main`)."""
+``validate curvature``, ``validate channel`` and ``stress`` (registered by
+:mod:`fpm_taichi.cli.main`)."""
 
 import json
 import sys
@@ -193,6 +194,31 @@ def add_commands(commands):
     _set_option(channel, "a Numerics choice for every run, e.g. --set "
                          "viscous_form=flux (repeatable; dt_max is the study's)")
     _study_outputs(channel, "the profile and convergence figure")
+
+    stress = commands.add_parser(
+        "stress", help="the stress matrix of numerical stability",
+        description="Run five scenes (a static drop, two drops merging, Rayleigh-Taylor, "
+                    "a rising bubble, a falling column) across density ratio, surface "
+                    "tension, viscosity and its ratio, dt safety, jitter and resolution "
+                    "(a pairwise covering of the combinations), each for --steps steps, "
+                    "and tabulate how each ended and its worst invariant "
+                    "(docs/stability.md).  Exits with 1 when a case crashed (an error "
+                    "other than a clean SimulationUnstable stop).")
+    stress.add_argument("--scenes", default=None,
+                        help="comma-separated subset of static-drop, merging-drops, "
+                             "rayleigh-taylor, rising-bubble, falling-column (default: "
+                             "all)")
+    stress.add_argument("--reduced", action="store_true",
+                        help="the reduced matrix of the default test suite (two cases)")
+    stress.add_argument("--steps", type=positive_int, default=None,
+                        help="steps per case (default 1000)")
+    stress.add_argument("--json", type=Path, default=None, metavar="FILE",
+                        help="write every case's row here")
+    stress.add_argument("--table", type=Path, default=None, metavar="FILE",
+                        help="write the Markdown table here")
+    stress.add_argument("--quiet", action="store_true", help="no line per case")
+    runtime_options(stress)
+    stress.set_defaults(kind=None)
 
 
 def _study_outputs(parser, figure):
@@ -578,6 +604,43 @@ def channel_command(args):
     return 0 if met else 1
 
 
+
+def stress_command(args):
+    from ..studies.stress import REDUCED, STEPS, SCENES, matrix, run_matrix, table
+
+    scenes = None
+    if args.scenes is not None:
+        scenes = [s.strip() for s in args.scenes.split(",") if s.strip()]
+        unknown = [s for s in scenes if s not in SCENES]
+        if unknown or not scenes:
+            raise ValueError(f"--scenes takes names from {', '.join(SCENES)}; got "
+                             f"{args.scenes!r}")
+    if args.reduced and scenes is not None:
+        raise ValueError("--reduced is a fixed set of cases: leave out --scenes")
+    cases = list(REDUCED) if args.reduced else matrix(scenes)
+    info = _init(args)
+    start = time.perf_counter()
+
+    def write(rows):
+        """The JSON and the table of the cases run so far (rewritten after each)."""
+        record = {"command": "fpm-taichi " + " ".join(sys.argv[1:]), "arch": info.arch,
+                  "precision": info.precision, "seconds": time.perf_counter() - start,
+                  "cases": len(cases), "rows": rows}
+        for path, content in ((args.json, json.dumps(record, indent=2) + "\n"),
+                              (args.table, table(rows) + "\n")):
+            if path is not None:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                path.write_text(content)
+
+    rows = run_matrix(cases, args.steps or STEPS, progress=not args.quiet, on_row=write)
+    print(table(rows))
+    crashed = [r["label"] for r in rows if r["outcome"] == "crashed"]
+    if crashed:
+        print(f"stress: {len(crashed)} case(s) crashed: {'; '.join(crashed)}",
+              file=sys.stderr)
+    return 1 if crashed else 0
+
+
 HANDLERS = {("run", "laplace"): run_laplace_command, ("run", "scene"): run_scene_command,
             ("run", "rayleigh-taylor"): run_rayleigh_taylor_command,
             ("run", "lid-driven-cavity"): run_cavity_command,
@@ -587,4 +650,4 @@ HANDLERS = {("run", "laplace"): run_laplace_command, ("run", "scene"): run_scene
             ("validate", "curvature"): curvature_command,
             ("run", "rising-bubble"): run_rising_bubble_command,
             ("validate", "rising-bubble"): rising_bubble_command,
-            ("validate", "channel"): channel_command}
+            ("validate", "channel"): channel_command, ("stress", None): stress_command}

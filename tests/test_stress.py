@@ -1,0 +1,134 @@
+"""``fpm-taichi stress``: the covering of the factors, the scenes, the invariants and
+how a case's end is classified; the reduced matrix runs (docs/stability.md)."""
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from fpm_taichi.studies import stress
+from fpm_taichi.studies.stress import FACTORS, SCENES, StressCase
+
+
+def test_every_pair_of_levels_of_every_two_factors_meets_in_a_case():
+    cases = stress.pairwise_cases("static-drop")
+    for a, b in itertools.combinations(FACTORS, 2):
+        for la, lb in itertools.product(FACTORS[a], FACTORS[b]):
+            assert any(getattr(c, a) == la and getattr(c, b) == lb for c in cases), \
+                (a, la, b, lb)
+    # far fewer than the product, and no case twice
+    assert len(cases) < 20 < math.prod(len(v) for v in FACTORS.values())
+    assert len(set(cases)) == len(cases)
+    assert len(stress.matrix()) == len(SCENES) * len(cases)
+
+
+def test_a_case_refuses_levels_outside_its_factors():
+    with pytest.raises(ValueError, match="density_ratio must be one of"):
+        StressCase("static-drop", density_ratio=3)
+    with pytest.raises(ValueError, match="scene must be one of"):
+        StressCase("sloshing")
+
+
+@pytest.mark.parametrize("scene", list(SCENES))
+def test_scenes_have_their_densities_viscosities_and_interface(scene):
+    case = StressCase(scene, density_ratio=100, surface_tension="strong",
+                      viscosity="high", viscosity_ratio=100, dt_safety=2.0)
+    built, length = stress.build(case)
+    rho = {ph.name: ph.density for ph in built.phases}
+    mu = {ph.name: ph.viscosity for ph in built.phases}
+    assert rho == {"heavy": 1.0, "light": 0.01}
+    assert mu["heavy"] == pytest.approx(100 * mu["light"])
+    assert mu["heavy"] == pytest.approx(0.5 * 0.25 / 10)  # Re = 10
+    assert built.sigma == pytest.approx(0.0625)             # Bond 1
+    assert built.numerics.cfl == pytest.approx(0.4)          # twice the default
+    # the interface length against the lattice's: cross-phase lattice edges times dx,
+    # which overestimates a slanted curve by 4/pi on average
+    particles = built.initial_particles()
+    fluid = particles.kind == 0
+    x, phase = particles.x[fluid], particles.phase[fluid]
+    dx = built.dx
+    key = {tuple(np.floor(p / dx).astype(int)): k for p, k in zip(x, phase)}
+    edges = sum(1 for (i, j), k in key.items() for n in ((i + 1, j), (i, j + 1))
+                if n in key and key[n] != k)
+    assert edges * dx * (math.pi / 4 if scene != "falling-column" else 1) == \
+        pytest.approx(length, rel=0.1)
+
+
+def test_energy_bound_is_interface_energy_plus_the_fall_to_the_lowest_corner():
+    case = StressCase("falling-column", surface_tension="moderate")
+    built, length = stress.build(case)
+    particles = vars(built.initial_particles())
+    bound = stress.energy_bound(built, particles, length)
+    fluid = particles["kind"] == 0
+    mass = built.densities[particles["phase"][fluid]] * built.dx ** 2
+    fall = (mass * particles["x"][fluid, 1]).sum()  # g = 1, the floor at y = 0
+    assert bound == pytest.approx(built.sigma * 0.9 + fall, rel=1e-12)
+
+
+def _row(**values):
+    base = {"kinetic_energy": 0.1, "area_heavy": 1.0, "area_light": 2.0,
+            "min_neighbours": 20, "max_neighbours": 40, "pressure_converged": 1}
+    return {**base, **values}
+
+
+def test_invariants_name_the_one_that_broke():
+    built, _ = stress.build(StressCase("static-drop"))
+    initial = {"area_heavy": 1.0, "area_light": 2.0}
+    ok = stress.invariants(built, [_row(), _row()], initial, bound=1.0)
+    assert all(ok[k] <= stress.LIMITS[k] for k in stress.RATIOS)
+    cases = {"energy": _row(kinetic_energy=1.5), "area": _row(area_heavy=1.02),
+             "neighbours": _row(min_neighbours=5), "solves": _row(pressure_converged=0)}
+    for name, bad in cases.items():
+        checks = stress.invariants(built, [_row(), bad], initial, bound=1.0)
+        broken = [k for k in stress.RATIOS if checks[k] > stress.LIMITS[k]]
+        assert broken == [name]
+    # NaN areas (quick steps) are not measurements
+    assert stress.invariants(built, [_row(area_heavy=math.nan)], initial, 1.0)["area"] == 0
+
+
+def test_a_clean_stop_and_a_crash_are_told_apart(monkeypatch):
+    from fpm_taichi.flow.simulation import SimulationUnstable
+
+    class Stop:
+        def __init__(self, scene):
+            raise SimulationUnstable("unstable at step 7, t = 0.1: a non-finite velocity")
+
+    monkeypatch.setattr(stress, "Stepper", Stop)
+    row = stress.run_case(StressCase("static-drop"))
+    assert row["outcome"] == "stopped" and "step 7" in row["message"]
+
+    class Crash:
+        def __init__(self, scene):
+            raise IndexError("list index out of range")
+
+    monkeypatch.setattr(stress, "Stepper", Crash)
+    row = stress.run_case(StressCase("static-drop"))
+    assert row["outcome"] == "crashed" and "IndexError" in row["message"]
+    assert "crashed" in stress.table([row])
+
+
+def test_reduced_matrix_ends_every_case_cleanly_and_writes_its_table(tmp_path, capsys):
+    """The default suite's two cases through the CLI: none crashes; a stopped case names
+    its step, time and place; a case that ran to the end ran every step and reports
+    every invariant."""
+    import json
+
+    from fpm_taichi.cli.main import main
+
+    argv = ["stress", "--reduced", "--quiet", "--json", str(tmp_path / "s.json"),
+            "--table", str(tmp_path / "s.md")]
+    assert main(argv) == 0
+    rows = json.loads((tmp_path / "s.json").read_text())["rows"]
+    assert [r["label"] for r in rows] == [c.label for c in stress.REDUCED]
+    for r in rows:
+        assert r["outcome"] in ("completed", "violated", "stopped"), r
+        if r["outcome"] == "stopped":
+            assert r["steps"] < stress.STEPS
+            assert all(word in r["message"] for word in ("unstable at step", "t =", " at ("))
+        else:
+            assert r["steps"] == stress.STEPS
+            assert all(k in r for k in stress.RATIOS)
+    table = (tmp_path / "s.md").read_text()
+    assert sum(line.startswith("| ") for line in table.splitlines()) == len(rows) + 1
+    assert f"of {len(rows)}" in capsys.readouterr().out
