@@ -132,3 +132,12 @@ def test_reduced_matrix_ends_every_case_cleanly_and_writes_its_table(tmp_path, c
     table = (tmp_path / "s.md").read_text()
     assert sum(line.startswith("| ") for line in table.splitlines()) == len(rows) + 1
     assert f"of {len(rows)}" in capsys.readouterr().out
+
+
+def test_stress_command_refuses_unknown_scenes_and_reduced_with_scenes(capsys):
+    from fpm_taichi.cli.main import main
+
+    assert main(["stress", "--scenes", "static-drop,sloshing"]) == 2
+    assert "--scenes takes names from static-drop" in capsys.readouterr().err
+    assert main(["stress", "--reduced", "--scenes", "static-drop"]) == 2
+    assert "--reduced is a fixed set of cases" in capsys.readouterr().err
