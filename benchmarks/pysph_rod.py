@@ -1,7 +1,7 @@
 """PySPH's equilibrium rod and fpm-taichi's static drop: one physical problem, one run.
 
-    python benchmarks/pysph_rod.py [--schemes morris] [--dx 0.015625,0.02,0.025,0.03125,0.04]
-                                   [--json FILE] [--table FILE]
+    python benchmarks/pysph_rod.py [--schemes morris]
+        [--dx 0.015625,0.02,0.025,0.03125,0.04] [--json FILE] [--table FILE]
 
 The problem is PySPH's ``examples/surface_tension/equilibrium_rod.py``: a rod of radius
 R = 0.25 at rest in the unit box, sigma = 1, rho = 1 inside and out, nu = 0.05, run to
@@ -142,7 +142,8 @@ def matches(result: dict) -> list:
     found = []
     for peer in (r for r in result["rows"] if r["code"] == "PySPH"):
         target = abs(peer["relative_error"])
-        for label, bound in (("equal error", target), ("a quarter of its error", target / 4)):
+        goals = (("equal error", target), ("a quarter of its error", target / 4))
+        for label, bound in goals:
             best = next((r for r in ours if abs(r["relative_error"]) <= bound), None)
             found.append({"pysph": peer["setting"], "goal": label, "bound": bound,
                           "ours": best["setting"] if best else None,

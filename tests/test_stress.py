@@ -125,7 +125,8 @@ def test_reduced_matrix_ends_every_case_cleanly_and_writes_its_table(tmp_path, c
         assert r["outcome"] in ("completed", "violated", "stopped"), r
         if r["outcome"] == "stopped":
             assert r["steps"] < stress.STEPS
-            assert all(word in r["message"] for word in ("unstable at step", "t =", " at ("))
+            for word in ("unstable at step", "t =", " at ("):
+                assert word in r["message"]
         else:
             assert r["steps"] == stress.STEPS
             assert all(k in r for k in stress.RATIOS)

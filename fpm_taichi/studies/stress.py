@@ -15,14 +15,14 @@ density 1 and a light one of density 1 / ``density_ratio``:
 Walls are no-slip unless named.  The factors, with L = 0.25 and g = 1 as the scales
 (gravity-free scenes use the same values):
 
-    density_ratio    1, 10, 100, 1000                 rho_heavy / rho_light
-    surface_tension  none, moderate, strong           Bond rho_h g L^2 / sigma = inf, 10, 1
-    viscosity        none, low, high                  Re = rho_h sqrt(g L) L / mu_h = inf, 1000, 10
-    viscosity_ratio  1, 100                           mu_heavy / mu_light
-    dt_safety        1, 2, 0.5                        times cfl, capillary_safety,
-                                                      gravity_safety and dt_max
-    jitter           0, 0.2                           of the initial lattice, in spacings
-    resolution       coarse, fine                     dx = 1/24, 1/40
+    density_ratio    1, 10, 100, 1000        rho_heavy / rho_light
+    surface_tension  none, moderate, strong  Bond rho_h g L^2 / sigma = inf, 10, 1
+    viscosity        none, low, high         Re = rho_h sqrt(g L) L / mu_h = inf, 1000, 10
+    viscosity_ratio  1, 100                  mu_heavy / mu_light
+    dt_safety        1, 2, 0.5               times cfl, capillary_safety, gravity_safety
+                                             and dt_max
+    jitter           0, 0.2                  of the initial lattice, in spacings
+    resolution       coarse, fine            dx = 1/24, 1/40
 
 The 864 combinations of the factors are covered pairwise (:func:`pairwise_cases`): every
 two levels of every two factors meet in at least one case of each scene, in 15 cases of a
@@ -123,8 +123,10 @@ def pairwise_cases(scene: str) -> list[StressCase]:
     names = list(FACTORS)
     combos = list(itertools.product(*(range(len(FACTORS[n])) for n in names)))
 
+    factor_pairs = list(itertools.combinations(range(len(names)), 2))
+
     def pairs(combo):
-        return {(a, combo[a], b, combo[b]) for a, b in itertools.combinations(range(len(names)), 2)}
+        return {(a, combo[a], b, combo[b]) for a, b in factor_pairs}
 
     uncovered = set().union(*(pairs(c) for c in combos))
     chosen = []
@@ -335,8 +337,8 @@ def worst_invariant(row: dict) -> str:
 def table(rows: list[dict]) -> str:
     """Every case: its factors, outcome, steps, wall time and worst invariant (its value
     over its limit), then the count of each outcome."""
-    lines = ["| scene | ratio | sigma | viscosity | mu ratio | dt x | jitter | dx | outcome "
-             "| steps | s | worst invariant (of its limit) | note |",
+    lines = ["| scene | ratio | sigma | viscosity | mu ratio | dt x | jitter | dx "
+             "| outcome | steps | s | worst invariant (of its limit) | note |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(
