@@ -142,3 +142,16 @@ def test_stress_command_refuses_unknown_scenes_and_reduced_with_scenes(capsys):
     assert "--scenes takes names from static-drop" in capsys.readouterr().err
     assert main(["stress", "--reduced", "--scenes", "static-drop"]) == 2
     assert "--reduced is a fixed set of cases" in capsys.readouterr().err
+
+
+@pytest.mark.slow  # 75 cases of 1,000 steps: about 47 minutes on one core of the 2-core VM
+def test_full_matrix_has_no_crash():
+    """The whole matrix (docs/stability.md): every case ends completed, violated or
+    stopped with its step, time and place; none crashes."""
+    rows = stress.run_matrix(stress.matrix(), progress=False)
+    assert len(rows) == 75
+    crashed = [(r["label"], r["message"]) for r in rows if r["outcome"] == "crashed"]
+    assert not crashed
+    for r in rows:
+        if r["outcome"] == "stopped":
+            assert "unstable at step" in r["message"] and " at (" in r["message"], r
