@@ -3,7 +3,10 @@
 ``FPM_TAICHI_TEST_ARCH`` (default ``cpu``) picks the backend the whole suite runs on;
 ``tests/test_cuda.py`` reruns the suite with ``cuda`` when a CUDA device is present.
 The offline kernel cache is pinned to ``.taichi_cache`` at the repository root (unless
-``FPM_TAICHI_CACHE`` is already set), so kernels compile once per machine.
+``FPM_TAICHI_CACHE`` is already set), so kernels compile once per machine.  Kernels are
+compiled without Taichi's advanced optimization (``FPM_TAICHI_OPTIMIZE=0`` unless set):
+the suite's runs are short, compiling dominates them, and the results are bitwise the
+same (``fpm_taichi.engine.runtime``).
 Taichi keeps every field until the runtime restarts, and its LLVM backends hold at most
 512 groups of them (``fpm_taichi.engine.runtime``): the suite builds more Steppers than fit, so
 the runtime restarts, with the same settings, before a module when more than half of
@@ -23,6 +26,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 os.environ.setdefault("FPM_TAICHI_CACHE", str(ROOT / ".taichi_cache"))
+os.environ.setdefault("FPM_TAICHI_OPTIMIZE", "0")
 TEST_ARCH = os.environ.get("FPM_TAICHI_TEST_ARCH", "cpu")
 
 

@@ -59,15 +59,7 @@ def test_every_sweep_varies_resolution_and_the_numerics_that_trade_time(scene):
     assert len(sweep.points(quick=True)) == 2
 
 
-# each flow point compiles a stepper (10 to 15 s; the three flow sweeps take 78 s with a
-# cold kernel cache): the suite runs the Poisson quick sweep, CI's smoke run
-# (pytest -m smoke, after the suite) the three flow scenes'
-QUICK_IN_SUITE = ("poisson",)
-
-
-@pytest.mark.parametrize("scene", [s if s in QUICK_IN_SUITE else
-                                   pytest.param(s, marks=[pytest.mark.slow, pytest.mark.smoke])
-                                   for s in SCENES])
+@pytest.mark.parametrize("scene", SCENES)
 def test_quick_benchmark_writes_rows_front_table_and_figure(scene, tmp_path, capsys):
     from fpm_taichi.cli.main import main
 

@@ -78,6 +78,22 @@ def test_default_cache_dir(monkeypatch, tmp_path):
         os.path.expanduser("~"), ".cache", "fpm_taichi", "kernels")
 
 
+def test_kernel_optimization_follows_its_variable(monkeypatch, no_restart):
+    import taichi as ti
+
+    # the suite runs without advanced optimization (tests/conftest.py)
+    assert os.environ["FPM_TAICHI_OPTIMIZE"] == "0"
+    assert ti.lang.impl.current_cfg().advanced_optimization is False
+    assert runtime.optimize_kernels() is False
+    monkeypatch.setenv("FPM_TAICHI_OPTIMIZE", "1")
+    assert runtime.optimize_kernels() is True
+    monkeypatch.delenv("FPM_TAICHI_OPTIMIZE")
+    assert runtime.optimize_kernels() is True  # the default
+    monkeypatch.setenv("FPM_TAICHI_OPTIMIZE", "yes")
+    with pytest.raises(ValueError, match="FPM_TAICHI_OPTIMIZE must be 0 or 1"):
+        runtime.init()
+
+
 # -- runtime: subprocesses -----------------------------------------------------------
 def run_python(code, timeout=120):
     env = dict(os.environ)

@@ -17,6 +17,12 @@ Choices made here, and why:
   headless machines.
 * The offline kernel cache is pinned to one directory (``FPM_TAICHI_CACHE`` or
   ``~/.cache/fpm_taichi/kernels``) so that kernels compile once per machine.
+* ``FPM_TAICHI_OPTIMIZE=0`` turns Taichi's ``advanced_optimization`` off (default 1:
+  on).  Measured on the 2-core VM: a drop's Stepper compiles and takes 3 steps in 3.1 s
+  instead of 7.3 s, and then steps 14 % slower; x, v and p after 15 steps of three
+  scenes (a ratio-1000 drop, a jittered bubble, Rayleigh-Taylor at ratio 100) are
+  bitwise the same.  Short runs, such as the test suite (``tests/conftest.py``), gain;
+  long runs do not.
 * Taichi's LLVM backends (CPU and CUDA) hold at most ``MAX_FIELD_TREES`` = 512 live
   SNode trees (groups of fields; a Stepper takes about 8) and free none of them until
   the runtime restarts.  Past that limit the runtime's memory is overwritten and a later
@@ -67,6 +73,15 @@ def default_cache_dir() -> str:
     )
 
 
+def optimize_kernels() -> bool:
+    """Whether Taichi's advanced optimization is on: ``FPM_TAICHI_OPTIMIZE``, "1"
+    (default) or "0" (module doc)."""
+    value = os.environ.get("FPM_TAICHI_OPTIMIZE", "1")
+    if value not in ("0", "1"):
+        raise ValueError(f"FPM_TAICHI_OPTIMIZE must be 0 or 1; got {value!r}")
+    return value == "1"
+
+
 def _validate(arch: str, precision: str, threads: int | None) -> None:
     if arch not in ARCHES:
         raise ValueError(f"arch must be one of {', '.join(ARCHES)}; got {arch!r}")
@@ -109,6 +124,7 @@ def init(
     """
     global _current
     _validate(arch, precision, threads)
+    optimize = optimize_kernels()
     if arch == "cuda" and not cuda_available():  # refuse before touching a running runtime
         raise RuntimeNotAvailable(_NO_CUDA)
     import taichi as ti
@@ -118,6 +134,7 @@ def init(
         default_fp=ti.f64 if precision == "f64" else ti.f32,
         default_ip=ti.i32,
         fast_math=False,
+        advanced_optimization=optimize,
         offline_cache=True,
         offline_cache_file_path=cache_dir or default_cache_dir(),
         log_level=ti.ERROR,
