@@ -2,6 +2,7 @@
 output and stability stops.  Small clouds (at most a few thousand particles)."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -142,6 +143,14 @@ def test_laplace_small_drop_jump_within_two_percent():
     assert max(abs(a / st.initial["area_drop"] - 1) for a in area) < 0.01
     speeds = [r["max_speed"] for r in result.rows]
     assert speeds[-1] < speeds[5]  # the initial spurious currents decay
+    # the energy budget of the stability stop (closed box, no gravity): the kinetic
+    # energy now plus sigma times the interface length, which the smoothed colour gives
+    # within a few per cent of 2 pi R
+    from fpm_taichi.flow.simulation import closed_box_energy_budget
+
+    budget = closed_box_energy_budget(st)
+    kinetic = result.rows[-1]["kinetic_energy"]
+    assert budget - kinetic == pytest.approx(scene.sigma * 2 * np.pi * 0.25, rel=0.05)
 
 
 def test_particle_management_keeps_each_phase_area_within_one_percent():
@@ -254,6 +263,41 @@ def test_unstable_run_stops_with_step_time_and_place(tmp_path):
                   on_step=poison)
     assert len(read_diagnostics(tmp_path / "diagnostics.csv")["t"]) == 2
     assert list_frames(tmp_path)  # the frames written so far are kept
+
+
+def test_energy_beyond_what_the_forces_supply_stops_the_run(tmp_path):
+    """A kinetic energy more than twice the closed box's budget stops the run, before
+    the one-step check sees anything; no budget where a body force works without
+    bound."""
+    import math
+    from types import SimpleNamespace
+
+    from fpm_taichi.flow.simulation import ENERGY_MARGIN, closed_box_energy_budget
+
+    scene = two_phase()
+    st = Stepper(scene, capacity=CAP)
+    budget = closed_box_energy_budget(st)
+    assert 0 < budget < math.inf
+    # psi = A sin(pi x) sin(pi y): divergence-free, no flow through the walls, kinetic
+    # energy rho pi^2 A^2 / 4 >= 2 ENERGY_MARGIN budget (rho >= 1); its top speed pi A
+    # moves no particle h in a step
+    amplitude = math.sqrt(8 * ENERGY_MARGIN * budget) / math.pi
+
+    def pump(stepper, row):
+        if stepper.step_index == 2:
+            x, v = stepper.state.x.to_numpy(), stepper.state.v.to_numpy()
+            fluid = slice(stepper.n_walls, stepper.n)
+            px, py = np.pi * x[fluid, 0], np.pi * x[fluid, 1]
+            v[fluid, 0] = amplitude * np.pi * np.sin(px) * np.cos(py)
+            v[fluid, 1] = -amplitude * np.pi * np.cos(px) * np.sin(py)
+            stepper.state.v.from_numpy(v)
+
+    with pytest.raises(SimulationUnstable, match=r"step 3, .*kinetic energy .* more "
+                                                 r"than 2 x the .* forces can supply"):
+        run_scene(scene, tmp_path, frame_every=100, progress=False, stepper=st,
+                  on_step=pump)
+    moving_lid = SimpleNamespace(scene=replace(scene, wall_velocity={"top": (1.0, 0.0)}))
+    assert closed_box_energy_budget(moving_lid) == math.inf
 
 
 def test_adaptive_dt_is_the_smallest_limit_and_names_it():

@@ -22,6 +22,20 @@ a few 1e-4 of the area for the scenes here.  Centroids are sum V_i x_i / A_k (no
 unwrapped across a periodic seam).  Kinetic energy is (1/2) sum rho_i V_i |v_i|^2,
 with the volumes of the last full measurement (the particles are the same between
 two, since management forces one).
+
+**Energy budget** (:func:`energy_budget`): in a closed box (no moving wall, no body
+force along a periodic axis) the forces can supply at most
+
+    E_k(0) + sigma L_0 + sum_i m_i max_c g . (c - x_i),
+
+the initial kinetic energy, the whole initial interface's energy and every particle
+falling to the lowest corner c of the box.  The bound is loose on purpose: kinetic
+energy above it is energy made from nothing.  L_0 comes from the smoothed colour
+(:func:`interface_length`): across a flat interface c~ is the Gaussian profile
+Phi(n / s), s = h / sqrt(2 alpha) (the 1D marginal of the weight exp(-alpha r^2/h^2)),
+and the integral of Phi (1 - Phi) over n is s / sqrt(pi), so
+
+    L_0 ~ (sqrt(pi) / s) sum_i V_i c~_i (1 - c~_i).
 """
 
 import math
@@ -35,6 +49,24 @@ from ..engine.vectors import BLOCK
 
 SAMPLES_PER_DX = 4
 _QUICK = 5  # max |v|^2, kinetic energy, non-finite count, min and max neighbour count
+
+
+def interface_length(colour, volume, h: float, alpha: float) -> float:
+    """The interface length from the smoothed colour of the fluid particles and their
+    volumes (module doc)."""
+    s = h / math.sqrt(2.0 * alpha)
+    return float(math.sqrt(math.pi) / s * (volume * colour * (1.0 - colour)).sum())
+
+
+def energy_budget(scene, x, v, mass, interface_length: float) -> float:
+    """E_k(0) + sigma L_0 + sum_i m_i max_c g.(c - x_i) over the fluid particles given
+    (positions, velocities and masses as arrays; module doc)."""
+    x0, y0, x1, y1 = scene.domain
+    corners = np.array([(x0, y0), (x1, y0), (x0, y1), (x1, y1)])
+    g = np.asarray(scene.gravity, dtype=float)
+    fall = (corners @ g)[None, :] - (x @ g)[:, None]
+    kinetic = 0.5 * float((mass * (v ** 2).sum(axis=1)).sum())
+    return kinetic + scene.sigma * interface_length + float((mass * fall.max(axis=1)).sum())
 
 
 def full_only_columns(phases) -> list[str]:

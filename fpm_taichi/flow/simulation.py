@@ -12,9 +12,18 @@
   NaN in the other rows; everything else is measured on every step.
 
 A run that goes unstable (a non-finite velocity, position or solve, a degenerate
-least-squares cloud, or a particle moving more than h in one step) stops with :class:`SimulationUnstable`, which names the step, the
-time and the particle where it happened, after writing the last frame; everything
-written so far stays.  A progress line goes to stderr every few seconds.
+least-squares cloud, a particle moving more than h in one step, or, in a closed box,
+more than :data:`ENERGY_MARGIN` times the kinetic energy the forces can supply:
+:func:`~.diagnostics.energy_budget`, from the state the run starts from) stops with :class:`SimulationUnstable`, which names
+the step, the time and the particle where it happened, after writing the last frame;
+everything written so far stays.  The energy check catches a blow-up that grows by
+less than the one-step test can see while the advective limit shrinks dt with it (the
+stress matrix's Rayleigh-Taylor case at density ratio 1000, docs/stability.md: stopped
+at step 14 with |v| = 426, where before it ran to step 300 and |v| = 3e73).  Its margin
+keeps the measurement from stopping a sound run: the kinetic energy is summed with the
+Voronoi volumes of the last full measurement, and L_0 comes from the smoothed colour
+(2 % to 11 % low on the stress scenes at t = 0).  A scene whose budget is zero (no force,
+at rest) is not checked.  A progress line goes to stderr every few seconds.
 """
 
 from __future__ import annotations
@@ -33,10 +42,12 @@ from .. import __version__
 from ..engine.krylov import serial_below
 from ..engine.lsq import IllConditionedStencil
 from ..engine.neighbors import NonFinitePosition
+from ..engine.state import FLUID
 from ..engine.runtime import current
 from ..io.output import MEASURE_EVERY, DiagnosticsWriter, frame_path, write_frame
 from . import restart
-from .projection import Stepper
+from .diagnostics import energy_budget, interface_length
+from .projection import Stepper, gravity_parts
 from .scene import Scene
 
 
@@ -143,6 +154,7 @@ def run_scene(scene: Scene, out_dir=None, *, frame_every: int = 50,
 
     if not resume:
         frame()
+    budget = closed_box_energy_budget(stepper)
     if progress:
         limit = serial_below()
         krylov = f"serial (below {limit} particles)" if stepper.n < limit else "parallel"
@@ -169,7 +181,7 @@ def run_scene(scene: Scene, out_dir=None, *, frame_every: int = 50,
             result.rows.append(row)
             if writer:
                 writer.write(row)
-            _check_stable(stepper, report, frame)
+            _check_stable(stepper, report, frame, budget)
             stop = on_step is not None and on_step(stepper, row)
             if stepper.step_index % frame_every == 0:
                 frame()
@@ -210,7 +222,30 @@ def _row(report) -> dict:
     return row
 
 
-def _check_stable(stepper: Stepper, report, write_last_frame):
+ENERGY_MARGIN = 2.0  # the stop above: kinetic energy over ENERGY_MARGIN x the budget
+
+
+def closed_box_energy_budget(stepper: Stepper) -> float:
+    """The energy the forces of the stepper's scene can supply from its current state
+    on (:func:`~.diagnostics.energy_budget`, masses rho_i V_i as in the kinetic energy),
+    or infinity where the box is not closed: a moving wall or a body force along a
+    periodic axis does work without bound."""
+    scene = stepper.scene
+    if scene.wall_velocity or any(g != 0 for g in gravity_parts(scene)[1]):
+        return math.inf
+    n = stepper.n
+    fluid = stepper.state.kind.to_numpy()[:n] == FLUID
+    volume = stepper.diagnostics.volume.to_numpy()[:n][fluid]
+    mass = stepper.fields.rho.to_numpy()[:n][fluid] * volume
+    length = 0.0
+    if scene.sigma > 0:
+        colour = stepper.fields.colour.to_numpy()[:n][fluid]
+        length = interface_length(colour, volume, stepper.h, stepper.alpha)
+    return energy_budget(scene, stepper.state.x.to_numpy()[:n][fluid],
+                         stepper.state.v.to_numpy()[:n][fluid], mass, length)
+
+
+def _check_stable(stepper: Stepper, report, write_last_frame, budget: float = math.inf):
     m = report.measured
     bad = None
     if not (math.isfinite(m["max_speed"]) and math.isfinite(m["kinetic_energy"])):
@@ -218,6 +253,10 @@ def _check_stable(stepper: Stepper, report, write_last_frame):
     elif m["max_speed"] * report.dt > stepper.h:
         bad = (f"a particle moving {m['max_speed'] * report.dt:.3g} > h = "
                f"{stepper.h:.3g} in one step")
+    elif budget > 0 and m["kinetic_energy"] > ENERGY_MARGIN * budget:
+        bad = (f"kinetic energy {m['kinetic_energy']:.3g}, more than {ENERGY_MARGIN:g} x "
+               f"the {budget:.3g} that the forces can supply (the initial kinetic and "
+               f"interface energy, and every particle falling to the lowest corner)")
     else:
         for name, info in report.solves.items():
             if not math.isfinite(info.residual):

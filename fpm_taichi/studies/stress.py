@@ -61,6 +61,7 @@ import numpy as np
 
 from ..engine import runtime
 from ..engine.state import FLUID
+from ..flow.diagnostics import energy_budget
 from ..flow.projection import FIELD_TREES, Stepper
 from ..flow.scene import Numerics, Phase, Scene
 from ..flow.shapes import Circle, Function, Rectangle, Union
@@ -230,16 +231,12 @@ def build(case: StressCase) -> tuple[Scene, float]:
 
 
 def energy_bound(scene: Scene, particles: dict, interface_length: float) -> float:
-    """E_k(0) + sigma L_0 + sum_i m_i max_c g.(c - x_i) over the fluid particles."""
+    """:func:`~fpm_taichi.flow.diagnostics.energy_budget` of the fluid particles, with
+    m_i = rho_i dx^2 and the exact interface length."""
     fluid = particles["kind"] == FLUID
-    x, v = particles["x"][fluid], particles["v"][fluid]
     mass = scene.densities[particles["phase"][fluid]] * scene.dx ** 2
-    x0, y0, x1, y1 = scene.domain
-    corners = np.array([(x0, y0), (x1, y0), (x0, y1), (x1, y1)])
-    g = np.asarray(scene.gravity, dtype=float)
-    fall = (corners @ g)[None, :] - (x @ g)[:, None]
-    kinetic = 0.5 * float((mass * (v ** 2).sum(axis=1)).sum())
-    return kinetic + scene.sigma * interface_length + float((mass * fall.max(axis=1)).sum())
+    return energy_budget(scene, particles["x"][fluid], particles["v"][fluid], mass,
+                         interface_length)
 
 
 def invariants(scene: Scene, rows: list, initial: dict, bound: float) -> dict:
