@@ -12,18 +12,21 @@
   NaN in the other rows; everything else is measured on every step.
 
 A run that goes unstable (a non-finite velocity, position or solve, a degenerate
-least-squares cloud, a particle moving more than h in one step, or, in a closed box,
-more than :data:`ENERGY_MARGIN` times the kinetic energy the forces can supply:
-:func:`~.diagnostics.energy_budget`, from the state the run starts from) stops with :class:`SimulationUnstable`, which names
-the step, the time and the particle where it happened, after writing the last frame;
-everything written so far stays.  The energy check catches a blow-up that grows by
-less than the one-step test can see while the advective limit shrinks dt with it (the
-stress matrix's Rayleigh-Taylor case at density ratio 1000, docs/stability.md: stopped
-at step 14 with |v| = 426, where before it ran to step 300 and |v| = 3e73).  Its margin
-keeps the measurement from stopping a sound run: the kinetic energy is summed with the
-Voronoi volumes of the last full measurement, and L_0 comes from the smoothed colour
-(2 % to 11 % low on the stress scenes at t = 0).  A scene whose budget is zero (no force,
-at rest) is not checked.  A progress line goes to stderr every few seconds.
+least-squares cloud, a particle moving more than h in one step, or, in a closed box, a
+kinetic energy above :data:`ENERGY_MARGIN` times what the forces can supply from the
+state the run starts from, :func:`~.diagnostics.energy_budget`) stops with
+:class:`SimulationUnstable`, which names the step, the time and the particle where it
+happened, after writing the last frame; everything written so far stays.
+
+The energy check catches a blow-up that grows by less than the one-step test can see
+while the advective limit shrinks dt with it (the stress matrix's Rayleigh-Taylor case
+at density ratio 1000, docs/stability.md: stopped at step 14 with |v| = 426, where
+before it ran to step 300 and |v| = 3e73).  Its margin keeps the measurement from
+stopping a sound run: the kinetic energy is summed with the Voronoi volumes of the last
+full measurement, and L_0 comes from the smoothed colour (2 % to 11 % low on the stress
+scenes at t = 0).  A scene whose budget is zero (no force, at rest) is not checked.
+
+A progress line goes to stderr every few seconds.
 """
 
 from __future__ import annotations
@@ -42,12 +45,12 @@ from .. import __version__
 from ..engine.krylov import serial_below
 from ..engine.lsq import IllConditionedStencil
 from ..engine.neighbors import NonFinitePosition
-from ..engine.state import FLUID
 from ..engine.runtime import current
+from ..engine.state import FLUID
 from ..io.output import MEASURE_EVERY, DiagnosticsWriter, frame_path, write_frame
 from . import restart
 from .diagnostics import energy_budget, interface_length
-from .projection import Stepper, gravity_parts
+from .projection import Stepper
 from .scene import Scene
 
 
@@ -228,10 +231,10 @@ ENERGY_MARGIN = 2.0  # the stop above: kinetic energy over ENERGY_MARGIN x the b
 def closed_box_energy_budget(stepper: Stepper) -> float:
     """The energy the forces of the stepper's scene can supply from its current state
     on (:func:`~.diagnostics.energy_budget`, masses rho_i V_i as in the kinetic energy),
-    or infinity where the box is not closed: a moving wall or a body force along a
-    periodic axis does work without bound."""
+    or infinity where the box is not closed: a moving wall, or gravity along a periodic
+    axis, does work without bound."""
     scene = stepper.scene
-    if scene.wall_velocity or any(g != 0 for g in gravity_parts(scene)[1]):
+    if scene.wall_velocity or (scene.box.periodic_x and scene.gravity[0] != 0):
         return math.inf
     n = stepper.n
     fluid = stepper.state.kind.to_numpy()[:n] == FLUID
