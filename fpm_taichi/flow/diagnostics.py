@@ -125,7 +125,9 @@ class Diagnostics:
         X, Y = np.meshgrid(gx, gy)
         self.samples = np.column_stack([X.ravel() - box.x0, Y.ravel() - box.y0])
         self.sample_area = box.width * box.height / (nx * ny)
-        self.volumes = None
+        # host copies of the last full measurement: volumes, positions, phases and
+        # the fluid mask (the energy budget of the stability stop reads them)
+        self.volumes = self.positions = self.phases = self.fluid = None
         cap = stepper.capacity
         self.volume = ti.field(float, cap)  # V_i of the last full measurement
         self._partial = ti.Vector.field(_QUICK, float, max(1, (cap + BLOCK - 1) // BLOCK))
@@ -171,7 +173,7 @@ class Diagnostics:
         if not np.isfinite(x[fluid]).all():
             return self.quick()
         vol = self._volumes(x, fluid)
-        self.volumes = vol
+        self.volumes, self.positions, self.phases, self.fluid = vol, x, phase, fluid
         padded = np.zeros(self.volume.shape[0], dtype=numpy_dtype(self.volume.dtype))
         padded[:n] = vol
         self.volume.from_numpy(padded)

@@ -46,7 +46,6 @@ from ..engine.krylov import serial_below
 from ..engine.lsq import IllConditionedStencil
 from ..engine.neighbors import NonFinitePosition
 from ..engine.runtime import current
-from ..engine.state import FLUID
 from ..io.output import MEASURE_EVERY, DiagnosticsWriter, frame_path, write_frame
 from . import restart
 from .diagnostics import energy_budget, interface_length
@@ -230,22 +229,27 @@ ENERGY_MARGIN = 2.0  # the stop above: kinetic energy over ENERGY_MARGIN x the b
 
 def closed_box_energy_budget(stepper: Stepper) -> float:
     """The energy the forces of the stepper's scene can supply from its current state
-    on (:func:`~.diagnostics.energy_budget`, masses rho_i V_i as in the kinetic energy),
-    or infinity where the box is not closed: a moving wall, or gravity along a periodic
-    axis, does work without bound."""
+    on (:func:`~.diagnostics.energy_budget`, masses rho_i V_i with the phases' densities
+    and the volumes of the last full measurement), or infinity where the box is not
+    closed: a moving wall, or gravity along a periodic axis, does work without bound.
+    The positions, phases and volumes are the host copies that measurement made; only
+    the velocities (and c~, with surface tension) are copied here, since every copy of
+    a new field compiles a kernel."""
     scene = stepper.scene
     if scene.wall_velocity or (scene.box.periodic_x and scene.gravity[0] != 0):
         return math.inf
-    n = stepper.n
-    fluid = stepper.state.kind.to_numpy()[:n] == FLUID
-    volume = stepper.diagnostics.volume.to_numpy()[:n][fluid]
-    mass = stepper.fields.rho.to_numpy()[:n][fluid] * volume
+    d, n = stepper.diagnostics, stepper.n
+    if d.fluid is None or len(d.fluid) != n:  # no full measurement of these particles
+        d.measure()
+    fluid = d.fluid
+    volume = d.volumes[fluid]
+    mass = scene.densities[d.phases[fluid]] * volume
     length = 0.0
     if scene.sigma > 0:
         colour = stepper.fields.colour.to_numpy()[:n][fluid]
         length = interface_length(colour, volume, stepper.h, stepper.alpha)
-    return energy_budget(scene, stepper.state.x.to_numpy()[:n][fluid],
-                         stepper.state.v.to_numpy()[:n][fluid], mass, length)
+    return energy_budget(scene, d.positions[fluid], stepper.state.v.to_numpy()[:n][fluid],
+                         mass, length)
 
 
 def _check_stable(stepper: Stepper, report, write_last_frame, budget: float = math.inf):
