@@ -90,20 +90,17 @@ def test_invariants_name_the_one_that_broke():
 def test_a_clean_stop_and_a_crash_are_told_apart(monkeypatch):
     from fpm_taichi.flow.simulation import SimulationUnstable
 
-    class Stop:
-        def __init__(self, scene):
-            raise SimulationUnstable("unstable at step 7, t = 0.1: a non-finite velocity")
+    def row_of_a_stepper_raising(exc):
+        def failing(scene):
+            raise exc
 
-    monkeypatch.setattr(stress, "Stepper", Stop)
-    row = stress.run_case(StressCase("static-drop"))
+        monkeypatch.setattr(stress, "Stepper", failing)
+        return stress.run_case(StressCase("static-drop"))
+
+    row = row_of_a_stepper_raising(
+        SimulationUnstable("unstable at step 7, t = 0.1: a non-finite velocity"))
     assert row["outcome"] == "stopped" and "step 7" in row["message"]
-
-    class Crash:
-        def __init__(self, scene):
-            raise IndexError("list index out of range")
-
-    monkeypatch.setattr(stress, "Stepper", Crash)
-    row = stress.run_case(StressCase("static-drop"))
+    row = row_of_a_stepper_raising(IndexError("list index out of range"))
     assert row["outcome"] == "crashed" and "IndexError" in row["message"]
     assert "crashed" in stress.table([row])
 

@@ -499,6 +499,15 @@ def _report_study(args, info, start, rows, table, figure, targets_met=None):
     print(text)
     met = None if targets_met is None else targets_met(rows)
     extra = {} if targets_met is None else {"targets_met": met}
+    _write_record(args, info, start, rows, text, **extra)
+    if args.figure is not None:
+        figure(rows, args.figure)
+    return met
+
+
+def _write_record(args, info, start, rows, text, **extra):
+    """A study's --json record (the command as run, runtime, seconds since ``start``,
+    ``extra`` and the rows) and its --table ``text``, where asked for."""
     record = {"command": "fpm-taichi " + " ".join(sys.argv[1:]), "arch": info.arch,
               "precision": info.precision, "seconds": time.perf_counter() - start,
               **extra, "rows": rows}
@@ -507,9 +516,6 @@ def _report_study(args, info, start, rows, table, figure, targets_met=None):
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(content)
-    if args.figure is not None:
-        figure(rows, args.figure)
-    return met
 
 
 def rt_growth_command(args):
@@ -621,16 +627,8 @@ def stress_command(args):
     info = _init(args)
     start = time.perf_counter()
 
-    def write(rows):
-        """The JSON and the table of the cases run so far (rewritten after each)."""
-        record = {"command": "fpm-taichi " + " ".join(sys.argv[1:]), "arch": info.arch,
-                  "precision": info.precision, "seconds": time.perf_counter() - start,
-                  "cases": len(cases), "rows": rows}
-        for path, content in ((args.json, json.dumps(record, indent=2) + "\n"),
-                              (args.table, table(rows) + "\n")):
-            if path is not None:
-                path.parent.mkdir(parents=True, exist_ok=True)
-                path.write_text(content)
+    def write(rows):  # the cases run so far, rewritten after each
+        _write_record(args, info, start, rows, table(rows), cases=len(cases))
 
     rows = run_matrix(cases, args.steps or STEPS, progress=not args.quiet, on_row=write)
     print(table(rows))
