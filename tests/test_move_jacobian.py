@@ -1,11 +1,13 @@
-"""The area error of the move (``Numerics.move_jacobian``).
+"""The area error of the move, and the two remedies: ``Numerics.move_jacobian`` and
+``Numerics.area_correction`` (:mod:`fpm_taichi.flow.area_control`).
 
 x -> x + dt v has the Jacobian 1 + dt div v + dt^2 det(grad v) in 2D, so a velocity with
 div v = 0 gains the area dt^2 det(grad v) per step where the flow turns.  The check: a
 Taylor-Green vortex u = (sin pi x cos pi y, -cos pi x sin pi y) in a free-slip unit box
 (the walls are streamlines), a disc of radius 1/4 at its centre marked as a second phase
 of the same fluid (no interface force); det(grad v) = pi^2 at the centre.  The exact
-flow keeps the disc's area; its particles' Voronoi area is measured.
+flow keeps the disc's area; its particles' exact Voronoi area is measured (not the
+sampled areas the area correction holds).
 """
 
 import numpy as np
@@ -33,13 +35,13 @@ def _marked_area(stepper) -> float:
     return voronoi_area(stepper.state.x.to_numpy()[:n], marked)
 
 
-def _area_change(move_jacobian: bool) -> float:
+def _area_change(**numerics) -> float:
     scene = Scene(name="taylor-green", domain=(0.0, 0.0, 1.0, 1.0), dx=1 / 32,
                   walls={side: "free-slip" for side in ("left", "right", "bottom", "top")},
                   phases=(Phase("outer", 1.0, 0.01),
                           Phase("marked", 1.0, 0.01, region=Circle(0.5, 0.5, 0.25))),
                   velocity=_taylor_green, t_end=T_END,
-                  numerics=Numerics(move_jacobian=move_jacobian))
+                  numerics=Numerics(**numerics))
     stepper = Stepper(scene)
     start = _marked_area(stepper)
     while stepper.t < T_END - 1e-12:
@@ -52,7 +54,23 @@ def _area_change(move_jacobian: bool) -> float:
 # off by default
 @pytest.fixture(scope="module")
 def changes():
-    return {flag: _area_change(flag) for flag in (False, True)}
+    return {flag: _area_change(move_jacobian=flag, area_correction=False)
+            for flag in (False, True)}
+
+
+@pytest.fixture(scope="module")
+def corrected():
+    return {flag: _area_change(area_correction=flag) for flag in (False, True)}
+
+
+def test_the_vortex_gains_area_without_the_area_correction(corrected):
+    # the negative control of the next test: measured +5.1 % in 21 steps
+    assert corrected[False] > 0.03
+
+
+def test_the_area_correction_holds_the_disc_area(corrected):
+    # measured -0.09 % (+0.88 % with its proportional term alone)
+    assert abs(corrected[True]) < 0.1 * corrected[False]
 
 
 @pytest.mark.slow

@@ -48,7 +48,17 @@ from ..engine.state import FLUID, numpy_dtype
 from ..engine.vectors import BLOCK
 
 SAMPLES_PER_DX = 4
+BLOCK_DX = 3  # the blocks of Diagnostics.phase_areas, in spacings
+BLOCK_SAMPLES = BLOCK_DX * SAMPLES_PER_DX
+PARALLEL_QUERIES = 50_000  # a k-d tree query of at least this many points uses all cores
 _QUICK = 5  # max |v|^2, kinetic energy, non-finite count, min and max neighbour count
+
+
+def _workers(queries: int) -> int:
+    """Threads for a k-d tree query of this many points: all cores for a large one
+    (the same owners either way), one for a small one, which starting the threads
+    would cost more than it saves (2.7 ms against 0.05 ms for 64 points, measured)."""
+    return -1 if queries >= PARALLEL_QUERIES else 1
 
 
 def interface_length(colour, volume, h: float, alpha: float) -> float:
@@ -125,6 +135,19 @@ class Diagnostics:
         X, Y = np.meshgrid(gx, gy)
         self.samples = np.column_stack([X.ravel() - box.x0, Y.ravel() - box.y0])
         self.sample_area = box.width * box.height / (nx * ny)
+        # the blocks of phase_areas: each sample's block, and each block's centre,
+        # half-diagonal and number of samples
+        ix, iy = np.meshgrid(np.arange(nx) // BLOCK_SAMPLES, np.arange(ny) // BLOCK_SAMPLES)
+        nbx = (nx + BLOCK_SAMPLES - 1) // BLOCK_SAMPLES
+        self._block_of = (iy * nbx + ix).ravel()
+        low = np.full((self._block_of.max() + 1, 2), np.inf)
+        high = np.full_like(low, -np.inf)
+        np.minimum.at(low, self._block_of, self.samples)
+        np.maximum.at(high, self._block_of, self.samples)
+        self._block_centre = 0.5 * (low + high)
+        self._block_radius = 0.5 * np.hypot(*(high - low).T)
+        self._block_size = np.bincount(self._block_of).astype(float)
+        self._nph = len(scene.phases)
         # host copies of the last full measurement: volumes, positions, phases and
         # the fluid mask (the energy budget of the stability stop reads them)
         self.volumes = self.positions = self.phases = self.fluid = None
@@ -136,19 +159,63 @@ class Diagnostics:
                             for key in full_only_columns(stepper.scene.phases)}
 
     def _volumes(self, x, fluid):
-        box = self.box
-        pts = x[fluid] - np.array([box.x0, box.y0])
-        if box.periodic_x:
-            pts[:, 0] %= box.width
-            # periodic in x only: a y period far larger than the box never wraps
-            tree = cKDTree(np.clip(pts, 0, None), boxsize=[box.width, 1e6 * box.height])
-        else:
-            tree = cKDTree(pts)
-        _, owner = tree.query(self.samples, workers=-1)  # all cores; same owners
+        pts = self._sample_frame(x[fluid])
+        _, owner = self._tree(pts).query(self.samples, workers=_workers(len(self.samples)))
         vol = np.zeros(len(x))
         vol[np.flatnonzero(fluid)] = np.bincount(owner, minlength=pts.shape[0]) \
             * self.sample_area
         return vol
+
+    def phase_areas(self) -> np.ndarray | None:
+        """A_k, each phase's area at the current positions, or None where a fluid
+        position is not finite: the samples the fluid particles of phase k own, times
+        the sample area (the owners of :meth:`measure`'s volumes, found with less work).
+
+        The samples are taken in blocks of BLOCK_DX x BLOCK_DX spacings.  With d the
+        distance from a block's centre to its nearest fluid particle and rho the
+        block's half-diagonal, every sample of the block has its owner within d + rho
+        of itself, so within d + 2 rho of the centre; where the nearest particle of
+        every other phase is farther than that, the whole block belongs to the phase
+        of the nearest one.  Only the samples of the other blocks (those near an
+        interface) are given to their nearest particle one by one."""
+        st = self.stepper
+        n = st.state.n
+        x = st.state.x.to_numpy()[:n]
+        fluid = st.state.kind.to_numpy()[:n] == FLUID
+        if not np.isfinite(x[fluid]).all():
+            return None
+        phase = st.state.phase.to_numpy()[:n][fluid]
+        pts = self._sample_frame(x[fluid])
+        nearest = np.full((len(self._block_centre), self._nph), np.inf)
+        for k in range(self._nph):
+            if (phase == k).any():
+                nearest[:, k], _ = self._tree(pts[phase == k]).query(
+                    self._block_centre, workers=_workers(len(self._block_centre)))
+        first = nearest.argmin(axis=1)
+        reach = nearest.min(axis=1) + 2.0 * self._block_radius
+        others = np.where(np.arange(self._nph)[None, :] == first[:, None], np.inf, nearest)
+        pure = others.min(axis=1) > reach
+        counts = np.bincount(first[pure], weights=self._block_size[pure],
+                             minlength=self._nph)
+        mixed = self.samples[~pure[self._block_of]]
+        _, owner = self._tree(pts).query(mixed, workers=_workers(len(mixed)))
+        counts += np.bincount(phase[owner], minlength=self._nph)
+        return counts * self.sample_area
+
+    def _sample_frame(self, points):
+        """Points in the samples' frame (box origin at 0; wrapped in a periodic x)."""
+        box = self.box
+        pts = points - np.array([box.x0, box.y0])
+        if box.periodic_x:
+            pts[:, 0] %= box.width
+        return pts
+
+    def _tree(self, pts):
+        box = self.box
+        if box.periodic_x:
+            # periodic in x only: a y period far larger than the box never wraps
+            return cKDTree(np.clip(pts, 0, None), boxsize=[box.width, 1e6 * box.height])
+        return cKDTree(pts)
 
     def quick(self) -> dict:
         """The per-step row without areas and centroids (NaN there); see module doc."""

@@ -50,6 +50,10 @@ or g_x e_x along a periodic x axis, or all of g with three or more phases):
    + dt^2 det(grad v) (exact in 2D), so with div v = 0 every step changes areas by
    dt^2 det(grad v) (> 0 where the flow turns: a bubble's inner circulation grows the
    bubble); with the constraint the change is O(dt^3), v* standing in for v^{n+1} in J.  The source's div v* becomes div v* + dt J (both forms).
+   With ``Numerics.area_correction`` (the default) the constraint is div v^{n+1} = D_k
+   at the fluid particles of phase k, the dilatation that holds each phase's area at
+   its initial value (:mod:`.area_control`); the source's div v* becomes div v* - D_k
+   (both forms).
    With ``Numerics.pressure_form = "flux"`` steps 5 and 6 use the flux form instead
    (:mod:`.flux_pressure`): L_k(q) = div v* / dt + s L_k(c~) with pair coefficients k_ij = 2 / (rho_i + rho_j), and v^{n+1} = v* - dt G_k(q)
    + dt s G_k(c~); it stays stable at density ratios where the form above gains
@@ -103,6 +107,7 @@ from ..engine.runtime import epsilon
 from ..engine.state import FLUID, ParticleState, numpy_dtype, rounded_capacity
 from ..io.output import MEASURE_EVERY
 from . import interface
+from .area_control import AreaControl, subtract_dilatation
 from .diagnostics import Diagnostics
 from .flux_pressure import FluxPressure
 from .flux_viscous import FluxViscous
@@ -136,6 +141,7 @@ class Features:
     body_gravity: bool  # gravity g_b as a body force in v* (three or more phases, or
     # its x component along a periodic x axis; see gravity_parts)
     management: bool
+    area_correction: bool  # Numerics.area_correction with two or more phases
 
     @classmethod
     def of(cls, scene: Scene, all_stages: bool = False) -> "Features":
@@ -143,8 +149,10 @@ class Features:
         gravity = any(g != 0 for g in reduced)
         nph = len(scene.phases)
         manage = scene.numerics.manage_every > 0
+        areas = scene.numerics.area_correction and nph >= 2
         if all_stages:
-            return cls(True, True, True, True, True, nph <= 2, nph == 2, True, manage)
+            return cls(True, True, True, True, True, nph <= 2, nph == 2, True, manage,
+                       areas)
         rho, mu = scene.densities, scene.viscosities
         variable_density = bool(np.ptp(rho) > 0)
         variable_viscosity = bool(np.ptp(mu) > 0)
@@ -154,7 +162,8 @@ class Features:
                    viscous=bool(mu.max() > 0), variable_viscosity=variable_viscosity,
                    reduced_gravity=gravity,
                    buoyancy=gravity and nph == 2 and variable_density,
-                   body_gravity=any(g != 0 for g in body), management=manage)
+                   body_gravity=any(g != 0 for g in body), management=manage,
+                   area_correction=areas)
 
     @property
     def interface_force(self) -> bool:
@@ -344,9 +353,10 @@ class StepReport:
     measured: dict  # Diagnostics.measure() after the step
 
 
-# SNode trees a Stepper allocates (8 measured for the Laplace drop and for the rising
-# bubble in either pressure form), with a margin: runtime.check_room
-FIELD_TREES = 16
+# SNode trees a Stepper allocates by the end of its second step (12 measured for the
+# Laplace drop and the rising bubble, 13 for the bubble in flux form), with a margin for
+# the tables that grow later: runtime.check_room
+FIELD_TREES = 24
 FLAT_FILTER = (3.0, -3.0, 1.0)  # kappa^ = 3 B^n kappa - 3 B^2n kappa + B^3n kappa
 
 
@@ -405,6 +415,7 @@ class Stepper:
         nph = len(scene.phases)
         self.density = ti.field(float, nph)
         self.viscosity = ti.field(float, nph)
+        self.area_rates = ti.field(float, nph)  # D_k of the area correction (one tree)
         self.density.from_numpy(scene.densities.astype(numpy_dtype(self.density.dtype)))
         self.viscosity.from_numpy(scene.viscosities.astype(numpy_dtype(self.density.dtype)))
 
@@ -462,6 +473,8 @@ class Stepper:
         self.diagnostics = Diagnostics(self)
         self.last = self.diagnostics.measure()
         self.initial = dict(self.last)
+        self.area_control = AreaControl(self.diagnostics.phase_areas(), self.area_rates) \
+            if self.features.area_correction else None
 
     # ---------------------------------------------------------------- composition
     def _compose(self):
@@ -690,8 +703,7 @@ class Stepper:
     def _solve_pressure_fpm(self, move_jacobian: bool):
         s, f, ops, solver = self.state, self.fields, self.ops, self.pressure
         ops.divergence(f.vstar, f.scratch)
-        if move_jacobian:
-            self._add_move_jacobian(ops)
+        self._constraint(ops, move_jacobian)
         if self.features.variable_density:
             ops.gradient(f.rho, f.grad_rho)
         gx, gy = self._g_body
@@ -704,6 +716,18 @@ class Stepper:
             interface.add_interface_source(s.n, f.coef, f.scratch, solver.rhs)
         self._solves["pressure"] = solver.solve(rtol=self.scene.numerics.rtol)
 
+    def _constraint(self, ops, move_jacobian: bool):
+        """scratch (div v*) -= the constraint's div v^{n+1}: -dt det(grad v*) with
+        ``move_jacobian`` (the gradient of ``ops``), and D_k with the area correction."""
+        if move_jacobian:
+            self._add_move_jacobian(ops)
+        if self.area_control:
+            s, areas = self.state, self.diagnostics.phase_areas()
+            if areas is not None:  # else the step's finiteness check stops the run
+                self.area_control.update(areas, self._dt, self.max_speed)
+            subtract_dilatation(s.n, self.n_walls, s.phase, self.area_control.rates,
+                                self.fields.scratch)
+
     def _add_move_jacobian(self, ops):
         """scratch (div v*) += dt det(grad v*), with the gradient of ``ops``."""
         s, f = self.state, self.fields
@@ -715,8 +739,7 @@ class Stepper:
     def _solve_pressure_flux(self, move_jacobian: bool):
         s, f, flux = self.state, self.fields, self.flux
         flux.divergence(f.vstar, f.scratch)
-        if move_jacobian:
-            self._add_move_jacobian(flux.ops)
+        self._constraint(flux.ops, move_jacobian)
         flux.assemble(f.rho, s.x, s.kind, s.normal)
         self._solves["pressure"] = flux.solve(
             f.scratch, self._dt, f.coef, f.colour, self.features.interface_force,

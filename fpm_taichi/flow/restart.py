@@ -10,8 +10,10 @@ it holds what the next step needs and cannot recompute from them:
 * ``volume``: each particle's Voronoi area at the last full measurement (the quick
   diagnostics weight the kinetic energy with it);
 * in ``meta["restart"]``: the capacity of the particle fields, the speed that sets the
-  next dt (max |u| after the step) and the diagnostics at t = 0 (``Stepper.initial``,
-  against which the studies measure area changes).
+  next dt (max |u| after the step), the diagnostics at t = 0 (``Stepper.initial``,
+  against which the studies measure area changes) and, with
+  ``Numerics.area_correction``, the areas at t = 0 it holds and the drift it has
+  learnt (:class:`~.area_control.AreaControl`).
 
 The frames also hold c~ (``colour``, two-phase scenes) and kappa (``kappa``, with
 surface tension; NaN at t = 0, before a step computes it) for viewing
@@ -64,6 +66,9 @@ def checkpoint(stepper) -> tuple[dict, dict]:
         arrays["kappa"] = kappa if stepper.step_index else np.full(n, np.nan)
     meta = {"capacity": stepper.capacity, "max_speed": stepper.max_speed,
             "initial": stepper.initial}
+    if stepper.area_control:
+        meta["area_initial"] = stepper.area_control.initial.tolist()
+        meta["area_drift"] = stepper.area_control.drift.tolist()
     return arrays, meta
 
 
@@ -139,6 +144,8 @@ def restore(scene: Scene, path):
     stepper.step_index = frame["step"]
     stepper.max_speed = restart["max_speed"]
     stepper.initial = restart["initial"]
+    if stepper.area_control:
+        stepper.area_control.resume(restart["area_initial"], restart["area_drift"])
     return stepper
 
 

@@ -124,6 +124,13 @@ class Numerics:
         O(dt^3) per step; with div v^{n+1} = 0 (false) the move gains the area
         dt^2 det(grad v) per step wherever the flow turns (docs/validation.md,
         "Area drift of the move").
+    area_correction : each phase's area held at its initial value: the pressure
+        equation's constraint is div v^{n+1} = D_k in phase k, a uniform dilatation set
+        every step from the phase's measured area by a proportional-integral control
+        that leaves errors below 1e-3 of the area alone and moves an interface at most
+        a tenth of the fastest particle's speed (:mod:`fpm_taichi.flow.area_control`;
+        false: div v^{n+1} = 0, and the areas drift; docs/validation.md, "The area
+        correction").
     manage_every : particle management (holes, merging) every this many steps; 0 = off.
     hole_radius : a hole is a disc of this radius (in units of h) with no particle.
         The default 0.33 h (0.99 dx, h = 3 dx) finds the holes of a lattice stretched
@@ -153,6 +160,7 @@ class Numerics:
     pair_viscosity: str = "smoothed"
     mirror_walls: bool = True
     move_jacobian: bool = False
+    area_correction: bool = True
     manage_every: int = 1
     hole_radius: float = 0.33
     merge_radius: float = 0.15
@@ -166,7 +174,7 @@ class Numerics:
             checked_number(o, "dt_max", self.dt_max, low=0.0, low_open=True)
         checked_number(o, "normal_threshold", self.normal_threshold, low=0.0, low_open=True,
                 high=1.0)
-        for name in ("smooth_curvature", "mirror_walls", "move_jacobian"):
+        for name in ("smooth_curvature", "mirror_walls", "move_jacobian", "area_correction"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"Numerics.{name} must be true or false; got "
                                  f"{getattr(self, name)!r}")
