@@ -140,10 +140,13 @@ class Diagnostics:
         ix, iy = np.meshgrid(np.arange(nx) // BLOCK_SAMPLES, np.arange(ny) // BLOCK_SAMPLES)
         nbx = (nx + BLOCK_SAMPLES - 1) // BLOCK_SAMPLES
         self._block_of = (iy * nbx + ix).ravel()
-        low = np.full((self._block_of.max() + 1, 2), np.inf)
-        high = np.full_like(low, -np.inf)
-        np.minimum.at(low, self._block_of, self.samples)
-        np.maximum.at(high, self._block_of, self.samples)
+        # a block's first and last sample along each axis (rows of blocks in y, as above)
+        def corner(g, origin, first):
+            start = np.arange(0, len(g), BLOCK_SAMPLES)
+            return g[start if first else np.minimum(start + BLOCK_SAMPLES, len(g)) - 1] - origin
+
+        low, high = (np.stack(np.meshgrid(corner(gx, box.x0, first), corner(gy, box.y0, first)),
+                              axis=-1).reshape(-1, 2) for first in (True, False))
         self._block_centre = 0.5 * (low + high)
         self._block_radius = 0.5 * np.hypot(*(high - low).T)
         self._block_size = np.bincount(self._block_of).astype(float)
@@ -178,13 +181,11 @@ class Diagnostics:
         every other phase is farther than that, the whole block belongs to the phase
         of the nearest one.  Only the samples of the other blocks (those near an
         interface) are given to their nearest particle one by one."""
-        st = self.stepper
-        n = st.state.n
-        x = st.state.x.to_numpy()[:n]
-        fluid = st.state.kind.to_numpy()[:n] == FLUID
-        if not np.isfinite(x[fluid]).all():
+        copies = self._host_copies()
+        if copies is None:
             return None
-        phase = st.state.phase.to_numpy()[:n][fluid]
+        x, phase, fluid = copies
+        phase = phase[fluid]
         pts = self._sample_frame(x[fluid])
         nearest = np.full((len(self._block_centre), self._nph), np.inf)
         for k in range(self._nph):
@@ -201,6 +202,17 @@ class Diagnostics:
         _, owner = self._tree(pts).query(mixed, workers=_workers(len(mixed)))
         counts += np.bincount(phase[owner], minlength=self._nph)
         return counts * self.sample_area
+
+    def _host_copies(self):
+        """(x, phase, fluid mask) of the active particles on the host, or None where a
+        fluid position is not finite."""
+        st = self.stepper
+        n = st.state.n
+        x = st.state.x.to_numpy()[:n]
+        fluid = st.state.kind.to_numpy()[:n] == FLUID
+        if not np.isfinite(x[fluid]).all():
+            return None
+        return x, st.state.phase.to_numpy()[:n], fluid
 
     def _sample_frame(self, points):
         """Points in the samples' frame (box origin at 0; wrapped in a periodic x)."""
@@ -234,11 +246,10 @@ class Diagnostics:
         """The full row: :meth:`quick` with fresh volumes, areas and centroids."""
         st = self.stepper
         n = st.state.n
-        x = st.state.x.to_numpy()[:n]
-        phase = st.state.phase.to_numpy()[:n]
-        fluid = st.state.kind.to_numpy()[:n] == FLUID
-        if not np.isfinite(x[fluid]).all():
+        copies = self._host_copies()
+        if copies is None:
             return self.quick()
+        x, phase, fluid = copies
         vol = self._volumes(x, fluid)
         self.volumes, self.positions, self.phases, self.fluid = vol, x, phase, fluid
         padded = np.zeros(self.volume.shape[0], dtype=numpy_dtype(self.volume.dtype))
