@@ -8,15 +8,12 @@ compiled without Taichi's advanced optimization (``FPM_TAICHI_OPTIMIZE=0`` unles
 the suite's runs are short, compiling dominates them, and the results are bitwise the
 same (``fpm_taichi.engine.runtime``).
 Taichi keeps every field until the runtime restarts, and its LLVM backends hold at most
-512 groups of them (``fpm_taichi.engine.runtime``): the suite builds more Steppers than fit, so
-the runtime restarts, with the same settings, before a module when more than half of
-that room is taken (the largest module, test_flow, takes about 200).  Not more often:
-a restart costs the kernels' reload (restarting before every module measured 599 s
-against 428 s for the suite with a warm kernel cache).  But Taichi writes the kernels
-it compiled to the cache only when a runtime ends, and compiles a kernel anew for every
-new set of fields: with a cold cache (CI) every Stepper of a module compiles what the
-one before it compiled.  Modules marked ``fresh_runtime`` therefore restart before each
-test (``compiled_kernels_to_disk``).
+512 groups of them (``fpm_taichi.engine.runtime``).  A Stepper takes the fields of one
+that is gone, where one of the same shapes was built (``fpm_taichi.engine.field_pool``),
+so the suite's Steppers compile most kernels once and take few new groups; the runtime
+restarts, with the same settings, before a module only when more than half of that
+room is taken.  Not more often: a restart empties the pool, and the next Steppers
+compile (or load from the cache) what the ones before had.
 """
 
 import os
@@ -44,16 +41,3 @@ def room_for_fields(taichi_runtime):
     from fpm_taichi.engine import runtime
 
     runtime.make_room(runtime.MAX_FIELD_TREES // 2)
-
-
-@pytest.fixture(autouse=True)
-def compiled_kernels_to_disk(request, room_for_fields):
-    """Before each test of a module marked ``fresh_runtime`` (modules whose tests build
-    their own Steppers and keep no fields across tests), restart the runtime, which
-    writes the kernels compiled so far to the offline cache: with a cold cache the next
-    Stepper then loads them instead of compiling them again (module doc)."""
-    if request.node.get_closest_marker("fresh_runtime"):
-        from fpm_taichi.engine import runtime
-
-        runtime.restart()
-

@@ -59,7 +59,13 @@ def test_every_sweep_varies_resolution_and_the_numerics_that_trade_time(scene):
     assert len(sweep.points(quick=True)) == 2
 
 
-@pytest.mark.parametrize("scene", SCENES)
+# the three flow scenes' quick sweeps (about 20 s each) run in CI after the suite
+QUICK_IN_SUITE = ("poisson",)
+
+
+@pytest.mark.parametrize("scene", [
+    s if s in QUICK_IN_SUITE else
+    pytest.param(s, marks=[pytest.mark.slow, pytest.mark.smoke]) for s in SCENES])
 def test_quick_benchmark_writes_rows_front_table_and_figure(scene, tmp_path, capsys):
     from fpm_taichi.cli.main import main
 

@@ -12,7 +12,6 @@ from fpm_taichi.studies.scenes.channel import exact_velocity, poiseuille_scene, 
     two_layer_channel_scene
 from fpm_taichi.studies.theory import poiseuille_startup_velocity, two_layer_channel_velocity
 
-pytestmark = pytest.mark.fresh_runtime  # tests/conftest.py
 
 # H, a, mu_1, mu_2, rho_1, rho_2, f
 LAYERS = (1.0, 0.4, 5.0, 0.1, 10.0, 1.0, 2.0)

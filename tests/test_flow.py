@@ -13,7 +13,6 @@ from fpm_taichi.flow.scene import Numerics, Phase, Scene
 from fpm_taichi.flow.shapes import Circle, Rectangle
 from fpm_taichi.flow.simulation import SimulationUnstable, run_scene
 
-pytestmark = pytest.mark.fresh_runtime  # tests/conftest.py
 
 CAP = 4096  # one capacity for every stepper here: its kernels are compiled once (conftest)
 FREE = {s: "free-slip" for s in ("left", "right", "bottom", "top")}

@@ -15,7 +15,6 @@ from fpm_taichi.flow.scene import Numerics, Phase, Scene, pressure_form
 from fpm_taichi.flow.shapes import Circle
 from fpm_taichi.engine.state import FLUID, WALL
 
-pytestmark = pytest.mark.fresh_runtime  # tests/conftest.py
 
 
 def _operator_errors(points):

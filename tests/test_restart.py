@@ -7,7 +7,6 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from fpm_taichi.engine import runtime
 from fpm_taichi.studies.bubble_study import run_bubble
 from fpm_taichi.io.output import list_frames, read_diagnostics, read_frame
 from fpm_taichi.flow.projection import Stepper
@@ -17,7 +16,6 @@ from fpm_taichi.studies.scenes.rising_bubble import rising_bubble_scene
 from fpm_taichi.flow.shapes import Circle
 from fpm_taichi.flow.simulation import RunInterrupted, run_scene
 
-pytestmark = pytest.mark.fresh_runtime  # tests/conftest.py
 
 STEPS = 6
 DX = 1 / 16
@@ -36,11 +34,9 @@ def bubble_runs(tmp_path_factory):
     management) run to step 6 at once, and to step 3 and then resumed to 6."""
     root = tmp_path_factory.mktemp("bubble")
     whole = run_bubble(DX, root / "whole", max_steps=STEPS, frame_every=5, progress=False)
-    # a restart between runs writes the kernels to the cache: the next stepper, of the
-    # same shapes, loads them instead of compiling them again (tests/conftest.py)
-    runtime.restart()
+    # each run after the first takes the fields of the one before (field_pool): its
+    # kernels are compiled already, and the fields handed on must start as new ones do
     run_bubble(DX, root / "parts", max_steps=3, frame_every=5, progress=False)
-    runtime.restart()
     parts = run_bubble(DX, root / "parts", max_steps=STEPS, frame_every=5, progress=False,
                        resume=True)
     return root, whole, parts

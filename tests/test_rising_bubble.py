@@ -11,7 +11,6 @@ from fpm_taichi.studies.bubble_metrics import circularity, colour_on_grid, conto
     contour_measures, volume_average
 from fpm_taichi.studies.scenes.rising_bubble import rising_bubble_scene
 
-pytestmark = pytest.mark.fresh_runtime  # tests/conftest.py
 
 ALPHA = 6.25  # the solver's default weight exponent
 

@@ -10,7 +10,6 @@ from fpm_taichi.studies.interface_amplitude import (LINEAR_LIMIT, fit_growth_rat
                                             mode_amplitude, oscillation)
 from fpm_taichi.studies.scenes.rayleigh_taylor import rayleigh_taylor_scene
 
-pytestmark = pytest.mark.fresh_runtime  # tests/conftest.py
 
 K = 2 * math.pi / 0.2
 

@@ -185,8 +185,8 @@ def test_make_room_restarts_with_the_same_settings_and_frees_every_field(tmp_pat
 
 
 def test_restart_writes_the_compiled_kernels_to_the_cache(tmp_path):
-    """Taichi writes its offline cache when a runtime ends: runtime.restart() (what the
-    test modules marked fresh_runtime do) makes the kernels compiled so far loadable."""
+    """Taichi writes its offline cache when a runtime ends: runtime.restart() makes the
+    kernels compiled so far loadable."""
     result, _ = run_python(f"""
         import json, os
         from fpm_taichi.engine import runtime
@@ -210,10 +210,12 @@ def test_restart_writes_the_compiled_kernels_to_the_cache(tmp_path):
 
 
 @pytest.mark.parametrize("needed, capacity", [
-    (1, 256), (256, 256), (257, 512), (1000, 1024), (2048, 2048), (2049, 2560),
-    (4992, 5120), (5121, 6144), (7169, 8192), (8193, 10240), (600_000, 655_360)])
-def test_capacities_round_up_to_a_quarter_octave(needed, capacity):
-    """So that scenes of nearby sizes share field shapes, which key the kernel cache."""
+    (1, 256), (256, 256), (257, 512), (1000, 1024), (2048, 2048), (2049, 4096),
+    (4992, 8192), (8193, 16384), (65_536, 65_536), (65_537, 81_920), (81_921, 98_304),
+    (600_000, 655_360)])
+def test_capacities_round_up_to_a_power_of_two_then_a_quarter_octave(needed, capacity):
+    """So that scenes of nearby sizes share field shapes, which key the compiled
+    kernels (field_pool) and the kernel cache."""
     assert rounded_capacity(needed) == capacity
     with pytest.raises(ValueError, match="needed"):
         rounded_capacity(0)
@@ -318,3 +320,25 @@ def test_validation_errors_name_the_parameter(state, change, match):
     # a rejected call changes nothing
     assert state.n == 2
     assert np.array_equal(state.to_numpy()["x"], np.full((2, 2), 0.5))
+
+
+def test_a_restart_empties_the_field_pool():
+    """The fields of a runtime that ended are invalid: none is handed on after it."""
+    result, _ = run_python("""
+        import gc, json
+        from fpm_taichi.engine import field_pool, runtime
+        from fpm_taichi.engine.field_pool import allocate, owned_by
+        runtime.init("cpu", "f64", threads=1)
+        class Owner:
+            pass
+        owner = Owner()
+        with owned_by(owner):
+            allocate(float, 8)
+        del owner
+        gc.collect()
+        out = {"before": field_pool.free_fields()}
+        runtime.restart()
+        out["after"] = field_pool.free_fields()
+        print(json.dumps(out))
+    """)
+    assert result == {"before": 1, "after": 0}

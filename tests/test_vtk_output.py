@@ -12,7 +12,6 @@ from fpm_taichi.flow.shapes import Circle
 from fpm_taichi.flow.simulation import run_scene
 from fpm_taichi.io.vtk_output import SERIES_FILE, VTK_DIR, read_series, write_vtk
 
-pytestmark = pytest.mark.fresh_runtime  # tests/conftest.py
 
 
 @pytest.fixture(scope="module")

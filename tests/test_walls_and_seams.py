@@ -5,12 +5,10 @@ invisible (a scene shifted along its period gives the shifted result)."""
 import numpy as np
 import pytest
 
-from fpm_taichi.engine import runtime
 from fpm_taichi.flow.projection import Stepper
 from fpm_taichi.flow.scene import Numerics, Phase, Scene
 from fpm_taichi.flow.shapes import Circle
 
-pytestmark = pytest.mark.fresh_runtime  # tests/conftest.py
 
 CAP = 2048
 DX = 1 / 24
@@ -116,9 +114,7 @@ def test_a_drop_across_the_periodic_seam_moves_like_the_same_drop_inside():
     shift = 15 * DX
     a, x0a = advance(_drop(0.0), 6)
     sa, t_a, n_a = a.state.to_numpy(), a.t, a.n
-    # a restart writes the kernels to the cache: the second stepper, of the same shapes,
-    # loads them instead of compiling them again (tests/conftest.py)
-    runtime.restart()
+    del a  # the second stepper, of the same shapes, takes its fields (field_pool)
     b, x0b = advance(_drop(shift), 6)
     assert t_a == b.t and n_a == b.n
     sb = b.state.to_numpy()

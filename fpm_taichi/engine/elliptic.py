@@ -48,6 +48,7 @@ import numpy as np
 import taichi as ti
 
 from .domain import displacement
+from .field_pool import allocate
 from .krylov import KrylovSolver, SlotMatrix, SolveInfo, matvec
 from .lsq import (StencilGuard, cholesky_solve, guarded_factor, moment_matrix, taylor_row,
                   unit, weight)
@@ -205,23 +206,23 @@ class EllipticSolver:
         self.neumann_weight = float(neumann_weight)
         self.rcond_min = 100.0 * epsilon() if rcond_min is None else float(rcond_min)
         self.null_space = null_space
-        self.A = ti.field(float, cap)
-        self.B = ti.Vector.field(2, float, cap)
-        self.C = ti.field(float, cap)
-        self.f = ti.field(float, cap)
-        self.bc = ti.field(ti.i32, cap)
-        self.bval = ti.field(float, cap)
-        self.rhs = ti.field(float, cap)
-        self.psi = ti.field(float, cap)
-        self.diag = ti.field(float, cap)
+        self.A = allocate(float, cap)
+        self.B = allocate(ti.types.vector(2, float), cap)
+        self.C = allocate(float, cap)
+        self.f = allocate(float, cap)
+        self.bc = allocate(ti.i32, cap)
+        self.bval = allocate(float, cap)
+        self.rhs = allocate(float, cap)
+        self.psi = allocate(float, cap)
+        self.diag = allocate(float, cap)
         self.off = SlotTable(neighbors, float)  # -beta
-        self.factors = ti.Vector.field(3, float, cap)  # of c: see Rows
+        self.factors = allocate(ti.types.vector(3, float), cap)  # of c: see Rows
         self.problem = Problem(self.A, self.B, self.C, self.f, self.bc, self.bval)
         self.guard = StencilGuard(cap)
         self.krylov = KrylovSolver(cap)
         self.reducer = Reducer(cap)
-        self.scalars = ti.field(float, 1)
-        self._stats = ti.field(ti.i32, 2)  # Dirichlet rows, rows with A != 0
+        self.scalars = allocate(float, 1)
+        self._stats = allocate(ti.i32, 2)  # Dirichlet rows, rows with A != 0
         self.constant_null_space = False
         self.n = 0
 

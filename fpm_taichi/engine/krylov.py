@@ -45,6 +45,7 @@ from typing import NamedTuple
 
 import taichi as ti
 
+from .field_pool import allocate
 from .runtime import current
 from .vectors import BLOCK, Reducer, blocked_dot, blocked_sum, copy, fill
 
@@ -455,14 +456,14 @@ class KrylovSolver:
         self.capacity = int(capacity)
         names = ("r", "r0", "p", "v", "sv", "t", "phat", "shat", "tmp", "inv_diag")
         for name in names:
-            setattr(self, name, ti.field(float, self.capacity))
-        self.s = ti.field(float, NSLOTS)
+            setattr(self, name, allocate(float, self.capacity))
+        self.s = allocate(float, NSLOTS)
         # the serial iterations' work fields, one kernel argument each (the parallel
         # steps use the same fields: CG's q is v, its z is shat)
         self.bicg_work = BicgWork(self.r0, self.r, self.p, self.v, self.phat, self.sv,
                                   self.shat, self.t, self.inv_diag)
         self.cg_work = CgWork(self.p, self.v, self.r, self.shat, self.inv_diag)
-        self._first_zero = ti.field(ti.i32, ())
+        self._first_zero = allocate(ti.i32, ())
         self.reducer = Reducer(self.capacity)
         self.serial_below = serial_below
 

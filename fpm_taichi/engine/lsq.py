@@ -38,6 +38,7 @@ import numpy as np
 import taichi as ti
 
 from .domain import displacement, mirror_image
+from .field_pool import allocate
 from .state import FLUID
 
 NUNK = 6  # unknowns of the quadratic fit
@@ -191,8 +192,8 @@ class StencilGuard:
     _NONE = int(np.iinfo(np.int32).max)
 
     def __init__(self, capacity: int):
-        self.rcond = ti.field(float, capacity)
-        self.first_bad = ti.field(ti.i32, ())
+        self.rcond = allocate(float, capacity)
+        self.first_bad = allocate(ti.i32, ())
         self.fields = GuardFields(self.first_bad, self.rcond)  # the kernels' argument
 
     def reset(self):

@@ -33,6 +33,7 @@ import numpy as np
 import taichi as ti
 
 from .domain import Box, displacement
+from .field_pool import allocate, current_owner
 from .runtime import epsilon
 
 
@@ -158,17 +159,17 @@ class NeighborList:
             raise ValueError(f"width must be a positive integer; got {width!r}")
         self.capacity = int(capacity)
         self.box = box
-        self.cell_of = ti.field(ti.i32, self.capacity)
-        self.members = ti.field(ti.i32, self.capacity)
-        self.count = ti.field(ti.i32, self.capacity)
-        self._max_count = ti.field(ti.i32, ())
-        self._first_bad = ti.field(ti.i32, ())
+        self._owner = current_owner()  # of the tables that grow later (field_pool)
+        self.cell_of = allocate(ti.i32, self.capacity)
+        self.members = allocate(ti.i32, self.capacity)
+        self.count = allocate(ti.i32, self.capacity)
+        self._max_count = allocate(ti.i32, ())
+        self._first_bad = allocate(ti.i32, ())
         self.width = 0
         self.generation = 0
         self.grown = 0
-        self._tree = None
-        self._retired = []
-        self._cell_tree = None
+        self.index = None
+        self._retired = []  # see SlotTable: never free a field in use
         self._cell_capacity = 0
         self._allocate(width)
         self.set_radius(h)
@@ -198,22 +199,18 @@ class NeighborList:
         self._inv_cx = self.ncx / box.width
         self._inv_cy = self.ncy / box.height
         if self.ncell > self._cell_capacity:
-            self._retired.append(self._cell_tree)
-            builder = ti.FieldsBuilder()
-            self.cell_count = ti.field(ti.i32)
-            self.cell_start = ti.field(ti.i32)
-            self._cursor = ti.field(ti.i32)
-            builder.dense(ti.i, self.ncell).place(self.cell_count, self._cursor)
-            builder.dense(ti.i, self.ncell + 1).place(self.cell_start)
-            self._cell_tree = builder.finalize()
-            self._cell_capacity = self.ncell
+            if self._cell_capacity:
+                self._retired += [self.cell_count, self.cell_start, self._cursor]
+            # a power of two of cells, so that boxes of other sizes share the tables'
+            # shapes (and so the kernels that take them: field_pool)
+            self._cell_capacity = 1 << (self.ncell - 1).bit_length()
+            self.cell_count = allocate(ti.i32, self._cell_capacity, self._owner)
+            self.cell_start = allocate(ti.i32, self._cell_capacity + 1, self._owner)
+            self._cursor = allocate(ti.i32, self._cell_capacity, self._owner)
 
     def _allocate(self, width: int):
-        self._retired.append(self._tree)  # see SlotTable: never free a field in use
-        builder = ti.FieldsBuilder()
-        self.index = ti.field(ti.i32)
-        builder.dense(ti.ij, (self.capacity, width)).place(self.index)
-        self._tree = builder.finalize()
+        self._retired.append(self.index)
+        self.index = allocate(ti.i32, (self.capacity, width), self._owner)
         self.width = width
         self.generation += 1
 
@@ -282,19 +279,16 @@ class SlotTable:
         self.dtype = dtype
         self.components = int(components)
         self._generation = -1
-        self._tree = None
+        self._owner = current_owner()  # field_pool
         self._field = None
         self._retired = []
 
     def field(self):
         nl = self.neighbors
         if self._generation != nl.generation:
-            self._retired.append((self._tree, self._field))
-            builder = ti.FieldsBuilder()
-            self._field = self.dtype.field() if hasattr(self.dtype, "field") \
-                else ti.field(self.dtype)
+            self._retired.append(self._field)
             m = self.components
-            builder.dense(ti.ij, (m * nl.capacity, m * nl.width + m - 1)).place(self._field)
-            self._tree = builder.finalize()
+            self._field = allocate(self.dtype, (m * nl.capacity, m * nl.width + m - 1),
+                                   self._owner)
             self._generation = nl.generation
         return self._field

@@ -24,8 +24,9 @@ Choices made here, and why:
   bitwise the same.  Short runs, such as the test suite (``tests/conftest.py``), gain;
   long runs do not.
 * Taichi's LLVM backends (CPU and CUDA) hold at most ``MAX_FIELD_TREES`` = 512 live
-  SNode trees (groups of fields; a Stepper takes about 8) and free none of them until
-  the runtime restarts.  Past that limit the runtime's memory is overwritten and a later
+  SNode trees (groups of fields; a new Stepper takes about 12, one that takes the fields
+  of one that is gone, :mod:`.field_pool`, none) and free none of them until the
+  runtime restarts.  Past that limit the runtime's memory is overwritten and a later
   kernel launch crashes, or computes wrong numbers (taichi-dev/taichi#4033; seen here
   as a segmentation fault late in the test suite).  :func:`check_room`
   turns that into a clear error before a new object allocates its fields, and
@@ -129,6 +130,9 @@ def init(
         raise RuntimeNotAvailable(_NO_CUDA)
     import taichi as ti
 
+    from . import field_pool
+
+    field_pool.clear()  # the fields of the runtime that ends are invalid
     want_cuda = arch in ("cuda", "gpu", "auto")
     kwargs = dict(
         default_fp=ti.f64 if precision == "f64" else ti.f32,
@@ -200,11 +204,11 @@ def make_room(trees: int = MAX_FIELD_TREES // 2) -> bool:
 def restart() -> RuntimeInfo:
     """Restart the running runtime with its settings (arch, precision, threads, cache).
 
-    Every field and object built before is invalid afterwards.  The restart also writes
-    the kernels compiled so far to the offline cache: Taichi writes it only when a
-    runtime ends, and it compiles a kernel anew for every new set of fields, so with a
-    cold cache a second Stepper like the first compiles again (measured: 11.8 s for its
-    first step, against 2.9 s after a restart, on the 2-core VM).
+    Every field and object built before is invalid afterwards, and the field pool is
+    emptied (:mod:`.field_pool`): the next Stepper loads its kernels from the offline
+    cache (or compiles them) instead of taking the fields of one that is gone.  The
+    restart writes the kernels compiled so far to that cache: Taichi writes it only
+    when a runtime ends.
     """
     if _current is None:
         raise RuntimeError("restart() needs a running runtime: call init() first")

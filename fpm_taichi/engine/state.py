@@ -22,25 +22,34 @@ from __future__ import annotations
 import numpy as np
 import taichi as ti
 
+from .field_pool import allocate
 from .runtime import ensure_initialized
 
 FLUID = 0
 WALL = 1
 
 
-def rounded_capacity(needed: int) -> int:
-    """The smallest multiple of a quarter octave (of 2^k, 1.25 2^k, 1.5 2^k, 1.75 2^k;
-    of 256 below 2048) that holds ``needed`` particles: from 1024 up, at most a quarter
-    spare.
+POWER_OF_TWO_BELOW = 1 << 16  # capacities up to this are powers of two
 
-    Objects sized by it share their fields' shapes with those of nearby sizes.  Taichi's
-    offline kernel cache keys a kernel by the shapes of its fields, so a run whose
-    shapes an earlier run had loads its kernels instead of compiling them again.
+
+def rounded_capacity(needed: int) -> int:
+    """The capacity for ``needed`` particles: the smallest power of two (at least 256)
+    up to POWER_OF_TWO_BELOW, the smallest multiple of a quarter octave (of 2^k,
+    1.25 2^k, 1.5 2^k, 1.75 2^k) above it, at most a quarter spare there.
+
+    Objects sized by it share their fields' shapes with those of nearby sizes.  Taichi
+    keys a compiled kernel by its fields, and the offline cache by their shapes: a run
+    whose shapes an earlier one had takes that run's fields in the same process
+    (:mod:`.field_pool`), or loads its kernels from the cache in another, instead of
+    compiling them again.  Small clouds, such as the test suite's and a sweep's coarse
+    runs, share the most; their spare room costs little memory.
     """
     needed = int(needed)
     if needed < 1:
         raise ValueError(f"needed must be a positive number of particles; got {needed}")
-    quarter = 1 << max(8, (needed - 1).bit_length() - 3)
+    if needed <= POWER_OF_TWO_BELOW:
+        return max(256, 1 << (needed - 1).bit_length())
+    quarter = 1 << ((needed - 1).bit_length() - 3)
     return -(-needed // quarter) * quarter
 
 
@@ -53,12 +62,12 @@ class ParticleState:
         ensure_initialized()
         self.capacity = int(capacity)
         self.n = 0
-        self.x = ti.Vector.field(2, float, self.capacity)
-        self.v = ti.Vector.field(2, float, self.capacity)
-        self.p = ti.field(float, self.capacity)
-        self.phase = ti.field(ti.i32, self.capacity)
-        self.kind = ti.field(ti.i32, self.capacity)
-        self.normal = ti.Vector.field(2, float, self.capacity)
+        self.x = allocate(ti.types.vector(2, float), self.capacity)
+        self.v = allocate(ti.types.vector(2, float), self.capacity)
+        self.p = allocate(float, self.capacity)
+        self.phase = allocate(ti.i32, self.capacity)
+        self.kind = allocate(ti.i32, self.capacity)
+        self.normal = allocate(ti.types.vector(2, float), self.capacity)
 
     def set_particles(self, x, *, kind=None, normal=None, v=None, p=None, phase=None):
         """Replace the particles by ``len(x)`` new ones given as NumPy arrays.

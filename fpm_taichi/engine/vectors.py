@@ -16,6 +16,8 @@ it and the vector update that follows cost one kernel launch.
 
 import taichi as ti
 
+from .field_pool import allocate
+
 BLOCK = 512
 
 
@@ -98,8 +100,8 @@ class Reducer:
     """Deterministic dot products and sums of fields with up to ``capacity`` entries."""
 
     def __init__(self, capacity: int):
-        self.partial = ti.field(float, max(1, (capacity + BLOCK - 1) // BLOCK))
-        self.scratch = ti.field(float, 1)  # a result that stays on the device
+        self.partial = allocate(float, max(1, (capacity + BLOCK - 1) // BLOCK))
+        self.scratch = allocate(float, 1)  # a result that stays on the device
 
     def dot(self, a, b, n: int, out, slot: int):
         """out[slot] = sum_{i<n} a_i b_i."""

@@ -44,6 +44,7 @@ import numpy as np
 import taichi as ti
 from scipy.spatial import cKDTree
 
+from ..engine.field_pool import allocate
 from ..engine.state import FLUID, numpy_dtype
 from ..engine.vectors import BLOCK
 
@@ -155,9 +156,10 @@ class Diagnostics:
         # the fluid mask (the energy budget of the stability stop reads them)
         self.volumes = self.positions = self.phases = self.fluid = None
         cap = stepper.capacity
-        self.volume = ti.field(float, cap)  # V_i of the last full measurement
-        self._partial = ti.Vector.field(_QUICK, float, max(1, (cap + BLOCK - 1) // BLOCK))
-        self._out = ti.Vector.field(_QUICK, float, ())
+        self.volume = allocate(float, cap)  # V_i of the last full measurement
+        self._partial = allocate(ti.types.vector(_QUICK, float),
+                                 max(1, (cap + BLOCK - 1) // BLOCK))
+        self._out = allocate(ti.types.vector(_QUICK, float), ())
         self._unmeasured = {key: math.nan
                             for key in full_only_columns(stepper.scene.phases)}
 

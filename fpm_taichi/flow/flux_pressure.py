@@ -62,6 +62,7 @@ a_ij = -w_ij / sum_j w_ij over the fluid neighbours).
 import taichi as ti
 
 from ..engine.domain import NO_WALLS, displacement
+from ..engine.field_pool import allocate
 from ..engine.krylov import KrylovSolver, SlotMatrix, SolveInfo
 from ..engine.lsq import IllConditionedStencil, shepard_weight
 from ..engine.neighbors import SlotTable
@@ -185,22 +186,22 @@ class FluxPressure:
 
     def __init__(self, neighbors, alpha: float, n_walls: int, hessian: bool = False):
         cap = neighbors.capacity
-        self.wall_offset = ti.field(float, max(int(n_walls), 1))
+        self.wall_offset = allocate(float, cap)  # of the walls, as long as the particles'
         # hessian: also the second-derivative stencils, for a flux viscous solve that
         # shares these stencils (:mod:`.flux_viscous`, implicit transpose term)
         self.ops = DerivativeOperators(neighbors, alpha, fit="difference", hessian=hessian)
         self.n_walls = int(n_walls)
-        self.psi = ti.field(float, cap)
-        self.rhs = ti.field(float, cap)
-        self.diag = ti.field(float, cap)
+        self.psi = allocate(float, cap)
+        self.rhs = allocate(float, cap)
+        self.diag = allocate(float, cap)
         self.off = SlotTable(neighbors, float)
-        self.lap_c = ti.field(float, cap)
-        self.grad_q = ti.Vector.field(2, float, cap)
-        self.grad_c = ti.Vector.field(2, float, cap)
+        self.lap_c = allocate(float, cap)
+        self.grad_q = allocate(ti.types.vector(2, float), cap)
+        self.grad_c = allocate(ti.types.vector(2, float), cap)
         self.krylov = KrylovSolver(cap)
         self.reducer = Reducer(cap)
-        self.scalars = ti.field(float, 2)
-        self._first_bad = ti.field(ti.i32, ())
+        self.scalars = allocate(float, 2)
+        self._first_bad = allocate(ti.i32, ())
         self.mean_diagonal = 0.0
         self.rho = self.normal = self.x = self.kind = None
 

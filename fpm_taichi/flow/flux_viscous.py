@@ -98,6 +98,7 @@ tangential component, a_ij = -w_ij / sum_j w_ij over the fluid neighbours).
 import taichi as ti
 
 from ..engine.clouds import FREE
+from ..engine.field_pool import allocate
 from ..engine.krylov import KrylovSolver, SlotMatrix, SolveInfo
 from ..engine.neighbors import SlotTable
 from ..engine.operators import DerivativeOperators
@@ -268,20 +269,20 @@ class FluxViscous:
                                               hessian=self.implicit)
         self.n_walls = int(n_walls)
         self.fixed = fixed
-        self.psi = [ti.field(float, cap) for _ in range(2)]
-        self.phase_mu = ti.field(float, cap) if pair_viscosity == "phase" else None
-        self.rhs = ti.field(float, cap)
-        self.transpose = ti.field(float, cap)
-        self.flux = ti.Vector.field(2, float, cap)
-        self.grad = [ti.Vector.field(2, float, cap) for _ in range(2)]
+        self.psi = [allocate(float, cap) for _ in range(2)]
+        self.phase_mu = allocate(float, cap) if pair_viscosity == "phase" else None
+        self.rhs = allocate(float, cap)
+        self.transpose = allocate(float, cap)
+        self.flux = allocate(ti.types.vector(2, float), cap)
+        self.grad = [allocate(ti.types.vector(2, float), cap) for _ in range(2)]
         self.krylov = KrylovSolver(cap)
-        self.diag = ti.field(float, cap)
+        self.diag = allocate(float, cap)
         self.off = SlotTable(neighbors, float)
         if self.implicit:
-            self.coupled = ti.field(float, 2 * cap)
-            self.coupled_rhs = ti.field(float, 2 * cap)
-            self.coupled_diag = ti.field(float, 2 * cap)
-            self.coupled_count = ti.field(ti.i32, 2 * cap)
+            self.coupled = allocate(float, 2 * cap)
+            self.coupled_rhs = allocate(float, 2 * cap)
+            self.coupled_diag = allocate(float, 2 * cap)
+            self.coupled_count = allocate(ti.i32, 2 * cap)
             self.coupled_index = SlotTable(neighbors, ti.i32, components=2)
             self.coupled_off = SlotTable(neighbors, float, components=2)
             self.coupled_krylov = KrylovSolver(2 * cap)

@@ -29,6 +29,7 @@ import numpy as np
 import taichi as ti
 
 from ..engine.domain import NO_WALLS, Box, displacement
+from ..engine.field_pool import allocate
 from ..engine.lsq import shepard_weight
 from ..engine.state import FLUID, ParticleState
 
@@ -188,13 +189,13 @@ class ParticleManager:
         self.margin = 0.25 * dx
         self.cap = max(256, capacity // 20)  # candidates per step (the rest: next step)
         cap = self.cap
-        self.found = ti.field(ti.i32, ())
-        self.key = ti.field(ti.i32, cap)
-        self.cx = ti.Vector.field(2, float, cap)
-        self.cv = ti.Vector.field(2, float, cap)
-        self.cp = ti.field(float, cap)
-        self.cphase = ti.field(ti.i32, cap)
-        self.pair = ti.Vector.field(2, ti.i32, cap)
+        self.found = allocate(ti.i32, ())
+        self.key = allocate(ti.i32, cap)
+        self.cx = allocate(ti.types.vector(2, float), cap)
+        self.cv = allocate(ti.types.vector(2, float), cap)
+        self.cp = allocate(float, cap)
+        self.cphase = allocate(ti.i32, cap)
+        self.pair = allocate(ti.types.vector(2, ti.i32), cap)
         self.candidates = Candidates(self.found, self.key, self.cx, self.cv, self.cp,
                                      self.cphase)
 

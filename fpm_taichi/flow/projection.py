@@ -101,6 +101,7 @@ from ..engine import runtime, vectors
 from ..engine.clouds import BOTTOM, FIXED, FREE, LEFT, RIGHT, TOP
 from ..engine.domain import wall_lines
 from ..engine.elliptic import DIRICHLET, INTERIOR, NEUMANN, EllipticSolver
+from ..engine.field_pool import allocate, owned_by
 from ..engine.neighbors import NeighborList
 from ..engine.operators import DerivativeOperators
 from ..engine.runtime import epsilon
@@ -375,6 +376,12 @@ class Stepper:
 
     def __init__(self, scene: Scene, particles: InitialParticles | None = None,
                  capacity: int | None = None, all_stages: bool = False):
+        # the fields of a Stepper that is gone, where one of the same shapes was built:
+        # its kernels are compiled already (fpm_taichi.engine.field_pool)
+        with owned_by(self):
+            self._build(scene, particles, capacity, all_stages)
+
+    def _build(self, scene, particles, capacity, all_stages):
         runtime.ensure_initialized()
         runtime.check_room(FIELD_TREES, "Stepper")
         self.scene = scene
@@ -396,26 +403,30 @@ class Stepper:
         self.ops = DerivativeOperators(self.neighbors, num.alpha)
         self.rcond_min = 100.0 * epsilon()
 
-        nw = max(self.n_walls, 1)
         comp = wall_components(particles.side[: self.n_walls], scene.walls)
         side = particles.side[: self.n_walls]
         self.wall_side = np.array(side)  # the wall-side bits of the wall particles
         normal_axis = np.column_stack([(side & (LEFT | RIGHT)) != 0,
                                        (side & (BOTTOM | TOP)) != 0])
-        self.fixed = ti.Vector.field(2, ti.i32, nw)
-        self.wall_normal_axis = ti.Vector.field(2, ti.i32, nw)
-        self.wall_speed = ti.Vector.field(2, float, nw)
+        # one entry per wall particle (they come first), in fields as long as the
+        # particles' so that scenes with other numbers of walls share their shapes
+        # (and so the kernels that take them: fpm_taichi.engine.field_pool)
+        self.fixed = allocate(ti.types.vector(2, ti.i32), cap)
+        self.wall_normal_axis = allocate(ti.types.vector(2, ti.i32), cap)
+        self.wall_speed = allocate(ti.types.vector(2, float), cap)
         speed = wall_speeds(side, normal_axis, scene.wall_velocity)
         self._wall_speed_max = float(np.linalg.norm(speed, axis=1).max(initial=0.0))
         if self.n_walls:
-            fixed = np.where(comp, FIXED, FREE).astype(np.int32)
-            self.fixed.from_numpy(fixed)
-            self.wall_normal_axis.from_numpy(normal_axis.astype(np.int32))
-            self.wall_speed.from_numpy(speed.astype(numpy_dtype(self.wall_speed.dtype)))
+            for field, rows in ((self.fixed, np.where(comp, FIXED, FREE)),
+                                (self.wall_normal_axis, normal_axis),
+                                (self.wall_speed, speed)):
+                padded = np.zeros(field.shape + (2,), dtype=numpy_dtype(field.dtype))
+                padded[: self.n_walls] = rows
+                field.from_numpy(padded)
         nph = len(scene.phases)
-        self.density = ti.field(float, nph)
-        self.viscosity = ti.field(float, nph)
-        self.area_rates = ti.field(float, nph)  # D_k of the area correction (one tree)
+        self.density = allocate(float, nph)
+        self.viscosity = allocate(float, nph)
+        self.area_rates = allocate(float, nph)  # D_k of the area correction
         self.density.from_numpy(scene.densities.astype(numpy_dtype(self.density.dtype)))
         self.viscosity.from_numpy(scene.viscosities.astype(numpy_dtype(self.density.dtype)))
 
@@ -455,9 +466,9 @@ class Stepper:
         # only while some particle within 3 h of a wall sees both phases (the mirror
         # kernels are compiled only for scenes where that happens)
         self._walls = ti.math.vec4(*wall_lines(box))
-        self._contact = ti.field(ti.i32, ())
+        self._contact = allocate(ti.i32, ())
         self._mirror = (self._walls, 0)
-        self._counter = ti.field(ti.i32, ())
+        self._counter = allocate(ti.i32, ())
         self._unknown_from_p = False  # set by particle management (_manage)
         self.t = 0.0
         self.step_index = 0
@@ -779,8 +790,8 @@ class _Fields:
     """Per-particle work and derived fields of the stepper."""
 
     def __init__(self, cap: int):
-        scalar = lambda: ti.field(float, cap)  # noqa: E731
-        vector = lambda: ti.Vector.field(2, float, cap)  # noqa: E731
+        scalar = lambda: allocate(float, cap)  # noqa: E731
+        vector = lambda: allocate(ti.types.vector(2, float), cap)  # noqa: E731
         self.rho, self.mu, self.colour = scalar(), scalar(), scalar()
         self.kappa_raw, self.kappa = scalar(), scalar()
         self.phi_raw, self.phi, self.coef = scalar(), scalar(), scalar()
@@ -790,5 +801,5 @@ class _Fields:
             vector()
         self.grad_mu, self.grad_rho, self.grad_p = vector(), vector(), vector()
         self.grad_vx, self.grad_vy, self.vstar = vector(), vector(), vector()
-        self.has_normal = ti.field(ti.i32, cap)
-        self.near_band = ti.field(ti.i32, cap)  # interface.mark_band
+        self.has_normal = allocate(ti.i32, cap)
+        self.near_band = allocate(ti.i32, cap)  # interface.mark_band

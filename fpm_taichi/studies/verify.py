@@ -29,6 +29,7 @@ import numpy as np
 from ..engine.clouds import BOTTOM, LEFT, RIGHT, TOP, Cloud, jittered_box
 from ..engine.domain import Box
 from ..engine.elliptic import DIRICHLET, INTERIOR, NEUMANN, EllipticSolver
+from ..engine.field_pool import owned_by
 from ..engine.neighbors import NeighborList
 from ..engine.state import WALL, ParticleState, numpy_dtype
 
@@ -125,10 +126,13 @@ class ManufacturedSolver:
 
     def __init__(self, capacity: int, finest_h: float, pde_weight: float = 1.0):
         self.capacity = capacity
-        self.state = ParticleState(capacity)
-        self.neighbors = NeighborList(capacity, UNIT_SQUARE, finest_h)
-        self.solver = EllipticSolver(self.neighbors, pde_weight=pde_weight,
-                                     neumann_weight=pde_weight)
+        # the fields of a solver that is gone, where one of the same shapes was built
+        # (fpm_taichi.engine.field_pool): a second sweep compiles nothing again
+        with owned_by(self):
+            self.state = ParticleState(capacity)
+            self.neighbors = NeighborList(capacity, UNIT_SQUARE, finest_h)
+            self.solver = EllipticSolver(self.neighbors, pde_weight=pde_weight,
+                                         neumann_weight=pde_weight)
 
     def solve(self, problem: Problem, cloud: Cloud, h_factor: float, method="bicgstab",
               rtol=1e-12):
