@@ -26,6 +26,7 @@ class Owner:
 
 
 def test_fields_outside_an_owner_are_never_handed_on():
+    gc.collect()  # the owners of the tests before, dead in reference cycles, give back
     before = field_pool.free_fields()
     assert field_pool.current_owner() is None
     plain = allocate(float, 41)

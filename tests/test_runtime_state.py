@@ -342,3 +342,25 @@ def test_a_restart_empties_the_field_pool():
         print(json.dumps(out))
     """)
     assert result == {"before": 1, "after": 0}
+
+
+def test_init_with_the_running_settings_keeps_the_runtime_and_its_fields():
+    """The CLI's main starts its runtime with init: run inside a process that has one
+    with the same settings (the tests), it must not restart it; other settings do."""
+    result, _ = run_python("""
+        import json
+        from fpm_taichi.engine import runtime
+        from fpm_taichi.engine.state import ParticleState
+        first = runtime.init("cpu", "f64", threads=1)
+        state = ParticleState(4)
+        state.set_particles([[0.25, 0.5]])
+        trees = runtime.field_trees()
+        same = runtime.init("cpu", "f64", threads=1)
+        out = {"kept": same is first, "trees": runtime.field_trees() == trees,
+               "x": state.to_numpy()["x"].tolist()}
+        other = runtime.init("cpu", "f64", threads=2)
+        out["restarted"] = other is not first and runtime.field_trees() == 0
+        print(json.dumps(out))
+    """)
+    assert result == {"kept": True, "trees": True, "x": [[0.25, 0.5]], "restarted": True}
+

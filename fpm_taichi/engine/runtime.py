@@ -62,6 +62,7 @@ class RuntimeInfo:
 
 
 _current: RuntimeInfo | None = None
+_started_with: tuple | None = None  # the settings of the running runtime's init
 _NO_CUDA = ("arch='cuda' was requested but no usable CUDA device/driver was found; "
             "use arch='cpu', or arch='auto' to fall back to the CPU automatically")
 
@@ -121,11 +122,23 @@ def init(
     quiet : bool
         Suppress the fallback message of ``auto``.
 
-    Restarting invalidates every field created before: build new objects afterwards.
+    A call with the settings of the running runtime (those of its own init, and the
+    same ``FPM_TAICHI_OPTIMIZE``) keeps it, with its fields and compiled kernels: a
+    command run in a process that runs another (the CLI's ``main`` in the tests) loses
+    nothing.  Other settings restart it, which invalidates every field created before:
+    build new objects afterwards.
     """
-    global _current
     _validate(arch, precision, threads)
-    optimize = optimize_kernels()
+    settings = (arch, precision, threads, cache_dir, optimize_kernels())
+    if _current is not None and settings == _started_with:
+        return _current
+    return _start(settings, quiet)
+
+
+def _start(settings: tuple, quiet: bool) -> RuntimeInfo:
+    """Start the runtime with ``settings`` (those of :func:`init`), ending a running one."""
+    global _current, _started_with
+    arch, precision, threads, cache_dir, optimize = settings
     if arch == "cuda" and not cuda_available():  # refuse before touching a running runtime
         raise RuntimeNotAvailable(_NO_CUDA)
     import taichi as ti
@@ -157,6 +170,7 @@ def init(
     cpu_threads = ti.lang.impl.current_cfg().cpu_max_num_threads if got == "cpu" else None
     _current = RuntimeInfo(arch=got, precision=precision, threads=cpu_threads,
                            requested_arch=arch, cache_dir=cache_dir)
+    _started_with = settings
     return _current
 
 
@@ -212,9 +226,7 @@ def restart() -> RuntimeInfo:
     """
     if _current is None:
         raise RuntimeError("restart() needs a running runtime: call init() first")
-    info = _current
-    return init(info.requested_arch, info.precision, threads=info.threads,
-                cache_dir=info.cache_dir, quiet=True)
+    return _start(_started_with, quiet=True)
 
 
 def cuda_available() -> bool:
