@@ -209,7 +209,8 @@ class NeighborList:
             self._cursor = allocate(ti.i32, self._cell_capacity, self._owner)
 
     def _allocate(self, width: int):
-        self._retired.append(self.index)
+        if self.index is not None:
+            self._retired.append(self.index)
         self.index = allocate(ti.i32, (self.capacity, width), self._owner)
         self.width = width
         self.generation += 1
@@ -286,7 +287,8 @@ class SlotTable:
     def field(self):
         nl = self.neighbors
         if self._generation != nl.generation:
-            self._retired.append(self._field)
+            if self._field is not None:
+                self._retired.append(self._field)
             m = self.components
             self._field = allocate(self.dtype, (m * nl.capacity, m * nl.width + m - 1),
                                    self._owner)
