@@ -15,6 +15,7 @@ box shares every field but the cell tables'.
 """
 
 import argparse
+import os
 import tempfile
 import time
 
@@ -27,8 +28,6 @@ def main(argv=None):
     parser.add_argument("--optimize", choices=("0", "1"), default="0",
                         help="FPM_TAICHI_OPTIMIZE for the run (default 0, as the tests)")
     args = parser.parse_args(argv)
-    import os
-
     os.environ["FPM_TAICHI_OPTIMIZE"] = args.optimize
     from fpm_taichi.engine import runtime
 

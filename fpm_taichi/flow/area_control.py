@@ -107,8 +107,9 @@ class AreaControl:
         worst = float(error.max(initial=0.0))
         share = 1.0 - TOLERANCE / worst if worst > TOLERANCE else 0.0
         excess = np.where(live, share * (self.initial - areas), 0.0)
-        drift = self.drift + excess / (INTEGRAL_STEPS * dt)
-        rates = np.where(live, (excess / (RELAXATION_STEPS * dt) + drift) / safe, 0.0)
+        # J_k as updated before the speed limit scales this step's gain
+        rates = np.where(live, (excess / (RELAXATION_STEPS * dt)
+                                + (self.drift + excess / (INTEGRAL_STEPS * dt))) / safe, 0.0)
         # the speed the dilatations move an interface at, at most (a disc's, D sqrt(A / 4 pi))
         moving = float((np.abs(rates) * np.sqrt(safe / (4.0 * np.pi))).max(initial=0.0))
         limit = SPEED_SHARE * speed
