@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from fpm_taichi.flow.scene import Numerics
 from fpm_taichi.studies import curvature_study as cs
 
 SHAPES = [cs.PerturbedCircle(0.25, 0.05, m, 0.5, 0.5) for m in cs.MODES] \
@@ -117,19 +118,23 @@ def test_bad_resolutions_are_a_clear_error():
 # ------------------------------------------------------------------ real clouds
 @pytest.fixture(scope="module")
 def clouds():
-    """Circle at R/dx = 12; mode 4 at R/dx = 12 and 18 (the default smoothing only)."""
+    """Circle at R/dx = 12; mode 4 at R/dx = 12 and 18; the circle at R/dx = 12 with the
+    fitted seeding (the default smoothing only)."""
     centre = lambda n: cs.box_side(n) / 2  # noqa: E731
     default = (cs.DEFAULT_SMOOTHING,)
     circle = cs.measure_shape(cs.PerturbedCircle(0.25, cx=centre(12), cy=centre(12)), 12,
                               smoothings=default)
+    fitted = cs.measure_shape(
+        cs.PerturbedCircle(0.25, cx=centre(12), cy=centre(12)), 12, smoothings=default,
+        numerics=Numerics(seeding="fitted"))
     mode4 = {n: cs.measure_shape(cs.PerturbedCircle(0.25, cs.EPSILON, 4, centre(n),
                                                     centre(n)), n, smoothings=default)
              for n in (12, 18)}
-    return circle, mode4
+    return circle, mode4, fitted
 
 
 def test_circle_cloud_mean_curvature_within_two_percent(clouds):
-    circle, _ = clouds
+    circle, _, _ = clouds
     key = cs.DEFAULT_KEY
     assert abs(circle["kappa"]["raw"]["mean_error"]) < 0.02
     assert abs(circle["kappa"][key]["mean_error"]) < 0.02
@@ -138,8 +143,18 @@ def test_circle_cloud_mean_curvature_within_two_percent(clouds):
     assert circle["interface_particles"] > 2 * math.pi * 12
 
 
+def test_rows_along_the_circle_put_its_normal_ten_times_closer(clouds):
+    """The lattice's staircase leaves the normal 4.4 degrees off (RMS) at R/dx = 12;
+    the fitted seeding's rows 0.11 (docs/validation.md, "Rows along the interface")."""
+    circle, _, fitted = clouds
+    assert circle["normal"]["rms_deg"] > 3.0
+    assert fitted["normal"]["rms_deg"] < 0.1 * circle["normal"]["rms_deg"]
+    assert fitted["kappa"]["raw"]["l2_error"] < 0.25 * circle["kappa"]["raw"]["l2_error"]
+    assert abs(fitted["kappa"][cs.DEFAULT_KEY]["mean_error"]) < 0.01
+
+
 def test_mode_4_raw_amplitude_converges_and_smoothing_flattens_it(clouds):
-    _, mode4 = clouds
+    _, mode4, _ = clouds
     key = cs.DEFAULT_KEY
     raw = {n: row["kappa"]["raw"]["mode_ratio"] for n, row in mode4.items()}
     assert abs(raw[18] - 1) < abs(raw[12] - 1)
@@ -182,7 +197,7 @@ def test_flat_filter_is_three_gaussian_filters_combined():
 
 
 def test_table_and_figure_of_real_rows(clouds, tmp_path):
-    circle, mode4 = clouds
+    circle, mode4, _ = clouds
     rows = [circle, *mode4.values()]
     text = cs.table(rows)
     assert text.count("\n") == len(rows) + 1

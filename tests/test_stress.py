@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from fpm_taichi.flow.scene import Numerics
 from fpm_taichi.studies import stress
 from fpm_taichi.studies.stress import FACTORS, SCENES, StressCase
 
@@ -53,6 +54,16 @@ def test_scenes_have_their_densities_viscosities_and_interface(scene):
                 if n in key and key[n] != k)
     assert edges * dx * (math.pi / 4 if scene != "falling-column" else 1) == \
         pytest.approx(length, rel=0.1)
+
+
+def test_numerics_given_to_a_case_keep_its_dt_factors():
+    """``stress --set``: the given Numerics, with the case's dt safety applied to them."""
+    case = StressCase("rising-bubble", dt_safety=0.5)
+    built, _ = stress.build(case, Numerics(seeding="fitted", cfl=0.3))
+    assert built.numerics.seeding == "fitted"
+    assert built.numerics.cfl == pytest.approx(0.15)
+    assert built.numerics.capillary_safety == pytest.approx(0.25)
+    assert stress.build(case)[0].numerics.seeding == "lattice"
 
 
 def test_energy_bound_is_interface_energy_plus_the_fall_to_the_lowest_corner():
@@ -139,6 +150,8 @@ def test_stress_command_refuses_unknown_scenes_and_reduced_with_scenes(capsys):
     assert "--scenes takes names from static-drop" in capsys.readouterr().err
     assert main(["stress", "--reduced", "--scenes", "static-drop"]) == 2
     assert "--reduced is a fixed set of cases" in capsys.readouterr().err
+    assert main(["stress", "--reduced", "--set", "seeds=fitted"]) == 2
+    assert "--set takes NAME=VALUE" in capsys.readouterr().err
 
 
 @pytest.mark.slow  # 75 cases of 1,000 steps: about 47 minutes on one core of the 2-core VM

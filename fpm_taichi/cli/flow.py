@@ -178,6 +178,9 @@ def add_commands(commands):
                     "met.")
     curvature.add_argument("--resolutions", type=number_list, default=[12.0, 25.0, 50.0],
                            help="particles per radius R/dx (default 12,25,50; at least 6)")
+    _set_option(curvature, "a Numerics choice for every cloud, e.g. --set seeding=lattice "
+                           "(repeatable; the study sets curvature_filter and "
+                           "curvature_passes itself)")
     _study_outputs(curvature, "the mode-ratio and profile figure")
 
     channel = vkinds.add_parser(
@@ -217,6 +220,8 @@ def add_commands(commands):
     stress.add_argument("--table", type=Path, default=None, metavar="FILE",
                         help="write the Markdown table here")
     stress.add_argument("--quiet", action="store_true", help="no line per case")
+    _set_option(stress, "a Numerics choice for every case, e.g. --set seeding=fitted "
+                        "(repeatable; the cases scale the dt safety factors)")
     runtime_options(stress)
     stress.set_defaults(kind=None)
 
@@ -584,7 +589,7 @@ def curvature_command(args):
     resolutions = check_resolutions(args.resolutions)
     info = _init(args)
     start = time.perf_counter()
-    rows = study(resolutions, progress=not args.quiet)
+    rows = study(resolutions, progress=not args.quiet, numerics=_numerics(args.set))
     met = _report_study(args, info, start, rows, table, figure, targets_met)
     if met is None:
         print(f"curvature: R/dx = {TARGET_RESOLUTION} is not among the resolutions, so "
@@ -624,13 +629,15 @@ def stress_command(args):
     if args.reduced and scenes is not None:
         raise ValueError("--reduced is a fixed set of cases: leave out --scenes")
     cases = list(REDUCED) if args.reduced else matrix(scenes)
+    numerics = _numerics(args.set)
     info = _init(args)
     start = time.perf_counter()
 
     def write(rows):  # the cases run so far, rewritten after each
         _write_record(args, info, start, rows, table(rows), cases=len(cases))
 
-    rows = run_matrix(cases, args.steps or STEPS, progress=not args.quiet, on_row=write)
+    rows = run_matrix(cases, args.steps or STEPS, progress=not args.quiet, on_row=write,
+                      numerics=numerics)
     print(table(rows))
     crashed = [r["label"] for r in rows if r["outcome"] == "crashed"]
     if crashed:

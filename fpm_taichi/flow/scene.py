@@ -30,8 +30,9 @@ import numpy as np
 
 from ..engine.clouds import BOTTOM, LEFT, RIGHT, TOP, jittered_box
 from ..engine.domain import Box
-from ..engine.state import WALL
+from ..engine.state import FLUID, WALL
 from .checks import checked_number
+from .seeding import fitted_particles
 from .shapes import as_shape, shape_from_table
 
 SIDES = ("left", "right", "bottom", "top")
@@ -44,6 +45,7 @@ VISCOUS_FORMS = ("fpm", "flux")
 TRANSPOSE_FORMS = ("explicit", "implicit")  # Numerics.viscous_transpose
 PAIR_VISCOSITIES = ("smoothed", "phase")  # Numerics.pair_viscosity
 CURVATURE_FILTERS = ("gaussian", "flat")  # Numerics.curvature_filter
+SEEDINGS = ("lattice", "fitted")  # Numerics.seeding
 MAX_PARTICLES = 1e8  # more than one device holds: a dx beyond it is a typing error
 
 
@@ -139,6 +141,13 @@ class Numerics:
         could stretch until least squares degenerated (docs/validation.md, "The cloud
         stretches below the bubble").
     merge_radius : same-phase particles closer than this (in units of h) are merged.
+    seeding : the initial particles: "lattice" (the lattice alone, whose rows meet a
+        curved interface in steps) or "fitted" (the lattice, with rows laid along each
+        phase region that has a signed distance, a circle, a union of circles or a
+        function region given one: :mod:`fpm_taichi.flow.seeding`).  Fitted rows make
+        the static curvature converge and static drops 7 to 46 times quieter, but
+        the rising bubble's least circularity 2 % lower (docs/validation.md, "Rows
+        along the interface"): an option, not the default.
     """
 
     alpha: float = 6.25
@@ -164,6 +173,7 @@ class Numerics:
     manage_every: int = 1
     hole_radius: float = 0.33
     merge_radius: float = 0.15
+    seeding: str = "lattice"
 
     def __post_init__(self):
         o = "Numerics"
@@ -191,9 +201,11 @@ class Numerics:
         if self.viscous_form not in VISCOUS_FORMS:
             raise ValueError(f"Numerics.viscous_form must be one of "
                              f"{', '.join(VISCOUS_FORMS)}; got {self.viscous_form!r}")
-        if self.curvature_filter not in CURVATURE_FILTERS:
-            raise ValueError(f"Numerics.curvature_filter must be one of "
-                             f"{', '.join(CURVATURE_FILTERS)}; got {self.curvature_filter!r}")
+        for name, allowed in (("curvature_filter", CURVATURE_FILTERS),
+                              ("seeding", SEEDINGS)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"Numerics.{name} must be one of {', '.join(allowed)}; "
+                                 f"got {getattr(self, name)!r}")
         for name, allowed, default in (("viscous_transpose", TRANSPOSE_FORMS, "explicit"),
                                        ("pair_viscosity", PAIR_VISCOSITIES, "smoothed")):
             value = getattr(self, name)
@@ -431,13 +443,17 @@ class Scene:
         return inside
 
     def initial_particles(self) -> InitialParticles:
-        """The lattice, its wall particles, the phases and the initial velocity."""
+        """The lattice (with rows along the interfaces if ``Numerics.seeding`` is
+        "fitted"), its wall particles, the phases and the initial velocity.  The jitter
+        moves every fluid particle, the lattice's and the fitted rows'."""
         box = self.box
         m = int(round(box.width / self.dx))
         cloud = jittered_box(box, m, jitter=self.jitter, seed=self.seed)
         order = np.argsort(cloud.kind != WALL, kind="stable")  # wall particles first
         x, kind = cloud.x[order], cloud.kind[order]
         normal, side = cloud.normal[order], cloud.side[order]
+        if self.numerics.seeding == "fitted":
+            x, kind, normal, side = self._fitted(x, kind, normal, side)
         fluid = kind != WALL
         phase = np.where(fluid, 0, -1).astype(np.int32)
         for k, ph in enumerate(self.phases[1:], start=1):
@@ -462,6 +478,20 @@ class Scene:
         else:
             v[fluid] = self.velocity
         return InitialParticles(x=x, v=v, kind=kind, phase=phase, normal=normal, side=side)
+
+    def _fitted(self, x, kind, normal, side):
+        """The lattice with the rows of :func:`~fpm_taichi.flow.seeding.fitted_particles`
+        in place of its particles near the interfaces, jittered like it."""
+        keep, added = fitted_particles(x, kind != WALL, [ph.region for ph in self.phases],
+                                       self.box, self.dx)
+        if self.jitter > 0:
+            rng = np.random.default_rng([self.seed, 1])
+            added = added + rng.uniform(-self.jitter, self.jitter, added.shape) * self.dx
+        m = len(added)
+        return (np.concatenate([x[keep], added]),
+                np.concatenate([kind[keep], np.full(m, FLUID, dtype=kind.dtype)]),
+                np.concatenate([normal[keep], np.zeros((m, 2))]),
+                np.concatenate([side[keep], np.zeros(m, dtype=side.dtype)]))
 
     @staticmethod
     def _pairs(name, fn, points):

@@ -8,6 +8,10 @@ Every shape is a frozen dataclass with
 * ``bounds()``: (x0, y0, x1, y1) of a box holding the shape (infinite for a half-plane),
 
 so a scene can check that a shape meets its domain before any particle is made.
+:func:`signed_distance` gives, where a shape has one, its signed distance (negative
+inside), along whose level sets :mod:`fpm_taichi.flow.seeding` lays the particles of
+the interface: a circle's is exact, a union's is the smallest of its members', and a
+function region takes one as ``distance``.
 """
 
 from __future__ import annotations
@@ -41,6 +45,10 @@ class Circle:
 
     def contains(self, x, y):
         return (x - self.cx) ** 2 + (y - self.cy) ** 2 <= self.radius ** 2
+
+    def distance(self, x, y):
+        """|(x, y) - (cx, cy)| - radius."""
+        return np.hypot(x - self.cx, y - self.cy) - self.radius
 
     def bounds(self):
         r = self.radius
@@ -118,13 +126,20 @@ class Union:
 
 @dataclass(frozen=True)
 class Function:
-    """Points where ``fn(x, y)`` is true; ``fn`` takes and returns NumPy arrays."""
+    """Points where ``fn(x, y)`` is true; ``fn`` takes and returns NumPy arrays.
+
+    ``distance``, if given, is the signed distance to the region's boundary (negative
+    inside, |grad| = 1 near the boundary), a function of NumPy arrays (x, y)."""
 
     fn: Callable
+    distance: Callable | None = None
 
     def __post_init__(self):
         if not callable(self.fn):
             raise ValueError(f"Function needs a callable fn(x, y); got {self.fn!r}")
+        if self.distance is not None and not callable(self.distance):
+            raise ValueError(f"Function.distance must be None or a callable "
+                             f"distance(x, y); got {self.distance!r}")
 
     def contains(self, x, y):
         inside = np.asarray(self.fn(x, y))
@@ -139,6 +154,24 @@ class Function:
 
 
 SHAPES = (Circle, Rectangle, HalfPlane, Union, Function)
+
+
+def signed_distance(shape) -> Callable | None:
+    """The signed distance d(x, y) of ``shape`` (negative inside), or None where it has
+    none (rectangles and half planes, whose straight sides the lattice already follows;
+    a union holding one of them; a function region given no ``distance``).  A union's
+    is min_k d_k: exact outside it and on its level sets that stay clear of where its
+    members meet."""
+    if isinstance(shape, Circle):
+        return shape.distance
+    if isinstance(shape, Function):
+        return shape.distance
+    if isinstance(shape, Union):
+        members = [signed_distance(s) for s in shape.shapes]
+        if any(d is None for d in members):
+            return None
+        return lambda x, y: np.min([d(x, y) for d in members], axis=0)
+    return None
 
 
 def as_shape(region):

@@ -18,6 +18,11 @@ clouds, no time step.
 
   is mostly mode 2 in the polar angle (kappa R from 0.51 to 1.95).
 
+**Clouds**: the lattice, phase 1 on the particles inside the shape (a staircase);
+with ``Numerics(seeding="fitted")`` (``--set seeding=fitted``) rows along the level
+sets of the exact distance to the curve (:func:`signed_distance`) in its place within
+4 dx of the curve (:mod:`fpm_taichi.flow.seeding`).
+
 **Where the exact curvature is taken.**  At the closest point of the exact curve (the
 foot of the particle), found by a search over 2048 parameter values and Newton steps on
 (c(t) - x) . c'(t) = 0.  The computed normal grad c~ / |grad c~| at a particle is the
@@ -56,7 +61,8 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from functools import partial
 
 import numpy as np
 
@@ -203,6 +209,13 @@ def foot_geometry(shape, points):
     return t, theta, ((points - foot) * outward).sum(axis=-1), -outward
 
 
+def signed_distance(shape, x, y):
+    """The signed distance (positive outside) of the points (x, y) to ``shape``: the
+    region's distance, along whose level sets the fitted seeding lays its rows."""
+    points = np.column_stack([np.ravel(x), np.ravel(y)])
+    return foot_geometry(shape, points)[2].reshape(np.shape(x))
+
+
 # ------------------------------------------------------------------------ measures
 def mode_fit(theta, values, m: int, weights=None):
     """(a0, a_m, b_m) of the weighted least-squares fit
@@ -262,17 +275,20 @@ def box_side(resolution: float, radius: float = RADIUS) -> float:
 
 
 def curvature_scene(shape, resolution: float, radius: float = RADIUS,
-                    smoothing=DEFAULT_SMOOTHING) -> Scene:
+                    smoothing=DEFAULT_SMOOTHING, numerics: Numerics | None = None) -> Scene:
     """Phase 1 inside ``shape`` (centred in the box), equal densities and viscosities,
-    sigma = 1, no gravity, no-slip walls; dx = R / resolution; the band average
-    ``smoothing`` = (curvature_filter, curvature_passes)."""
+    sigma = 1, no gravity, no-slip walls; dx = R / resolution; ``numerics`` (default:
+    the defaults) with the band average ``smoothing`` = (curvature_filter,
+    curvature_passes)."""
     name, passes = smoothing
     side = box_side(resolution, radius)
     return Scene(name="curvature", domain=(0.0, 0.0, side, side),
                  phases=(Phase("outside", 1.0, 0.1),
-                         Phase("inside", 1.0, 0.1, region=Function(shape.contains))),
+                         Phase("inside", 1.0, 0.1, region=Function(
+                             shape.contains, partial(signed_distance, shape)))),
                  sigma=1.0, dx=radius / resolution, t_end=1.0,
-                 numerics=Numerics(curvature_filter=name, curvature_passes=passes))
+                 numerics=replace(numerics or Numerics(), curvature_filter=name,
+                                  curvature_passes=passes))
 
 
 def check_resolutions(resolutions):
@@ -286,7 +302,7 @@ def check_resolutions(resolutions):
 
 
 def measure_shape(shape, resolution: float, radius: float = RADIUS,
-                  smoothings=SMOOTHINGS) -> dict:
+                  smoothings=SMOOTHINGS, numerics: Numerics | None = None) -> dict:
     """Interface fields of ``shape`` at R/dx = ``resolution`` for every smoothing of
     ``smoothings`` (one Stepper each, at t = 0; it must hold DEFAULT_SMOOTHING) and
     their errors; a row of the study.  Between the clouds the Taichi runtime restarts when
@@ -300,9 +316,12 @@ def measure_shape(shape, resolution: float, radius: float = RADIUS,
                          f"{smoothings}")
     start = time.perf_counter()
     fields = {}
+    scenes = {sm: curvature_scene(shape, resolution, radius, sm, numerics)
+              for sm in smoothings}
+    particles = scenes[DEFAULT_SMOOTHING].initial_particles()
     for smoothing in smoothings:
         runtime.make_room(FIELD_TREES)  # the clouds before hold no fields any more
-        stepper = Stepper(curvature_scene(shape, resolution, radius, smoothing))
+        stepper = Stepper(scenes[smoothing], particles)
         fields[smoothing] = stepper.interface_fields()
     kind = stepper.state.kind.to_numpy()[:stepper.n]
     x = stepper.state.x.to_numpy()[:stepper.n]
@@ -334,15 +353,17 @@ def measure_shape(shape, resolution: float, radius: float = RADIUS,
             "profile": {k: np.round(v, 5).tolist() for k, v in profile.items()}}
 
 
-def study(resolutions, radius: float = RADIUS, progress: bool = True):
-    """Every shape of :func:`study_shapes` at every resolution; the rows."""
+def study(resolutions, radius: float = RADIUS, progress: bool = True,
+          numerics: Numerics | None = None):
+    """Every shape of :func:`study_shapes` at every resolution, with ``numerics`` (see
+    :func:`curvature_scene`); the rows."""
     rows = []
     for resolution in check_resolutions(resolutions):
         centre = box_side(resolution, radius) / 2
         for shape in study_shapes(centre, centre, radius):
             if progress:
                 print(f"[curvature] {shape.name}, R/dx = {resolution:g}", flush=True)
-            rows.append(measure_shape(shape, resolution, radius))
+            rows.append(measure_shape(shape, resolution, radius, numerics=numerics))
     return rows
 
 

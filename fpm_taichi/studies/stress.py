@@ -201,8 +201,9 @@ REDUCED = (
 
 
 
-def build(case: StressCase) -> tuple[Scene, float]:
-    """The case's scene and the exact length of its initial interface."""
+def build(case: StressCase, numerics: Numerics | None = None) -> tuple[Scene, float]:
+    """The case's scene and the exact length of its initial interface; ``numerics``
+    (default: the defaults) with the case's dt safety factors applied."""
     dx = SPACING[case.resolution]
     layout = SCENES[case.scene]()
     reynolds = REYNOLDS[case.viscosity]
@@ -217,7 +218,7 @@ def build(case: StressCase) -> tuple[Scene, float]:
     else:
         phases = (heavy, replace(light, region=layout.region))
     h_factor = 3.0
-    base = Numerics()
+    base = numerics or Numerics()
     numerics = replace(base, cfl=base.cfl * case.dt_safety,
                        capillary_safety=base.capillary_safety * case.dt_safety,
                        gravity_safety=base.gravity_safety * case.dt_safety,
@@ -271,8 +272,10 @@ LIMITS = {"energy": 1.0, "area": 1.0, "neighbours": 1.0, "solves": 0.0}
 RATIOS = tuple(LIMITS)
 
 
-def run_case(case: StressCase, steps: int = STEPS) -> dict:
-    """Run one case; the row of the table (outcome, steps, seconds, invariants)."""
+def run_case(case: StressCase, steps: int = STEPS,
+             numerics: Numerics | None = None) -> dict:
+    """Run one case (with ``numerics``, see :func:`build`); the row of the table
+    (outcome, steps, seconds, invariants)."""
     runtime.make_room(FIELD_TREES)
     start = time.perf_counter()
     row = {**asdict(case), "label": case.label}
@@ -283,7 +286,7 @@ def run_case(case: StressCase, steps: int = STEPS) -> dict:
         return False
 
     try:
-        scene, length = build(case)
+        scene, length = build(case, numerics)
         stepper = Stepper(scene)
         bound = energy_bound(scene, stepper.state.to_numpy(), length)
         result = run_scene(scene, None, max_steps=steps, progress=False,
@@ -304,12 +307,13 @@ def run_case(case: StressCase, steps: int = STEPS) -> dict:
 
 
 def run_matrix(cases, steps: int = STEPS, progress: bool = True,
-               on_row=None) -> list[dict]:
-    """Run every case in turn (one line each as it ends; ``on_row(rows)`` after each,
-    so that a long matrix keeps what it has); the rows."""
+               on_row=None, numerics: Numerics | None = None) -> list[dict]:
+    """Run every case in turn, with ``numerics`` (see :func:`build`; one line each as it
+    ends; ``on_row(rows)`` after each, so that a long matrix keeps what it has); the
+    rows."""
     rows = []
     for k, case in enumerate(cases, start=1):
-        row = run_case(case, steps)
+        row = run_case(case, steps, numerics)
         rows.append(row)
         if on_row is not None:
             on_row(rows)
