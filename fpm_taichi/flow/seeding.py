@@ -70,8 +70,8 @@ def _checked(distance, px, py) -> np.ndarray:
 
 def _band_grid(distance, box, dx: float):
     """(gx, gy, values): d on a grid of spacing dx / GRID_REFINE over the box, taken
-    where a node of the dx grid within dx of it has |d| < (LAYERS + 2) dx and set to
-    +-(LAYERS + 2) dx elsewhere (beyond every level)."""
+    where the nearest node of the dx grid has |d| < (LAYERS + 2) dx, and set to
+    +-(LAYERS + 2) dx elsewhere (beyond every level, with the nearest node's sign)."""
     nx, ny = int(round(box.width / dx)), int(round(box.height / dx))
     reach = (LAYERS + 2) * dx
     coarse = _checked(distance, *np.meshgrid(box.x0 + dx * np.arange(nx + 1),
