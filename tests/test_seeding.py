@@ -2,6 +2,7 @@
 spacing, where it applies, and its errors."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -64,7 +65,7 @@ def test_fitted_cloud_keeps_its_particles_apart_and_its_rows_at_dx():
 def test_straight_interfaces_keep_the_lattice_bitwise(make):
     """Half planes have no signed distance: the lattice already runs along them."""
     fitted, lattice = make(), make()
-    lattice = Scene(**{**lattice.__dict__, "numerics": Numerics(seeding="lattice")})
+    lattice = replace(lattice, numerics=Numerics(seeding="lattice"))
     a, b = fitted.initial_particles(), lattice.initial_particles()
     for name in ("x", "v", "kind", "phase", "normal", "side"):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
