@@ -1,6 +1,5 @@
 """Algebraic multigrid against the package's Jacobi BiCGSTAB on the same pressure systems.
 
-    pip install pyamg        # for this script only; not a package dependency
     python benchmarks/amg_preconditioner.py [--sizes 48,96] [--density-ratio 10]
 
 For each size (particles per radius of the static drop of ``fpm-taichi bench step
@@ -13,16 +12,21 @@ step, (I - beta) psi = c with its rank-one null-space term, is copied to SciPy
 * PyAMG smoothed aggregation built on the FPM matrix itself (``symmetry=
   "nonsymmetric"``), as the preconditioner of SciPy's restarted GMRES;
 * PyAMG smoothed aggregation built on a symmetric proxy: the graph Laplacian
-  L = D - W of the same neighbour pairs, w_ij = exp(-alpha r^2 / h^2) / r^2
-  symmetrised, D its degrees (times 1 + 1e-6, so that L is definite).  Since the FPM
-  rows have unit diagonal and rows that sum to zero, I - beta ~ D^-1 L, and the
-  preconditioner is M^-1 r = L^-1 (D r), one V-cycle for L^-1.
+  L = D - W of the neighbour pairs, w_ij = exp(-alpha r^2 / h^2) / r^2
+  symmetrised, D its degrees (times 1 + 1e-6, so that L is definite)
+  (:func:`fpm_taichi.engine.multigrid.proxy_laplacian`).  Since the FPM rows have unit
+  diagonal and rows that sum to zero, I - beta ~ D^-1 L, and the preconditioner is
+  M^-1 r = L^-1 (D r), one V-cycle for L^-1.  Two proxies: every pair of the stencil
+  (r < h), and the nearest ring (r < 1.5 dx) that the package uses;
+* the package's own multigrid preconditioner (the ring proxy, its V-cycle on the
+  device) inside its BiCGSTAB, from a zero start like the others.
 
 It prints setup time, time per V-cycle, iterations and solve time for each, with the
 machine; docs/benchmarks.md has the measured table.
 """
 
 import argparse
+import dataclasses
 import time
 
 import numpy as np
@@ -34,6 +38,8 @@ def _package_system(size, density_ratio):
 
     scene = laplace_scene(radius=0.25, sigma=1.0, density_ratio=density_ratio,
                           viscosity=0.1, dx=0.25 / size)
+    scene = dataclasses.replace(scene, numerics=dataclasses.replace(
+        scene.numerics, pressure_preconditioner="jacobi"))
     st = Stepper(scene)
     if st.pressure is None:
         raise SystemExit("this comparison is for the FPM pressure form (density ratio < 100)")
@@ -43,8 +49,9 @@ def _package_system(size, density_ratio):
     matrix = es.matrix()
     A, _ = matrix.to_scipy()
     return {"A": A.tocsr(), "b": es.rhs.to_numpy()[:n], "shift": matrix.shift,
-            "x": st.state.x.to_numpy()[:n], "h": scene.h, "alpha": scene.numerics.alpha,
-            "rtol": scene.numerics.rtol, "ours": report.solves["pressure"]}
+            "x": st.state.x.to_numpy()[:n], "h": scene.h, "dx": scene.dx,
+            "alpha": scene.numerics.alpha, "rtol": scene.numerics.rtol,
+            "ours": report.solves["pressure"], "stepper": st}
 
 
 def _gmres(system, preconditioner):
@@ -67,18 +74,33 @@ def _gmres(system, preconditioner):
     return calls[0], seconds, residual
 
 
-def _proxy_laplacian(system):
-    import scipy.sparse as sp
+def _proxy_laplacian(system, radius):
+    from fpm_taichi.engine.multigrid import proxy_laplacian
 
-    A, x, h, alpha = system["A"], system["x"], system["h"], system["alpha"]
-    pairs = A.tocoo()
-    off = pairs.row != pairs.col
-    i, j = pairs.row[off], pairs.col[off]
-    r2 = ((x[i] - x[j]) ** 2).sum(axis=1)
-    W = sp.csr_matrix((np.exp(-alpha * r2 / h ** 2) / r2, (i, j)), shape=A.shape)
-    W = 0.5 * (W + W.T)
-    degree = np.asarray(W.sum(axis=1)).ravel()
-    return (sp.diags(degree * (1 + 1e-6)) - W).tocsr(), degree
+    st = system["stepper"]
+    A = st.pressure.matrix()
+    return proxy_laplacian(A.index.to_numpy(), A.count.to_numpy(), system["x"], A.n,
+                           radius, system["h"], system["alpha"], st.neighbors.box.period)
+
+
+def _package_row(system):
+    from fpm_taichi.engine.multigrid import ProxyMultigrid
+    from fpm_taichi.flow.projection import MULTIGRID_CHECK_EVERY, MULTIGRID_RADIUS
+
+    st, es = system["stepper"], system["stepper"].pressure
+    mg = ProxyMultigrid(st.capacity, MULTIGRID_RADIUS * system["dx"], system["h"],
+                        system["alpha"], st.neighbors.box.period)
+    for _ in range(2):  # the second build and solve: kernels compiled
+        mg.invalidate()
+        start = time.perf_counter()
+        mg.prepare(es.matrix(), st.state.x)
+        setup_s = time.perf_counter() - start
+        es.psi.fill(0.0)
+        info = es.solve(rtol=system["rtol"], preconditioner=mg,
+                        check_every=MULTIGRID_CHECK_EVERY)
+    print(f"  package multigrid (ring proxy, device V-cycle) in BiCGSTAB: levels "
+          f"{mg.level_sizes}, setup {1e3 * setup_s:.0f} ms, iterations {info.iterations}, "
+          f"solve {1e3 * info.seconds:.0f} ms, residual {info.residual:.1e}")
 
 
 def _amg_row(name, hierarchy, setup_s, system, scale=None):
@@ -118,11 +140,14 @@ def main(argv=None):
         start = time.perf_counter()
         direct = pyamg.smoothed_aggregation_solver(system["A"], symmetry="nonsymmetric")
         _amg_row("SA on the FPM matrix", direct, time.perf_counter() - start, system)
-        L, degree = _proxy_laplacian(system)
-        start = time.perf_counter()
-        proxy = pyamg.smoothed_aggregation_solver(L, symmetry="symmetric")
-        _amg_row("SA on the proxy Laplacian", proxy, time.perf_counter() - start, system,
-                 scale=degree)
+        for name, radius in (("every stencil pair", system["h"]),
+                             ("the nearest ring", 1.5 * system["dx"])):
+            L, degree = _proxy_laplacian(system, radius)
+            start = time.perf_counter()
+            proxy = pyamg.smoothed_aggregation_solver(L, symmetry="symmetric")
+            _amg_row(f"SA on the proxy Laplacian of {name}", proxy,
+                     time.perf_counter() - start, system, scale=degree)
+        _package_row(system)
 
 
 if __name__ == "__main__":

@@ -190,3 +190,15 @@ def test_bench_step_writes_json_table_and_figure(tmp_path, capsys):
     assert 0 < sum(row["stage_share"].values()) <= 1
     assert result["machine"]["cpu_model"] and result["command"].startswith("fpm-taichi")
     assert "| 16 |" in paths["md"].read_text() and paths["png"].stat().st_size > 0
+    assert row["preconditioner"] == "jacobi" and row["multigrid_builds"] == 0  # "auto"
+
+
+def test_bench_step_takes_the_multigrid_preconditioner(tmp_path):
+    pytest.importorskip("pyamg")
+    path = tmp_path / "step.json"
+    assert main(["bench", "step", "--scene", "rayleigh-taylor", "--sizes", "16",
+                 "--steps", "2", "--warmup", "1", "--preconditioner", "multigrid",
+                 "--json", str(path)]) == 0
+    (row,) = json.loads(path.read_text())["rows"]
+    assert row["preconditioner"] == "multigrid" and row["multigrid_builds"] >= 1
+    assert row["serial_krylov"] is False and row["iterations"]["pressure"] > 0

@@ -18,6 +18,7 @@ Scenes and what a size means:
   particles per wavelength.
 """
 
+import dataclasses
 import math
 import time
 
@@ -28,18 +29,22 @@ from ..engine import runtime
 SCENES = ("laplace", "rayleigh-taylor")
 
 
-def step_scene(name: str, size: int):
-    """The benchmark scene ``name`` at resolution ``size`` (module doc)."""
+def step_scene(name: str, size: int, preconditioner: str = "auto"):
+    """The benchmark scene ``name`` at resolution ``size`` (module doc), its pressure
+    solve preconditioned as ``preconditioner`` says (``Numerics.pressure_preconditioner``)."""
     if name == "laplace":
         from ..studies.scenes.laplace import laplace_scene
 
-        return laplace_scene(radius=0.25, sigma=1.0, density_ratio=10.0, viscosity=0.1,
-                             dx=0.25 / size)
-    if name == "rayleigh-taylor":
+        scene = laplace_scene(radius=0.25, sigma=1.0, density_ratio=10.0, viscosity=0.1,
+                              dx=0.25 / size)
+    elif name == "rayleigh-taylor":
         from ..studies.scenes.rayleigh_taylor import rayleigh_taylor_scene
 
-        return rayleigh_taylor_scene(dx=0.2 / size)
-    raise ValueError(f"scene must be one of {', '.join(SCENES)}; got {name!r}")
+        scene = rayleigh_taylor_scene(dx=0.2 / size)
+    else:
+        raise ValueError(f"scene must be one of {', '.join(SCENES)}; got {name!r}")
+    numerics = dataclasses.replace(scene.numerics, pressure_preconditioner=preconditioner)
+    return dataclasses.replace(scene, numerics=numerics)
 
 
 def time_steps(stepper, steps: int, warmup: int) -> dict:
@@ -62,8 +67,9 @@ def time_steps(stepper, steps: int, warmup: int) -> dict:
 
 
 def step_benchmark(scene: str, sizes, steps: int = 10, warmup: int = 2,
-                   progress=None) -> dict:
-    """One row per size (module doc); ``progress(message)`` is told of each.
+                   preconditioner: str = "auto", progress=None) -> dict:
+    """One row per size (module doc); ``progress(message)`` is told of each;
+    ``preconditioner`` as for :func:`step_scene`.
     Between runs the Taichi runtime restarts when its room for fields runs out
     (:func:`fpm_taichi.engine.runtime.make_room`): objects built before are invalid then."""
     from ..engine.krylov import KrylovSolver
@@ -73,9 +79,12 @@ def step_benchmark(scene: str, sizes, steps: int = 10, warmup: int = 2,
     rows = []
     for size in sizes:
         runtime.make_room(FIELD_TREES)  # the sizes before hold no fields any more
-        stepper = Stepper(step_scene(scene, size))
+        stepper = Stepper(step_scene(scene, size, preconditioner))
+        multigrid = stepper.pressure_preconditioner == "multigrid"
         row = {"size": size, **time_steps(stepper, steps, warmup),
-               "serial_krylov": KrylovSolver(1).is_serial(stepper.n)}
+               "serial_krylov": not multigrid and KrylovSolver(1).is_serial(stepper.n),
+               "preconditioner": stepper.pressure_preconditioner,
+               "multigrid_builds": stepper.pressure_multigrid.builds if multigrid else 0}
         rows.append(row)
         if progress:
             progress(f"{scene} size {size}: {row['particles']} particles, "
@@ -97,8 +106,9 @@ def growth_exponent(rows) -> float | None:
 def format_step_table(result: dict) -> str:
     """A Markdown table of :func:`step_benchmark`'s rows."""
     lines = ["| size | particles | ms/step | us per particle-step | pressure iterations "
-             "| pressure share | viscous share | outside the stages | Krylov |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| pressure share | viscous share | outside the stages | Krylov | pressure "
+             "preconditioner |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in result["rows"]:
         share = r["stage_share"]
         lines.append(f"| {r['size']} | {r['particles']:,} | {r['ms_per_step']:.1f} | "
@@ -107,11 +117,18 @@ def format_step_table(result: dict) -> str:
                      f"{100 * share.get('pressure', 0):.0f} % | "
                      f"{100 * share.get('viscous', 0):.0f} % | "
                      f"{100 * r['outside_stages_share']:.1f} % | "
-                     f"{'serial' if r['serial_krylov'] else 'parallel'} |")
+                     f"{'serial' if r['serial_krylov'] else 'parallel'} | "
+                     f"{_preconditioner_cell(r)} |")
     if result.get("growth_exponent") is not None:
         lines.append(f"\ncost growth between the two largest sizes: "
                      f"N^{result['growth_exponent']:.2f}")
     return "\n".join(lines)
+
+
+def _preconditioner_cell(row) -> str:
+    """"jacobi", or "multigrid (k builds)" with the hierarchy's builds in the run."""
+    name = row.get("preconditioner", "jacobi")
+    return f"{name} ({row['multigrid_builds']} builds)" if name == "multigrid" else name
 
 
 def step_figure(result: dict, path):

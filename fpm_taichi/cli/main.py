@@ -111,6 +111,10 @@ def build_parser() -> argparse.ArgumentParser:
                            "the diagnostics among them)")
     step.add_argument("--warmup", type=positive_int, default=2,
                       help="untimed steps first (default 2)")
+    step.add_argument("--preconditioner", choices=("auto", "jacobi", "multigrid"),
+                      default="auto",
+                      help="the pressure solve's preconditioner (Numerics."
+                           "pressure_preconditioner; default auto)")
     step.add_argument("--serial-below", type=int, default=None, metavar="N",
                       help="run the Krylov iterations serially below N unknowns on the "
                            "CPU (default 40000; 0: always parallel)")
@@ -223,7 +227,7 @@ def _bench_step(args):
     set_serial_below(args.serial_below)
     info = runtime.init(args.arch, args.precision, threads=args.threads)
     result = step_benchmark(args.scene, args.sizes, steps=args.steps, warmup=args.warmup,
-                            progress=_progress)
+                            preconditioner=args.preconditioner, progress=_progress)
     result.update(command="fpm-taichi " + " ".join(sys.argv[1:]), arch=info.arch,
                   precision=info.precision, version=__version__)
     _report(args, result, format_step_table(result), step_figure)

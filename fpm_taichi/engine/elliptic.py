@@ -276,12 +276,15 @@ class EllipticSolver:
         matvec(self.matrix(null_space_term=False), psi, out, self.reducer)
 
     def solve(self, method: str = "bicgstab", rtol: float = 1e-10,
-              maxiter: int | None = None, check_every: int = 10) -> SolveInfo:
-        """Solve the assembled system into ``psi`` (its current values are the guess)."""
+              maxiter: int | None = None, check_every: int = 10,
+              preconditioner=None) -> SolveInfo:
+        """Solve the assembled system into ``psi`` (its current values are the guess);
+        ``preconditioner`` as for :meth:`KrylovSolver.solve` (None: Jacobi)."""
         if self.n == 0:
             raise RuntimeError("assemble() must be called before solve()")
         info = self.krylov.solve(self.matrix(), self.rhs, self.psi, method=method,
-                                 rtol=rtol, maxiter=maxiter, check_every=check_every)
+                                 rtol=rtol, maxiter=maxiter, check_every=check_every,
+                                 preconditioner=preconditioner)
         if self.constant_null_space:
             self.reducer.sum(self.psi, self.n, self.scalars, 0)
             add_scalar_slot(self.psi, self.scalars, 0, -1.0 / self.n, self.n)

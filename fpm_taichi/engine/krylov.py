@@ -37,6 +37,7 @@ down), the method restarts from the current iterate while iterations remain.
   typically fails, which it reports as ``diverged`` or ``max_iterations``.
 """
 
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -489,16 +490,26 @@ class KrylovSolver:
         _residual(b, self.tmp, self.r, A.n)
         return self._norm(self.r, A.n) / b_norm if b_norm > 0 else self._norm(self.r, A.n)
 
-    def is_serial(self, n: int) -> bool:
-        """Whether a system of n unknowns runs the serial iterations."""
+    def is_serial(self, n: int, preconditioned: bool = False) -> bool:
+        """Whether a system of n unknowns runs the serial iterations (never with a
+        preconditioner other than Jacobi, whose cycle runs its own parallel kernels)."""
+        if preconditioned:
+            return False
         limit = serial_below() if self.serial_below is None else self.serial_below
         return n < limit
 
     def solve(self, A: SlotMatrix, b, x, method="bicgstab", rtol=1e-10, maxiter=None,
-              check_every=10):
-        """Solve A x = b, starting from the values in ``x`` (warm start)."""
+              check_every=10, preconditioner=None):
+        """Solve A x = b, starting from the values in ``x`` (warm start).
+
+        ``preconditioner``: None (Jacobi) or an object whose ``apply(src, dst, n)``
+        sets dst = M^-1 src (BiCGSTAB only), e.g. a prepared
+        :class:`~fpm_taichi.engine.multigrid.ProxyMultigrid`."""
         if method not in METHODS:
             raise ValueError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
+        if preconditioner is not None and method != "bicgstab":
+            raise ValueError(f"a preconditioner other than Jacobi needs method "
+                             f"'bicgstab'; got {method!r}")
         if not 0 < rtol < 1:
             raise ValueError(f"rtol must be in (0, 1); got {rtol!r}")
         if A.n > self.capacity:
@@ -515,7 +526,8 @@ class KrylovSolver:
             fill(x, 0.0, A.n)
             return SolveInfo(method, True, 0, 0.0, "converged", 0,
                              time.perf_counter() - start)
-        iterate = self._bicgstab_cycle if method == "bicgstab" else self._cg_cycle
+        iterate = functools.partial(self._bicgstab_cycle, preconditioner=preconditioner) \
+            if method == "bicgstab" else self._cg_cycle
         iterations, restarts = 0, 0
         while True:
             used, reason = iterate(A, b, x, b_norm, rtol, maxiter - iterations, check_every)
@@ -544,10 +556,10 @@ class KrylovSolver:
         return None
 
     def _iterate(self, A, budget, check_every, b_norm, rtol, initial, parallel_step,
-                 serial_block):
+                 serial_block, preconditioned=False):
         """Run up to ``budget`` iterations, checking every ``check_every`` (and at the
         last): one parallel iteration at a time, or serial blocks of ``check_every``."""
-        serial = self.is_serial(A.n)
+        serial = self.is_serial(A.n, preconditioned)
         it = 0
         while it < budget:
             block = min(check_every - it % check_every, budget - it)
@@ -563,7 +575,8 @@ class KrylovSolver:
         return budget, "max_iterations"
 
     # -- BiCGSTAB --------------------------------------------------------------------
-    def _bicgstab_cycle(self, A, b, x, b_norm, rtol, budget, check_every):
+    def _bicgstab_cycle(self, A, b, x, b_norm, rtol, budget, check_every,
+                        preconditioner=None):
         n, s, part = A.n, self.s, self.reducer.partial
         self._apply(A, x, self.tmp)
         _residual(b, self.tmp, self.r, n)
@@ -578,9 +591,13 @@ class KrylovSolver:
         def parallel_step():
             _bicg_direction(self.r0, self.r, self.p, self.v, self.phat, self.inv_diag, n,
                             part, s)
+            if preconditioner is not None:  # phat = M^-1 p instead of Jacobi's
+                preconditioner.apply(self.p, self.phat, n)
             self._apply(A, self.phat, self.v)
             _bicg_half(self.r0, self.v, self.r, self.sv, self.shat, self.inv_diag, n,
                        part, s)
+            if preconditioner is not None:
+                preconditioner.apply(self.sv, self.shat, n)
             self._apply(A, self.shat, self.t)
             _bicg_update(self.t, self.sv, x, self.r, self.phat, self.shat, n, part, s)
 
@@ -588,7 +605,7 @@ class KrylovSolver:
             _bicg_serial(iterations, self.bicg_work, x, n, A.fields, A.shift, s)
 
         return self._iterate(A, budget, check_every, b_norm, rtol, initial, parallel_step,
-                             serial_block)
+                             serial_block, preconditioner is not None)
 
     # -- CG --------------------------------------------------------------------------
     def _cg_cycle(self, A, b, x, b_norm, rtol, budget, check_every):

@@ -198,9 +198,11 @@ class ParticleManager:
         self.pair = allocate(ti.types.vector(2, ti.i32), cap)
         self.candidates = Candidates(self.found, self.key, self.cx, self.cv, self.cp,
                                      self.cphase)
+        self.origin = None  # after a change: each particle's index before it (manage)
 
     def manage(self, state: ParticleState):
-        """Fill holes and merge crowded pairs; returns (inserted, merged)."""
+        """Fill holes and merge crowded pairs; returns (inserted, merged).  After a
+        change, ``origin`` gives each particle's index before it (-1: inserted)."""
         nl, box, margin = self.neighbors, self.neighbors.box, self.margin
         self.found[None] = 0
         _find_holes(nl.neighborhood(state.x, state.kind), state.v, state.p, state.phase,
@@ -214,6 +216,7 @@ class ParticleManager:
         if not holes and not crowded:
             return 0, 0
         data = state.to_numpy()
+        data["origin"] = np.arange(state.n)  # merging keeps the survivors' order
         new = self._accept_holes(holes, box) if holes else None
         merged = self._merge(data, crowded, box) if crowded else 0
         inserted = 0 if new is None else len(new["x"])
@@ -222,12 +225,14 @@ class ParticleManager:
                 data[name] = np.concatenate([data[name], new[name]])
             data["kind"] = np.concatenate([data["kind"], np.full(inserted, FLUID, np.int32)])
             data["normal"] = np.concatenate([data["normal"], np.zeros((inserted, 2))])
+            data["origin"] = np.concatenate([data["origin"], np.full(inserted, -1)])
         if len(data["x"]) > state.capacity:
             raise RuntimeError(f"particle management needs {len(data['x'])} particles, "
                                f"more than the capacity {state.capacity}: the cloud is "
                                f"opening up (raise capacity or check the flow)")
         state.set_particles(data["x"], kind=data["kind"], normal=data["normal"],
                             v=data["v"], p=data["p"], phase=data["phase"])
+        self.origin = data["origin"]
         return inserted, merged
 
     def _accept_holes(self, count: int, box: Box):

@@ -102,6 +102,7 @@ from ..engine.clouds import BOTTOM, FIXED, FREE, LEFT, RIGHT, TOP
 from ..engine.domain import wall_lines
 from ..engine.elliptic import DIRICHLET, INTERIOR, NEUMANN, EllipticSolver
 from ..engine.field_pool import allocate, owned_by
+from ..engine.multigrid import ProxyMultigrid
 from ..engine.neighbors import NeighborList
 from ..engine.operators import DerivativeOperators
 from ..engine.runtime import epsilon
@@ -113,7 +114,8 @@ from .diagnostics import Diagnostics
 from .flux_pressure import FluxPressure
 from .flux_viscous import FluxViscous
 from .management import ParticleManager, keep_inside, move_fluid
-from .scene import SIDE_BITS, InitialParticles, Scene, pressure_form, wall_components
+from .scene import (SIDE_BITS, InitialParticles, Scene, pressure_form,
+                    pressure_preconditioner, wall_components)
 from .timestep import TimeStepLimits
 
 
@@ -358,6 +360,11 @@ class StepReport:
 # Laplace drop and the rising bubble, 13 for the bubble in flux form), with a margin for
 # the tables that grow later: runtime.check_room
 FIELD_TREES = 24
+# the multigrid preconditioner's graph joins particles closer than this many dx (the
+# nearest ring, about 8 neighbours: fpm_taichi.engine.multigrid), and its solves check
+# the residual after every iteration (each costs two V-cycles)
+MULTIGRID_RADIUS = 1.5
+MULTIGRID_CHECK_EVERY = 1
 FLAT_FILTER = (3.0, -3.0, 1.0)  # kappa^ = 3 B^n kappa - 3 B^2n kappa + B^3n kappa
 
 
@@ -438,6 +445,10 @@ class Stepper:
                                  hessian=implicit_transpose) \
             if self.pressure_form == "flux" else None
         self.pressure = None if self.flux else EllipticSolver(self.neighbors, num.alpha)
+        self.pressure_preconditioner = pressure_preconditioner(scene, self.n)
+        self.pressure_multigrid = ProxyMultigrid(
+            cap, MULTIGRID_RADIUS * scene.dx, self.h, num.alpha, box.period) \
+            if self.pressure_preconditioner == "multigrid" else None
         self.viscous = [EllipticSolver(self.neighbors, num.alpha,
                                        pde_weight=num.viscous_pde_weight)
                         for _ in range(2)] \
@@ -584,6 +595,8 @@ class Stepper:
         self._inserted, self._merged = inserted, merged
         if inserted or merged:
             self.neighbors.build(self.state.x, self.state.n)
+            if self.pressure_multigrid:
+                self.pressure_multigrid.follow(self.manager.origin)
             # the particles are new: the pressure solve starts from their p, less the
             # hydrostatic part, once rho is known (_pressure); the viscous solves start
             # from v^n anyway
@@ -725,7 +738,15 @@ class Stepper:
         if self.features.interface_force:
             solver.apply_stencil(f.colour, f.scratch)
             interface.add_interface_source(s.n, f.coef, f.scratch, solver.rhs)
-        self._solves["pressure"] = solver.solve(rtol=self.scene.numerics.rtol)
+        multigrid = self.pressure_multigrid
+        if multigrid is None:
+            self._solves["pressure"] = solver.solve(rtol=self.scene.numerics.rtol)
+            return
+        multigrid.prepare(solver.matrix(), s.x)
+        info = solver.solve(rtol=self.scene.numerics.rtol, preconditioner=multigrid,
+                            check_every=MULTIGRID_CHECK_EVERY)
+        multigrid.record(info.iterations)
+        self._solves["pressure"] = info
 
     def _constraint(self, ops, move_jacobian: bool):
         """scratch (div v*) -= the constraint's div v^{n+1}: -dt det(grad v*) with

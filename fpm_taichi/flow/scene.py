@@ -24,6 +24,7 @@ with wall particles at spacing ``dx`` on every wall side; see :mod:`fpm_taichi.e
 
 from __future__ import annotations
 
+import importlib.util
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -46,6 +47,12 @@ TRANSPOSE_FORMS = ("explicit", "implicit")  # Numerics.viscous_transpose
 PAIR_VISCOSITIES = ("smoothed", "phase")  # Numerics.pair_viscosity
 CURVATURE_FILTERS = ("gaussian", "flat")  # Numerics.curvature_filter
 SEEDINGS = ("lattice", "fitted")  # Numerics.seeding
+PRECONDITIONERS = ("auto", "jacobi", "multigrid")  # Numerics.pressure_preconditioner
+# "auto" takes multigrid from this many particles (docs/benchmarks.md, "Multigrid for the
+# pressure solve": a step of the static drop 1.2-1.5x faster at 37,632 particles, which
+# builds its hierarchy once, 2-2.4x at 148,992); below, Jacobi's serial iterations, and
+# every validation case keeps the algorithm it was validated with
+MULTIGRID_ABOVE = 80_000
 MAX_PARTICLES = 1e8  # more than one device holds: a dx beyond it is a typing error
 
 
@@ -103,6 +110,12 @@ class Numerics:
         projections of a random field gain energy with the FPM form at density
         ratio 1000 (x1.8 in six) and lose it at 100 and below; the flux form loses it
         at every ratio (docs/validation.md, "Large density ratios").
+    pressure_preconditioner : the pressure solve's preconditioner: "jacobi" (the
+        matrix-free default, any size and form), "multigrid" (one V-cycle of smoothed
+        aggregation on the cloud's nearest-neighbour graph Laplacian, set up by PyAMG:
+        :mod:`fpm_taichi.engine.multigrid`; FPM pressure form only), or "auto":
+        multigrid for the FPM form from ``MULTIGRID_ABOVE`` particles when PyAMG is
+        installed, Jacobi otherwise.
     viscous_form : "fpm" (the FPM elliptic rows mu lap v + grad mu . grad v, with
         ``viscous_pde_weight``) or "flux" (pair viscosities 2 mu_i mu_j / (mu_i + mu_j)
         on difference stencils, a continuous shear stress across a viscosity jump;
@@ -164,6 +177,7 @@ class Numerics:
     rtol: float = 1e-8
     viscous_pde_weight: float = 1e6
     pressure_form: str = "auto"
+    pressure_preconditioner: str = "auto"
     viscous_form: str = "fpm"
     viscous_transpose: str = "explicit"
     pair_viscosity: str = "smoothed"
@@ -202,7 +216,8 @@ class Numerics:
             raise ValueError(f"Numerics.viscous_form must be one of "
                              f"{', '.join(VISCOUS_FORMS)}; got {self.viscous_form!r}")
         for name, allowed in (("curvature_filter", CURVATURE_FILTERS),
-                              ("seeding", SEEDINGS)):
+                              ("seeding", SEEDINGS),
+                              ("pressure_preconditioner", PRECONDITIONERS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"Numerics.{name} must be one of {', '.join(allowed)}; "
                                  f"got {getattr(self, name)!r}")
@@ -231,6 +246,26 @@ def pressure_form(scene) -> str:
         return form
     rho = scene.densities
     return "flux" if rho.max() >= FLUX_DENSITY_RATIO * rho.min() else "fpm"
+
+
+def pressure_preconditioner(scene, n: int) -> str:
+    """The preconditioner of the pressure solve for ``n`` particles: "jacobi" or
+    "multigrid" (``Numerics.pressure_preconditioner`` with "auto" resolved; an explicit
+    "multigrid" that cannot run is an error that says why)."""
+    choice, form = scene.numerics.pressure_preconditioner, pressure_form(scene)
+    if choice == "jacobi":
+        return choice
+    available = importlib.util.find_spec("pyamg") is not None
+    if choice == "multigrid":
+        if form != "fpm":
+            raise ValueError("Numerics.pressure_preconditioner = 'multigrid' needs the FPM "
+                             f"pressure form; this scene runs the {form!r} form")
+        if not available:
+            raise ValueError("Numerics.pressure_preconditioner = 'multigrid' needs PyAMG "
+                             "(pip install pyamg)")
+        return choice
+    return "multigrid" if form == "fpm" and available and n >= MULTIGRID_ABOVE \
+        else "jacobi"
 
 
 @dataclass

@@ -147,6 +147,10 @@ def run_scene(scene: Scene, out_dir=None, *, frame_every: int = 50,
             arrays, restart_meta = restart.checkpoint(stepper)
             result.frames.append(write_frame(out, stepper.step_index, stepper.t, arrays,
                                              {**meta, "restart": restart_meta}))
+            if stepper.pressure_multigrid:
+                # a run resumed from this frame builds its hierarchy at its first step:
+                # so does this one, and the two stay bitwise the same
+                stepper.pressure_multigrid.invalidate()
 
     def final_frame():
         """The frame of the current step, unless it was written already."""
@@ -159,7 +163,8 @@ def run_scene(scene: Scene, out_dir=None, *, frame_every: int = 50,
     budget = closed_box_energy_budget(stepper)
     if progress:
         limit = serial_below()
-        krylov = f"serial (below {limit} particles)" if stepper.n < limit else "parallel"
+        krylov = "parallel, multigrid-preconditioned" if stepper.pressure_multigrid else \
+            f"serial (below {limit} particles)" if stepper.n < limit else "parallel"
         print(f"[{scene.name}] {stepper.n} particles; stages: "
               f"{', '.join(stepper.features.stage_names())}; pressure: "
               f"{stepper.pressure_form} form; Krylov iterations: {krylov}", file=sys.stderr)

@@ -1,0 +1,427 @@
+"""Algebraic multigrid preconditioner for the pressure solve (docs/method.md section 4.8).
+
+The FPM pressure matrix A (nonsymmetric, rows that sum to zero) is preconditioned with
+one V-cycle of smoothed-aggregation multigrid built not on A itself, on which it does not
+converge (docs/benchmarks.md), but on a symmetric stand-in with the same smooth modes:
+the graph Laplacian of each particle's nearest neighbours,
+
+    L = D - W,   w_ij = exp(-alpha r_ij^2 / h^2) / r_ij^2   for r_ij < radius,
+    D = (1 + 1e-6) diag(sum_j w_ij)                         (definite: walls are Neumann),
+
+with W symmetrised, so that A ~ diag(A) D^-1 L and
+
+    M^-1 r = V(L) (D diag(A)^-1 r),
+
+V(L) one V-cycle for L^-1.  Only the nearest ring enters (``radius`` 1.5 dx: about 8
+neighbours, where a row of A has about 26): a cycle is cheaper, and the aggregates
+coarsen the cloud about 9-fold per level, which measured fewer iterations than the full
+stencil (docs/benchmarks.md, "Multigrid for the pressure solve").  Tried and not kept:
+each particle's 8 nearest instead of a radius.  On the rising bubble at dx = 1/40, whose
+cloud management and the moving interface make irregular, the iterations over its
+first 60 steps grew from 28 to about 40 instead of about 60, but on the static drop at
+R/dx = 48 they were 28 instead of 22 (the same graph inside the lattice: the difference
+is at the walls).
+
+The hierarchy (aggregates, smoothed prolongators P_l, coarse operators L_{l+1} =
+P_l^T L_l P_l) is built on the host by PyAMG when a solve needed more than
+:data:`REBUILD_GROWTH` times the iterations of the first solve after the last build
+(the cloud moved on), and when asked (:meth:`ProxyMultigrid.invalidate`).  In between
+the particles move and the same hierarchy preconditions the new matrices.  Particle
+management does not rebuild it either (:meth:`ProxyMultigrid.follow`): the cycle runs
+on the particles it was built on, a particle merged away since taking no part, and one
+inserted since gets Jacobi's r_i / A_ii,
+
+    (M^-1 r)_k = V(L) (D diag(A)^-1 r|_built)_{i(k)},   or  r_k / A_kk if k is new,
+
+which is still a fixed linear map, what BiCGSTAB needs of a preconditioner; the few
+extra iterations it costs are what the growth rule watches.  It is copied to flat Taichi fields and the cycle runs
+on the device, every row a gather (R_l = P_l^T is stored as its own CSR matrix, so
+restriction needs no atomics): parallel and deterministic,
+
+    l < c, down:  b_{l+1} = R_l (b_l - L_l x0_l),   x0_l = w_l D_l^-1 b_l  (one Jacobi sweep)
+    l = c:        y_c = L_c^-1 b_c                  (a dense inverse, n_c <= MAX_COARSE)
+    l < c, up:    x_l = x0_l + P_l y_{l+1}
+                  y_l = x_l + w_l D_l^-1 (b_l - L_l x_l)     (one more sweep),
+
+M^-1 r = y_0 with b_0 = D diag(A)^-1 r, and w_l = 4 / (3 rho(D_l^-1 L_l)).  Jacobi
+weights from Gershgorin's bound instead of that estimate (and in PyAMG's prolongation
+smoothing) took 48 iterations instead of 34 (drop at R/dx = 48).  The estimates start
+from random vectors: PyAMG's set-up runs with NumPy's global generator seeded, and
+restored afterwards, so that a build is repeatable bit for bit.
+"""
+
+import contextlib
+import math
+from typing import NamedTuple
+
+import numpy as np
+import taichi as ti
+
+from .field_pool import allocate, current_owner
+from .krylov import SlotMatrix
+from .vectors import copy
+
+MAX_COARSE = 300  # unknowns of the coarsest level (solved with a dense inverse)
+DIAGONAL_SHIFT = 1e-6  # D's factor 1 + 1e-6: L definite on a cloud with only walls
+REBUILD_GROWTH = 1.5  # rebuild when a solve takes this many times the first's iterations
+SEED = 20261220  # NumPy's global generator during PyAMG's set-up (module doc)
+
+
+class Level(NamedTuple):
+    """One level's matrices on the host (CSR): L_l, P_l, R_l = P_l^T, D_l^-1 and w_l."""
+
+    L: object
+    P: object
+    R: object
+    dinv: np.ndarray
+    omega: float
+
+
+@contextlib.contextmanager
+def _seeded_global_rng(seed: int):
+    """NumPy's global generator seeded inside the block, its state restored after."""
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        yield
+    finally:
+        np.random.set_state(state)
+
+
+def proxy_laplacian(index, count, x, n, radius, h, alpha, period):
+    """(L, D diag): the graph Laplacian of the module doc on the pairs (i, index[i, k])
+    of the neighbour slots with r < radius (NumPy arrays; ``period`` 0 or the period in
+    x of the minimum-image distance).  A particle with no neighbour that close (a
+    stretched cloud) is joined to every neighbour of its slots instead."""
+    import scipy.sparse as sp
+
+    slots = np.arange(index.shape[1])[None, :] < count[:n, None]
+    i = np.repeat(np.arange(n), count[:n])
+    j = index[:n][slots].astype(np.int64)
+    d = x[j] - x[i]
+    if period > 0:
+        d[:, 0] -= period * np.round(d[:, 0] / period)
+    r2 = (d ** 2).sum(axis=1)
+    other = j != i
+    keep = (r2 < radius ** 2) & other
+    isolated = np.bincount(i[keep], minlength=n) == 0
+    keep |= other & isolated[i]
+    i, j, r2 = i[keep], j[keep], r2[keep]
+    W = sp.csr_matrix((np.exp(-alpha * r2 / h ** 2) / r2, (i, j)), shape=(n, n))
+    W = 0.5 * (W + W.T)
+    degree = (1.0 + DIAGONAL_SHIFT) * np.asarray(W.sum(axis=1)).ravel()
+    if np.any(degree <= 0):
+        first = int(np.flatnonzero(degree <= 0)[0])
+        raise ValueError(f"multigrid: particle {first} has no neighbour in its slots")
+    return (sp.diags(degree) - W).tocsr(), degree
+
+
+def hierarchy(L):
+    """(levels, dense inverse of the coarsest operator, sizes) of smoothed aggregation
+    on L (module doc)."""
+    import pyamg
+    from pyamg.util.linalg import approximate_spectral_radius
+
+    with _seeded_global_rng(SEED):
+        solver = pyamg.smoothed_aggregation_solver(
+            L, symmetry="symmetric", max_coarse=MAX_COARSE, presmoother=None,
+            postsmoother=None)
+        levels = []
+        for level in solver.levels[:-1]:
+            A = level.A.tocsr()
+            dinv = 1.0 / A.diagonal()
+            rho = approximate_spectral_radius(A.multiply(dinv[:, None]).tocsr())
+            levels.append(Level(A, level.P.tocsr(), level.P.T.tocsr(), dinv,
+                                4.0 / (3.0 * rho)))
+    coarse = np.linalg.inv(solver.levels[-1].A.toarray())
+    return levels, coarse, [level.A.shape[0] for level in solver.levels]
+
+
+# ------------------------------------------------------------------ the cycle's kernels
+# One smoothing sweep each way, fused: the start x = w D^-1 b is
+# never stored, but folded into the residual going down and into the prolongation coming
+# up, so that a level costs four launches.
+@ti.kernel
+def _scaled(src: ti.template(), scale: ti.template(), dst: ti.template(), n: ti.i32):
+    for i in range(n):
+        dst[i] = scale[i] * src[i]
+
+
+@ti.kernel
+def _scaled_mapped(src: ti.template(), scale: ti.template(), current_of: ti.template(),
+                   dst: ti.template(), n: ti.i32):
+    """b_0 = D diag(A)^-1 r on the hierarchy's particles; one merged away since gets 0."""
+    for i in range(n):
+        k = current_of[i]
+        dst[i] = 0.0
+        if k >= 0:
+            dst[i] = scale[i] * src[k]
+
+
+@ti.kernel
+def _unmapped(y: ti.template(), built_of: ti.template(), src: ti.template(),
+              diag: ti.template(), dst: ti.template(), n: ti.i32):
+    """dst = y_0 at each particle of the hierarchy, Jacobi's src / diag(A) at one
+    inserted since."""
+    for k in range(n):
+        i = built_of[k]
+        if i >= 0:
+            dst[k] = y[i]
+        else:
+            dst[k] = src[k] / diag[k]
+
+
+@ti.kernel
+def _residual_of_start(ptr: ti.template(), col: ti.template(), val: ti.template(),
+                       row0: ti.i32, b: ti.template(), dinv: ti.template(), omega: float,
+                       r: ti.template(), off: ti.i32, n: ti.i32):
+    """r = b - L (w D^-1 b) on a level's segment (``row0``: its first entry of ptr)."""
+    for i in range(n):
+        s = b[off + i]
+        for k in range(ptr[row0 + i], ptr[row0 + i + 1]):
+            j = col[k]
+            s -= val[k] * omega * dinv[j] * b[j]
+        r[off + i] = s
+
+
+@ti.kernel
+def _restrict(ptr: ti.template(), col: ti.template(), val: ti.template(), row0: ti.i32,
+              r: ti.template(), b: ti.template(), off: ti.i32, n: ti.i32):
+    """b_{l+1} = R_l r_l (``off``, ``n``: the coarse segment)."""
+    for i in range(n):
+        s = 0.0
+        for k in range(ptr[row0 + i], ptr[row0 + i + 1]):
+            s += val[k] * r[col[k]]
+        b[off + i] = s
+
+
+@ti.kernel
+def _prolong_start(ptr: ti.template(), col: ti.template(), val: ti.template(),
+                   row0: ti.i32, y: ti.template(), b: ti.template(), dinv: ti.template(),
+                   omega: float, x: ti.template(), off: ti.i32, n: ti.i32):
+    """x = w D^-1 b + P_l y_{l+1} on a level's segment."""
+    for i in range(n):
+        s = omega * dinv[off + i] * b[off + i]
+        for k in range(ptr[row0 + i], ptr[row0 + i + 1]):
+            s += val[k] * y[col[k]]
+        x[off + i] = s
+
+
+@ti.kernel
+def _smooth(ptr: ti.template(), col: ti.template(), val: ti.template(), row0: ti.i32,
+            x: ti.template(), b: ti.template(), dinv: ti.template(), omega: float,
+            y: ti.template(), off: ti.i32, y_off: ti.i32, n: ti.i32):
+    """y = x + w D^-1 (b - L x) on a level's segment (into ``y`` from ``y_off``)."""
+    for i in range(n):
+        s = b[off + i]
+        for k in range(ptr[row0 + i], ptr[row0 + i + 1]):
+            s -= val[k] * x[col[k]]
+        y[y_off + i] = x[off + i] + omega * dinv[off + i] * s
+
+
+@ti.kernel
+def _dense_solve(inv: ti.template(), b: ti.template(), y: ti.template(), off: ti.i32,
+                 n: ti.i32):
+    """y = L_c^-1 b on the coarsest segment."""
+    for i in range(n):
+        s = 0.0
+        for j in range(n):
+            s += inv[i * n + j] * b[off + j]
+        y[off + i] = s
+
+
+class _Csr(NamedTuple):
+    """One flat CSR store: ``ptr`` (level blocks of n_l + 1 entries), ``col`` (indices
+    into the flat vectors) and ``val``."""
+
+    ptr: object
+    col: object
+    val: object
+
+
+def _pow2(n: int) -> int:
+    """The next power of two >= n (at least 1024): field sizes that few runs change."""
+    return max(1024, 1 << max(0, math.ceil(math.log2(max(n, 1)))))
+
+
+class ProxyMultigrid:
+    """The preconditioner of the module doc for systems of up to ``capacity`` unknowns.
+
+    Call :meth:`prepare` before each solve (it rebuilds the hierarchy when due),
+    :meth:`apply` inside the Krylov iterations, :meth:`record` with each solve's
+    iterations, :meth:`follow` when particle management changed the particles.
+    """
+
+    def __init__(self, capacity: int, radius: float, h: float, alpha: float,
+                 period: float = 0.0):
+        if not (radius > 0 and h > 0 and alpha > 0):
+            raise ValueError(f"multigrid: radius, h and alpha must be positive; got "
+                             f"{radius!r}, {h!r}, {alpha!r}")
+        self.capacity = int(capacity)
+        self.radius, self.h, self.alpha, self.period = radius, h, alpha, period
+        self._owner = current_owner()  # of the fields allocated at a later build
+        self.scale = allocate(float, self.capacity)
+        self._sizes = {}  # flat field name -> allocated length
+        self._fields = {}
+        self.n = 0  # unknowns of the current hierarchy (0: none)
+        self.builds = 0
+        self._first_iterations = None
+        self._stale = True
+        self.level_sizes = []
+        self._plan = []
+        self.built_of = None  # after follow(): each particle's index in the hierarchy
+        self._built_of = allocate(ti.i32, self.capacity)  # ... or -1 (inserted since)
+        self._current_of = allocate(ti.i32, self.capacity)  # the inverse (-1: merged)
+        self._diag = None  # the matrix's diagonal field (for particles inserted since)
+
+    # -- set-up ----------------------------------------------------------------------
+    def invalidate(self):
+        """Rebuild before the next solve."""
+        self._stale = True
+
+    def follow(self, origin):
+        """The particles changed: particle k was particle ``origin[k]`` before (-1:
+        inserted).  The hierarchy stays, on the particles it was built on (module
+        doc)."""
+        if self.n == 0 or self._stale:
+            return
+        origin = np.asarray(origin, dtype=np.int64)
+        if len(origin) > self.capacity:
+            raise ValueError(f"multigrid: {len(origin)} particles exceed the capacity "
+                             f"{self.capacity}")
+        before = np.arange(self.n) if self.built_of is None else self.built_of
+        built_of = np.where(origin >= 0, before[np.maximum(origin, 0)], -1)
+        current_of = np.full(self.n, -1, dtype=np.int64)
+        kept = built_of >= 0
+        current_of[built_of[kept]] = np.flatnonzero(kept)
+        self._built_of.from_numpy(_padded(built_of.astype(np.int32), self.capacity))
+        self._current_of.from_numpy(_padded(current_of.astype(np.int32), self.capacity))
+        self.built_of = built_of
+
+    def record(self, iterations: int):
+        """A solve with this preconditioner took ``iterations``: mark the hierarchy
+        stale once that exceeds REBUILD_GROWTH times the first solve's."""
+        if self._first_iterations is None:
+            self._first_iterations = max(int(iterations), 1)
+        elif iterations > REBUILD_GROWTH * self._first_iterations:
+            self._stale = True
+
+    def prepare(self, A: SlotMatrix, x):
+        """Rebuild the hierarchy for the matrix ``A`` (its neighbour slots and
+        diagonal) and positions ``x`` if it is stale (or A's size is not the
+        particles')."""
+        self._diag = A.diag
+        if not self._stale and A.n == self.size:
+            return
+        n = A.n
+        if n > self.capacity:
+            raise ValueError(f"multigrid: {n} unknowns exceed the capacity {self.capacity}")
+        L, degree = proxy_laplacian(A.index.to_numpy(), A.count.to_numpy(),
+                                    x.to_numpy()[:n], n, self.radius, self.h, self.alpha,
+                                    self.period)
+        diag = A.diag.to_numpy()[:n]
+        if np.any(diag == 0):
+            raise ZeroDivisionError(f"multigrid: row {int(np.flatnonzero(diag == 0)[0])} "
+                                    "of the matrix has a zero diagonal")
+        levels, coarse, sizes = hierarchy(L)
+        self._upload(levels, coarse, sizes, degree / diag)
+        self.n, self.level_sizes = n, sizes
+        self.built_of = None
+        self.builds += 1
+        self._first_iterations = None
+        self._stale = False
+
+    @property
+    def size(self) -> int:
+        """The number of particles the preconditioner is for now (after follow())."""
+        return self.n if self.built_of is None else len(self.built_of)
+
+    def _upload(self, levels, coarse, sizes, scale):
+        """Copy the hierarchy into the flat fields, allocating first every field that
+        must grow (all in one group of fields: no kernel runs between the
+        allocations) and filling them after."""
+        c = len(levels)
+        offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+        arrays = {"dinv": np.concatenate([lv.dinv for lv in levels] + [np.zeros(sizes[-1])]),
+                  "coarse": coarse.ravel()}
+        for name, matrices, sources in (("L", [lv.L for lv in levels], offsets[:c]),
+                                        ("P", [lv.P for lv in levels], offsets[1:c + 1]),
+                                        ("R", [lv.R for lv in levels], offsets[:c])):
+            ptr, col, val = _flat_csr(matrices, sources)
+            arrays.update({name + "_ptr": ptr, name + "_col": col, name + "_val": val})
+        total = int(offsets[-1])
+        lengths = {name: len(a) for name, a in arrays.items()}
+        lengths.update(x=total, b=total, y=total)
+        for name, length in lengths.items():
+            if self._sizes.get(name, 0) < length:
+                self._sizes[name] = _pow2(length)
+                dtype = ti.i32 if name.endswith(("_ptr", "_col")) else float
+                self._fields[name] = allocate(dtype, self._sizes[name], owner=self._owner)
+        f = self._fields
+        for name, a in arrays.items():
+            f[name].from_numpy(_padded(a, self._sizes[name]))
+        self.scale.from_numpy(_padded(scale, self.capacity))
+        self.x_all, self.b_all, self.y_all, self.dinv, self.coarse = \
+            f["x"], f["b"], f["y"], f["dinv"], f["coarse"]
+        self.L, self.P, self.R = (_Csr(f[m + "_ptr"], f[m + "_col"], f[m + "_val"])
+                                  for m in "LPR")
+        # the first ptr entry of each level's block: L_l and P_l have n_l + 1 entries,
+        # R_l has n_{l+1} + 1
+        fine_rows = np.concatenate([[0], np.cumsum(np.add(sizes[:-1], 1))]).astype(int)
+        coarse_rows = np.concatenate([[0], np.cumsum(np.add(sizes[1:], 1))]).astype(int)
+        # per level: (offset, size, first ptr entry of L_l and P_l, first of R_l, w_l,
+        # the next level's offset and size)
+        self._plan = [(int(offsets[l]), sizes[l], int(fine_rows[l]), int(coarse_rows[l]),
+                       levels[l].omega, int(offsets[l + 1]), sizes[l + 1])
+                      for l in range(c)]
+        self._coarse_segment = (int(offsets[c]), sizes[c])
+
+    # -- the cycle -------------------------------------------------------------------
+    def apply(self, src, dst, n: int):
+        """dst = M^-1 src (module doc) on the first n entries: b holds each level's
+        right-hand side, y its residual going down and its result coming up, x the
+        prolongated iterate before the last sweep."""
+        if n != self.size:
+            raise ValueError(f"multigrid: the preconditioner is for {self.size} unknowns, "
+                             f"the system has {n} (prepare() first)")
+        x, b, y, dinv = self.x_all, self.b_all, self.y_all, self.dinv
+        mapped = self.built_of is not None
+        if mapped:
+            _scaled_mapped(src, self.scale, self._current_of, b, self.n)
+        else:
+            _scaled(src, self.scale, b, n)
+        for off, size, row0, crow0, omega, next_off, next_size in self._plan:
+            _residual_of_start(*self.L, row0, b, dinv, omega, y, off, size)
+            _restrict(*self.R, crow0, y, b, next_off, next_size)
+        _dense_solve(self.coarse, b, y, *self._coarse_segment)
+        for off, size, row0, _crow0, omega, _next_off, _next_size in reversed(self._plan):
+            _prolong_start(*self.P, row0, y, b, dinv, omega, x, off, size)
+            out, out_off = (dst, 0) if off == 0 and not mapped else (y, off)
+            _smooth(*self.L, row0, x, b, dinv, omega, out, off, out_off, size)
+        if mapped:
+            _unmapped(y, self._built_of, src, self._diag, dst, n)
+        elif not self._plan:
+            copy(y, dst, n)
+
+
+def _flat_csr(matrices, col_offsets):
+    """(ptr, col, val): CSR ``matrices`` one after the other, each ptr block of n_l + 1
+    entries pointing into the common col and val, and each column index shifted by its
+    matrix's entry of ``col_offsets`` (the segment of the flat vector it reads)."""
+    if not matrices:  # a system small enough for the dense inverse alone
+        return np.zeros(1, np.int32), np.zeros(1, np.int32), np.zeros(1)
+    ptrs, cols, base = [], [], 0
+    for M, shift in zip(matrices, col_offsets):
+        ptrs.append(M.indptr.astype(np.int64) + base)
+        cols.append(M.indices.astype(np.int64) + shift)
+        base += M.nnz
+    return (np.concatenate(ptrs).astype(np.int32), np.concatenate(cols).astype(np.int32),
+            np.concatenate([M.data for M in matrices]))
+
+
+def _padded(a: np.ndarray, length: int) -> np.ndarray:
+    """``a`` followed by zeros to ``length`` entries (a field's from_numpy needs its
+    whole shape)."""
+    out = np.zeros(length, dtype=a.dtype)
+    out[:len(a)] = a
+    return out
