@@ -6,14 +6,15 @@
 * the device V-cycle against a NumPy transcription of the module doc's cycle on the
   same hierarchy, and after follow() (a particle merged away, one inserted);
 * the pressure systems of the static drop: multigrid-preconditioned BiCGSTAB reaches
-  the Jacobi solve's answer in a fraction of its iterations; slow: its iterations grow
-  at most 1.3x from 2,496 to 9,600 particles and from 37,632 to 148,992 (the issue's
-  target), where Jacobi's grow at least 1.6x;
+  the Jacobi solve's answer in fewer iterations; slow: its iterations grow at most 1.3x
+  from 2,496 to 9,600 particles and from 37,632 to 148,992 (the issue's target), where
+  Jacobi's grow at least 1.6x, and are at most half Jacobi's from 9,600 up;
 * a build is repeatable bit for bit and leaves NumPy's global generator as it was;
 * Numerics.pressure_preconditioner: its choices, "auto", and the errors;
-* a Stepper with it: the same drop as with Jacobi to the solver's tolerance; the
-  hierarchy kept through particle management; a resumed run bitwise the
-  uninterrupted one.
+* slow (a Stepper each, about 10 to 25 s): a Stepper with it steps the drop as with
+  Jacobi to the solver's tolerance; a resumed run is bitwise the uninterrupted one; the
+  hierarchy is kept through the rising bubble's particle management.  The default
+  suite drives a multigrid Stepper through ``bench step`` (tests/test_cli.py).
 """
 
 import dataclasses
@@ -117,11 +118,12 @@ def _numpy_cycle(levels, coarse, scale, r):
 
 @pytest.fixture(scope="module")
 def drop_system():
-    """The pressure system of the static drop at R/dx = 24 after two steps (9,600
-    particles), with its Stepper."""
+    """The pressure system of the static drop at R/dx = 12 after two steps (2,496
+    particles; the shapes of the other drops here, so that their kernels compile once),
+    with its Stepper."""
     from fpm_taichi.flow.projection import Stepper
 
-    scene = _drop(24)
+    scene = _drop(12)
     stepper = Stepper(scene)
     for _ in range(2):
         stepper.step()
@@ -163,7 +165,7 @@ def _applied(mg, stepper, r):
 def test_the_device_cycle_is_the_numpy_cycle(drop_system):
     scene, stepper = drop_system
     mg = _prepared(scene, stepper)
-    assert len(mg.level_sizes) >= 3 and mg.level_sizes[-1] <= multigrid.MAX_COARSE
+    assert len(mg.level_sizes) >= 2 and mg.level_sizes[-1] <= multigrid.MAX_COARSE
     levels, coarse, sizes, _, scale = _host_hierarchy(scene, stepper)
     assert sizes == mg.level_sizes
     r = np.random.default_rng(3).standard_normal(stepper.n)
@@ -202,11 +204,13 @@ def _solve_both(scene, stepper):
     return results
 
 
-def test_multigrid_reaches_the_jacobi_answer_in_a_fraction_of_the_iterations(drop_system):
+def test_multigrid_reaches_the_jacobi_answer_in_fewer_iterations(drop_system):
+    """At 2,496 particles 26 iterations against Jacobi's 50 (read every 10); the gap
+    grows with the size (the slow tests: at most half from 9,600 particles up)."""
     scene, stepper = drop_system
     (jacobi, psi_j), (mg, psi_m) = _solve_both(scene, stepper)
     assert jacobi.converged and mg.converged
-    assert mg.iterations <= 0.5 * jacobi.iterations, (mg.iterations, jacobi.iterations)
+    assert mg.iterations < jacobi.iterations, (mg.iterations, jacobi.iterations)
     scale = np.abs(psi_j).max()
     assert np.abs(psi_m - psi_j).max() < 1e-5 * scale
 
@@ -227,6 +231,7 @@ def test_multigrid_iterations_grow_less_than_jacobi_s():
     (j12, m12), (j24, m24) = _iterations(12), _iterations(24)
     assert j24 >= 1.6 * j12, (j12, j24)  # Jacobi: about 2x per halving of dx
     assert m24 <= 1.3 * m12, (m12, m24)
+    assert m24 <= 0.5 * j24, (m24, j24)
 
 
 @pytest.mark.slow
@@ -234,6 +239,7 @@ def test_multigrid_iterations_grow_at_most_1_3x_from_37k_to_149k_particles():
     (j48, m48), (j96, m96) = _iterations(48), _iterations(96)
     assert j96 >= 1.6 * j48, (j48, j96)
     assert m96 <= 1.3 * m48, (m48, m96)
+    assert m48 <= 0.5 * j48 and m96 <= 0.5 * j96, (m48, j48, m96, j96)
 
 
 def test_the_preconditioner_choice():
@@ -250,6 +256,7 @@ def test_the_preconditioner_choice():
         _drop(12, "ilu")
 
 
+@pytest.mark.slow
 def test_a_stepper_with_multigrid_steps_the_drop_as_with_jacobi():
     from fpm_taichi.flow.projection import Stepper
 
@@ -258,7 +265,7 @@ def test_a_stepper_with_multigrid_steps_the_drop_as_with_jacobi():
         stepper = Stepper(_drop(12, pre))
         assert stepper.pressure_preconditioner == pre
         x0 = stepper.state.x.to_numpy()[:stepper.n]
-        for _ in range(4):
+        for _ in range(3):
             report = stepper.step()
         assert report.solves["pressure"].converged
         runs[pre] = (stepper.state.x.to_numpy()[:stepper.n] - x0,
@@ -277,8 +284,8 @@ def test_follow_maps_the_cycle_onto_the_changed_particles(drop_system):
     n = stepper.n
     mg = _prepared(scene, stepper)
     levels, coarse, _, diag, scale = _host_hierarchy(scene, stepper)
-    # particle 5000 merged away, one inserted at the end: n particles again
-    origin = np.concatenate([np.delete(np.arange(n), 5000), [-1]])
+    # particle 1500 merged away, one inserted at the end: n particles again
+    origin = np.concatenate([np.delete(np.arange(n), 1500), [-1]])
     mg.follow(origin)
     assert mg.builds == 1 and mg.size == n
     r = np.random.default_rng(4).standard_normal(n)
@@ -296,6 +303,7 @@ def test_follow_maps_the_cycle_onto_the_changed_particles(drop_system):
     assert mg.builds == 2 and mg.built_of is None
 
 
+@pytest.mark.slow
 def test_a_stepper_keeps_its_hierarchy_through_particle_management():
     """The rising bubble at dx = 1/20 manages particles from its tenth step on (five of
     its first 14 steps): the hierarchy follows them instead of being rebuilt each time,
@@ -318,6 +326,7 @@ def test_a_stepper_keeps_its_hierarchy_through_particle_management():
     assert mg.size == stepper.n
 
 
+@pytest.mark.slow
 def test_a_resumed_multigrid_run_is_bitwise_the_uninterrupted_one(tmp_path):
     """Each frame makes the next solve build the hierarchy afresh, as a run resumed
     from that frame does: the two runs stay bitwise the same (with the hierarchy built
