@@ -6,7 +6,9 @@ their right-hand side being zero, so their kernels compile on the second), then
 ``steps`` timed steps: wall time per step, microseconds per
 particle-step, each stage's share of the step (``Stepper.stage_seconds``; what is
 left is the diagnostics and the time-step choice), the mean iterations of every solve,
-and whether the Krylov iterations ran serially (:mod:`fpm_taichi.engine.krylov`).  Steps are
+whether the Krylov iterations ran serially (:mod:`fpm_taichi.engine.krylov`), and the
+pressure solve's preconditioner with the builds of its multigrid hierarchy
+(:mod:`fpm_taichi.engine.multigrid`).  Steps are
 taken as :func:`~fpm_taichi.flow.simulation.run_scene` takes them, with the full
 measurement every ``MEASURE_EVERY`` steps (the default 10 timed steps hold one).
 
