@@ -84,7 +84,7 @@ def step_benchmark(scene: str, sizes, steps: int = 10, warmup: int = 2,
         stepper = Stepper(step_scene(scene, size, preconditioner))
         multigrid = stepper.pressure_preconditioner == "multigrid"
         row = {"size": size, **time_steps(stepper, steps, warmup),
-               "serial_krylov": not multigrid and KrylovSolver(1).is_serial(stepper.n),
+               "serial_krylov": KrylovSolver(1).is_serial(stepper.n, multigrid),
                "preconditioner": stepper.pressure_preconditioner,
                "multigrid_builds": stepper.pressure_multigrid.builds if multigrid else 0}
         rows.append(row)

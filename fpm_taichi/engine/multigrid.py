@@ -51,7 +51,6 @@ restored afterwards, so that a build is repeatable bit for bit.
 """
 
 import contextlib
-import math
 from typing import NamedTuple
 
 import numpy as np
@@ -59,6 +58,7 @@ import taichi as ti
 
 from .field_pool import allocate, current_owner
 from .krylov import SlotMatrix
+from .state import load_padded, rounded_capacity
 from .vectors import copy
 
 MAX_COARSE = 300  # unknowns of the coarsest level (solved with a dense inverse)
@@ -239,11 +239,6 @@ class _Csr(NamedTuple):
     val: object
 
 
-def _pow2(n: int) -> int:
-    """The next power of two >= n (at least 1024): field sizes that few runs change."""
-    return max(1024, 1 << max(0, math.ceil(math.log2(max(n, 1)))))
-
-
 class ProxyMultigrid:
     """The preconditioner of the module doc for systems of up to ``capacity`` unknowns.
 
@@ -294,8 +289,8 @@ class ProxyMultigrid:
         current_of = np.full(self.n, -1, dtype=np.int64)
         kept = built_of >= 0
         current_of[built_of[kept]] = np.flatnonzero(kept)
-        self._built_of.from_numpy(_padded(built_of.astype(np.int32), self.capacity))
-        self._current_of.from_numpy(_padded(current_of.astype(np.int32), self.capacity))
+        load_padded(self._built_of, built_of)
+        load_padded(self._current_of, current_of)
         self.built_of = built_of
 
     def record(self, iterations: int):
@@ -354,13 +349,13 @@ class ProxyMultigrid:
         lengths.update(x=total, b=total, y=total)
         for name, length in lengths.items():
             if self._sizes.get(name, 0) < length:
-                self._sizes[name] = _pow2(length)
+                self._sizes[name] = rounded_capacity(length)
                 dtype = ti.i32 if name.endswith(("_ptr", "_col")) else float
                 self._fields[name] = allocate(dtype, self._sizes[name], owner=self._owner)
         f = self._fields
         for name, a in arrays.items():
-            f[name].from_numpy(_padded(a, self._sizes[name]))
-        self.scale.from_numpy(_padded(scale, self.capacity))
+            load_padded(f[name], a)
+        load_padded(self.scale, scale)
         self.x_all, self.b_all, self.y_all, self.dinv, self.coarse = \
             f["x"], f["b"], f["y"], f["dinv"], f["coarse"]
         self.L, self.P, self.R = (_Csr(f[m + "_ptr"], f[m + "_col"], f[m + "_val"])
@@ -417,11 +412,3 @@ def _flat_csr(matrices, col_offsets):
         base += M.nnz
     return (np.concatenate(ptrs).astype(np.int32), np.concatenate(cols).astype(np.int32),
             np.concatenate([M.data for M in matrices]))
-
-
-def _padded(a: np.ndarray, length: int) -> np.ndarray:
-    """``a`` followed by zeros to ``length`` entries (a field's from_numpy needs its
-    whole shape)."""
-    out = np.zeros(length, dtype=a.dtype)
-    out[:len(a)] = a
-    return out

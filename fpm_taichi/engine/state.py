@@ -129,3 +129,11 @@ class ParticleState:
 def numpy_dtype(taichi_dtype):
     """NumPy dtype of a Taichi primitive type."""
     return {ti.f32: np.float32, ti.f64: np.float64, ti.i32: np.int32}[taichi_dtype]
+
+
+def load_padded(field, values):
+    """field[:len(values)] = values and zeros after, in the field's dtype (a 1-D field
+    of a primitive type; from_numpy needs the whole length)."""
+    padded = np.zeros(field.shape[0], dtype=numpy_dtype(field.dtype))
+    padded[:len(values)] = values
+    field.from_numpy(padded)

@@ -45,7 +45,7 @@ import taichi as ti
 from scipy.spatial import cKDTree
 
 from ..engine.field_pool import allocate
-from ..engine.state import FLUID, numpy_dtype
+from ..engine.state import FLUID, load_padded
 from ..engine.vectors import BLOCK
 
 SAMPLES_PER_DX = 4
@@ -247,16 +247,13 @@ class Diagnostics:
     def measure(self) -> dict:
         """The full row: :meth:`quick` with fresh volumes, areas and centroids."""
         st = self.stepper
-        n = st.state.n
         copies = self._host_copies()
         if copies is None:
             return self.quick()
         x, phase, fluid = copies
         vol = self._volumes(x, fluid)
         self.volumes, self.positions, self.phases, self.fluid = vol, x, phase, fluid
-        padded = np.zeros(self.volume.shape[0], dtype=numpy_dtype(self.volume.dtype))
-        padded[:n] = vol
-        self.volume.from_numpy(padded)
+        load_padded(self.volume, vol)
         row = self.quick()
         for k, ph in enumerate(st.scene.phases):
             sel = fluid & (phase == k)

@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from ..engine.runtime import current
-from ..engine.state import numpy_dtype
+from ..engine.state import load_padded
 from ..io.output import list_frames, read_frame
 from .scene import InitialParticles, Scene
 
@@ -132,14 +132,10 @@ def restore(scene: Scene, path):
                                  phase=frame["phase"], normal=frame["normal"],
                                  side=frame["side"])
     stepper = Stepper(scene, particles, capacity=restart["capacity"])
-    n = stepper.n
-    dtype = numpy_dtype(stepper.state.p.dtype)
     for field, values in ((stepper.state.p, frame["p"]),
                           (stepper.pressure_unknown, frame["q"]),
                           (stepper.diagnostics.volume, frame["volume"])):
-        padded = np.zeros(field.shape[0], dtype=dtype)
-        padded[:n] = values
-        field.from_numpy(padded)
+        load_padded(field, values)
     stepper.t = frame["t"]
     stepper.step_index = frame["step"]
     stepper.max_speed = restart["max_speed"]
