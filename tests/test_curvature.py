@@ -153,47 +153,68 @@ def test_rows_along_the_circle_put_its_normal_ten_times_closer(clouds):
     assert abs(fitted["kappa"][cs.DEFAULT_KEY]["mean_error"]) < 0.01
 
 
+def _largest_gain(num):
+    """max over y = k^2 h^2 / (4 alpha) of the default filter's transfer (scene.py,
+    Numerics.curvature_filter and curvature_compensation): exp(-n y) or
+    1 - (1 - exp(-n y))^3, times 1 + s (1 - exp(-y)) with the compensation's s stages."""
+    y, n = np.linspace(0.0, 2.0, 200001), num.curvature_passes
+    gain = np.exp(-n * y) if num.curvature_filter == "gaussian" \
+        else 1 - (1 - np.exp(-n * y)) ** 3
+    stages = (num.colour_passes + 2) * num.curvature_compensation
+    return float((gain * (1 + stages * (1 - np.exp(-y)))).max())
+
+
 def test_mode_4_raw_amplitude_converges_and_smoothing_flattens_it(clouds):
     _, mode4, _ = clouds
     key = cs.DEFAULT_KEY
     raw = {n: row["kappa"]["raw"]["mode_ratio"] for n, row in mode4.items()}
     assert abs(raw[18] - 1) < abs(raw[12] - 1)
     for row in mode4.values():
-        # a band average is a low-pass filter: it can only take amplitude away
-        assert row["kappa"][key]["mode_ratio"] < row["kappa"]["raw"]["mode_ratio"]
+        # the default filter is low-pass: it can only take amplitude away from the raw
+        # curvature's, but for the compensation's gain in its passband
+        assert row["kappa"][key]["mode_ratio"] < \
+            _largest_gain(Numerics()) * row["kappa"]["raw"]["mode_ratio"]
         # shape and lattice are symmetric about the x axis: no sin(m theta) part
         assert abs(row["kappa"]["raw"]["mode_quadrature"]) < 1e-4
 
 
 @pytest.mark.slow  # an option's path with a stepper of its own: kept out of the suite's time
-def test_flat_filter_is_three_gaussian_filters_combined():
-    """curvature_filter = "flat" with n passes is 3 B^n kappa - 3 B^2n kappa + B^3n kappa
-    (to rounding), B^k kappa the Gaussian filter of k passes, on the mode-4 cloud at
-    R/dx = 12 (one stepper, its band average run for each); it keeps more of mode 4
-    than B^n."""
+def test_flat_filter_and_compensation_are_gaussian_filters_combined():
+    """curvature_filter = "flat" with n passes is F = 3 B^n - 3 B^2n + B^3n (to
+    rounding), B^k kappa the Gaussian filter of k passes, and curvature_compensation
+    with s stages is (1 + s) F - s B F, on the mode-4 cloud at R/dx = 12 (one stepper,
+    its band average run for each); each keeps more of mode 4 than the one before:
+    B^n < F < the compensated F."""
     from fpm_taichi.engine import runtime
     from fpm_taichi.flow.projection import FIELD_TREES, Stepper
 
     c = cs.box_side(12) / 2
     shape = cs.PerturbedCircle(0.25, cs.EPSILON, 4, c, c)
     runtime.make_room(FIELD_TREES)
-    stepper = Stepper(cs.curvature_scene(shape, 12, smoothing=("gaussian", 5)))
+    stepper = Stepper(cs.curvature_scene(shape, 12, smoothing=("gaussian", 5, False)))
     stepper.interface_fields()
     f, n = stepper.fields, stepper.n
     kappa = {}
-    for passes, flat in ((5, False), (10, False), (15, False), (5, True)):
-        stepper._band_average(f.kappa_raw, f.kappa, passes, True, False, flat)
-        kappa[passes, flat] = f.kappa.to_numpy()[:n]
-    combined = 3 * kappa[5, False] - 3 * kappa[10, False] + kappa[15, False]
-    assert np.abs(kappa[5, True] - combined).max() < 1e-12 * np.abs(combined).max()
+    for passes, flat, stages in ((5, False, 0), (6, False, 0), (10, False, 0),
+                                 (11, False, 0), (15, False, 0), (16, False, 0),
+                                 (5, True, 0), (5, True, 3)):
+        stepper._band_average(f.kappa_raw, f.kappa, passes, True, False, flat, stages)
+        kappa[passes, flat, stages] = f.kappa.to_numpy()[:n]
+    B = {k: kappa[k, False, 0] for k in (5, 6, 10, 11, 15, 16)}
+    flat = 3 * B[5] - 3 * B[10] + B[15]
+    compensated = 4 * flat - 3 * (3 * B[6] - 3 * B[11] + B[16])
+    scale = np.abs(compensated).max()
+    assert np.abs(kappa[5, True, 0] - flat).max() < 1e-12 * scale
+    assert np.abs(kappa[5, True, 3] - compensated).max() < 1e-12 * scale
     x = stepper.state.x.to_numpy()[:n] - c
     theta = np.arctan2(x[:, 1], x[:, 0])
-    band = kappa[5, False] != 0
+    band = B[5] != 0
 
     def amplitude(k):
         return cs.mode_fit(theta[band], k[band], 4)[1]
 
-    assert amplitude(kappa[5, True]) > amplitude(kappa[5, False]) > 0
+    assert amplitude(kappa[5, True, 3]) > amplitude(kappa[5, True, 0]) \
+        > amplitude(B[5]) > 0
 
 
 def test_table_and_figure_of_real_rows(clouds, tmp_path):
@@ -210,8 +231,8 @@ def test_table_and_figure_of_real_rows(clouds, tmp_path):
 def test_full_study_converges(tmp_path):
     """The study of docs/validation.md through the command line: the raw curvature's
     mode ratio approaches 1 with resolution for every shape, each filter of the band
-    average flattens each mode more the more passes it makes, and the exit code says
-    whether the target is met."""
+    average (with or without the compensation) does not keep more of a mode the more
+    passes it makes, and the exit code says whether the target is met."""
     from fpm_taichi.cli.main import main
 
     path = tmp_path / "curvature.json"
@@ -227,7 +248,11 @@ def test_full_study_converges(tmp_path):
         raw = [abs(r["kappa"]["raw"]["mode_ratio"] - 1) for r in series]
         assert raw[-1] < raw[0], name
         for r in series:
-            for kind in ("gaussian", "flat"):
+            for kind in {(name, compensated) for name, _, compensated in cs.SMOOTHINGS}:
                 ratios = [r["kappa"][cs.smoothing_key(sm)]["mode_ratio"]
-                          for sm in sorted(cs.SMOOTHINGS) if sm[0] == kind]
-                assert all(b < a for a, b in zip(ratios, ratios[1:])), (name, ratios)
+                          for sm in sorted(cs.SMOOTHINGS, key=lambda sm: sm[1])
+                          if (sm[0], sm[2]) == kind]
+                # the flat filter's passband is flat to third order: with more passes a
+                # low mode may keep the same ratio to the table's three decimals (the
+                # ellipse at R/dx = 25: 0.98869 and 0.98871 for 3 x 20 and 3 x 30)
+                assert all(b < a + 1e-3 for a, b in zip(ratios, ratios[1:])), (name, ratios)

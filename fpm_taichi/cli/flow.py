@@ -179,8 +179,8 @@ def add_commands(commands):
     curvature.add_argument("--resolutions", type=number_list, default=[12.0, 25.0, 50.0],
                            help="particles per radius R/dx (default 12,25,50; at least 6)")
     _set_option(curvature, "a Numerics choice for every cloud, e.g. --set seeding=lattice "
-                           "(repeatable; the study sets curvature_filter and "
-                           "curvature_passes itself)")
+                           "(repeatable; the study sets curvature_filter, "
+                           "curvature_passes and curvature_compensation itself)")
     _study_outputs(curvature, "the mode-ratio and profile figure")
 
     channel = vkinds.add_parser(

@@ -648,7 +648,9 @@ class Stepper:
                                 self.alpha, self.period, self.rcond_min, *self._mirror)
             self._band_average(f.kappa_raw, f.kappa, num.curvature_passes,
                                num.smooth_curvature, False,
-                               num.curvature_filter == "flat" and num.smooth_curvature)
+                               num.curvature_filter == "flat" and num.smooth_curvature,
+                               (num.colour_passes + 2) * int(num.curvature_compensation
+                                                             and num.smooth_curvature))
         if feat.buoyancy:
             gx, gy = self._g_reduced
             interface.potential(s.x, s.n, f.has_normal, f.colour, f.normal, gx, gy,
@@ -657,12 +659,14 @@ class Stepper:
         interface.interface_coefficient(s.n, self.scene.sigma, f.kappa, self._drho,
                                         f.phi, f.coef)
 
-    def _band_average(self, raw, out, passes, smooth, along_normal, flat=False):
-        """``passes`` band averages B of ``raw`` into ``out`` (B^n raw), or with
-        ``flat`` (3 B^n - 3 B^2n + B^3n) raw, 3 n passes (see
-        ``Numerics.curvature_filter``).  The passes alternate between two work
-        fields, the same for every band field, so that the kernel is compiled for
-        those two (src, dst) pairs only."""
+    def _band_average(self, raw, out, passes, smooth, along_normal, flat=False,
+                      stages=0):
+        """``passes`` band averages B of ``raw`` into ``out`` (F raw = B^n raw), or with
+        ``flat`` F raw = (3 B^n - 3 B^2n + B^3n) raw, 3 n passes (see
+        ``Numerics.curvature_filter``); with ``stages`` s > 0, then
+        out = (1 + s (1 - B)) F raw, one pass more (``Numerics.curvature_compensation``).
+        The passes alternate between two work fields, the same for every band field, so
+        that the kernel is compiled for those two (src, dst) pairs only."""
         s, f = self.state, self.fields
         nb = self.neighbors.neighborhood(s.x, s.kind)
         band = interface.Band(f.has_normal, f.near_band, f.grad_c, f.normal)
@@ -671,11 +675,18 @@ class Stepper:
         src, dst = f.band_work, f.scratch
         for block, factor in enumerate(FLAT_FILTER if flat else (1.0,)):
             for _ in range(passes):
-                interface.band_average(nb, s.n, band, src, dst, int(smooth),
-                                       int(along_normal), self.h, self.alpha, self.period,
-                                       *self._mirror)
+                self._band_pass(nb, band, src, dst, smooth, along_normal)
                 src, dst = dst, src
             vectors.scale_add(out, float(block > 0), src, factor, s.n)  # out (+)= f B^k
+        if stages:
+            f.band_work.copy_from(out)
+            self._band_pass(nb, band, f.band_work, f.scratch, smooth, along_normal)
+            vectors.scale_add(out, 1.0 + stages, f.scratch, -float(stages), s.n)
+
+    def _band_pass(self, nb, band, src, dst, smooth, along_normal):
+        interface.band_average(nb, self.state.n, band, src, dst, int(smooth),
+                               int(along_normal), self.h, self.alpha, self.period,
+                               *self._mirror)
 
     def _body_force(self):
         s, f = self.state, self.fields

@@ -90,14 +90,27 @@ class Numerics:
     normal_threshold : a normal exists where |grad c~| > normal_threshold / h.
     smooth_curvature : average kappa over the interface band, weighted by |grad c~|.
     colour_passes : Shepard passes that make c~ (more passes: a smoother interface).
-    curvature_passes : passes of the band average of kappa (with smooth_curvature);
-        n passes smooth over about sqrt(n) h / sqrt(2 alpha) (20 passes: 1.3 h).
-    curvature_filter : "gaussian" (kappa^ = B^n kappa, B one pass, n the
-        ``curvature_passes``: mode k along the interface kept by exp(-k^2 s^2 / 2),
-        s the smoothing length above) or "flat" (kappa^ = [1 - (1 - B^n)^3] kappa
-        = (3 B^n - 3 B^2n + B^3n) kappa, 3 n passes: kept by
-        1 - (1 - exp(-k^2 s^2 / 2))^3, flat to third order where the Gaussian loses
-        k^2 s^2 / 2, and as low at high k).
+    curvature_passes : passes n of the band average of kappa (with smooth_curvature);
+        n passes smooth over about sqrt(n) h / sqrt(2 alpha) (30 passes: 1.55 h).
+    curvature_filter : "flat" (kappa^ = [1 - (1 - B^n)^3] kappa
+        = (3 B^n - 3 B^2n + B^3n) kappa, B one pass, 3 n passes: mode k along the
+        interface kept by 1 - (1 - exp(-k^2 s^2 / 2))^3, s the smoothing length above,
+        flat to third order, and as low as B^n at high k) or "gaussian"
+        (kappa^ = B^n kappa: kept by exp(-k^2 s^2 / 2), a loss of k^2 s^2 / 2; the
+        default until v0.14, with 20 passes).  The flat filter with 3 x 30 passes and
+        the compensation below keeps modes 2 and 4 within 2 % at R/dx = 25 and the
+        Rayleigh-Taylor rate with surface tension within 2.3 % where the Gaussian was
+        13 % off (docs/validation.md, "The raw curvature's own smoothing").
+    curvature_compensation : undo, to first order, the smoothing that the raw curvature
+        itself carries.  kappa = -div n comes through s = colour_passes + 2 stages that
+        each act along the interface as a Gaussian of variance h^2 / (2 alpha), the
+        variance of one band pass B (the Shepard passes of c~, and the least-squares
+        gradient and divergence: a second-order fit's derivative is the derivative of
+        the Gaussian-weighted average), so mode k reaches the raw kappa multiplied by
+        about exp(-s k^2 h^2 / (4 alpha)); with the compensation
+        kappa^ = (1 + s (1 - B)) F kappa, F the ``curvature_filter``, which keeps mode k
+        by exp(-s y) (1 + s (1 - exp(-y))) = 1 - O(y^2), y = k^2 h^2 / (4 alpha).  One
+        more band pass; on by default since v0.15.
     potential_passes : passes of the band average, weighted towards the normal, of the
         gravity potential taken at the nearest interface point (buoyancy with two
         densities): fewer leave it varying across the band, more smooth it along.
@@ -171,8 +184,9 @@ class Numerics:
     normal_threshold: float = 0.01
     smooth_curvature: bool = True
     colour_passes: int = 1
-    curvature_passes: int = 20
-    curvature_filter: str = "gaussian"
+    curvature_passes: int = 30
+    curvature_filter: str = "flat"
+    curvature_compensation: bool = True
     potential_passes: int = 12
     rtol: float = 1e-8
     viscous_pde_weight: float = 1e6
@@ -198,7 +212,8 @@ class Numerics:
             checked_number(o, "dt_max", self.dt_max, low=0.0, low_open=True)
         checked_number(o, "normal_threshold", self.normal_threshold, low=0.0, low_open=True,
                 high=1.0)
-        for name in ("smooth_curvature", "mirror_walls", "move_jacobian", "area_correction"):
+        for name in ("smooth_curvature", "curvature_compensation", "mirror_walls",
+                     "move_jacobian", "area_correction"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"Numerics.{name} must be true or false; got "
                                  f"{getattr(self, name)!r}")

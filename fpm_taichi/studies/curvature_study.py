@@ -51,8 +51,8 @@ weights are nearly symmetric in d, so that shows up only at second order.
 
 for the raw kappa (``kappa_raw`` = -div n) and the band-averaged kappa of every
 smoothing in SMOOTHINGS: the Gaussian filter (``Numerics.curvature_filter``) after 1, 5
-and 20 ``curvature_passes`` and the flat filter after 3 x 20 and 3 x 30, the default
-among them.  The target (issue 9): the default kappa's modes 2 to 4 (m = 2, 4 and the
+and 20 ``curvature_passes``, the flat filter after 3 x 20 and 3 x 30, and the flat
+filter 3 x 20 and 3 x 30 with ``curvature_compensation``, the default among them.  The target (issue 9): the default kappa's modes 2 to 4 (m = 2, 4 and the
 ellipse) within 2 % at R/dx = 25, and converging (the error not growing) with
 resolution.
 """
@@ -80,10 +80,14 @@ MIN_RESOLUTION = 6.0      # R/dx below this leaves no interior to the band
 TARGET_RESOLUTION = 25
 TARGET_MODES = (2, 3, 4)
 TARGET_TOLERANCE = 0.02
-# (Numerics.curvature_filter, curvature_passes) of each band average the study measures
-DEFAULT_SMOOTHING = (Numerics().curvature_filter, Numerics().curvature_passes)
-SMOOTHINGS = tuple(dict.fromkeys((("gaussian", 1), ("gaussian", 5), ("gaussian", 20),
-                                  ("flat", 20), ("flat", 30), DEFAULT_SMOOTHING)))
+# (Numerics.curvature_filter, curvature_passes, curvature_compensation) of each band
+# average the study measures
+DEFAULT_SMOOTHING = (Numerics().curvature_filter, Numerics().curvature_passes,
+                     Numerics().curvature_compensation)
+SMOOTHINGS = tuple(dict.fromkeys((
+    ("gaussian", 1, False), ("gaussian", 5, False), ("gaussian", 20, False),
+    ("flat", 20, False), ("flat", 30, False), ("flat", 20, True), ("flat", 30, True),
+    DEFAULT_SMOOTHING)))
 SEARCH_POINTS = 2048
 
 
@@ -252,19 +256,21 @@ def normal_errors(normal, exact_normal, weights, near) -> dict:
 
 # ------------------------------------------------------------------------ clouds
 def smoothing_key(smoothing) -> str:
-    """The key of a smoothing's errors in a row's "kappa": "gaussian_20", "flat_30"."""
-    name, passes = smoothing
-    return f"{name}_{passes}"
+    """The key of a smoothing's errors in a row's "kappa": "gaussian_20", "flat_30",
+    "flat_30_compensated"."""
+    name, passes, compensated = smoothing
+    return f"{name}_{passes}" + ("_compensated" if compensated else "")
 
 
 DEFAULT_KEY = smoothing_key(DEFAULT_SMOOTHING)
 
 
 def smoothing_label(smoothing) -> str:
-    """ "20 passes", "flat 3 x 30"; "(default)" after the default."""
-    name, passes = smoothing
+    """ "20 passes", "flat 3 x 30", "flat 3 x 30 + comp."; "(default)" after the
+    default."""
+    name, passes, compensated = smoothing
     text = (f"{passes} pass{'es' if passes > 1 else ''}" if name == "gaussian"
-            else f"{name} 3 x {passes}")
+            else f"{name} 3 x {passes}") + (" + comp." if compensated else "")
     return text + (" (default)" if tuple(smoothing) == DEFAULT_SMOOTHING else "")
 
 
@@ -279,8 +285,8 @@ def curvature_scene(shape, resolution: float, radius: float = RADIUS,
     """Phase 1 inside ``shape`` (centred in the box), equal densities and viscosities,
     sigma = 1, no gravity, no-slip walls; dx = R / resolution; ``numerics`` (default:
     the defaults) with the band average ``smoothing`` = (curvature_filter,
-    curvature_passes)."""
-    name, passes = smoothing
+    curvature_passes, curvature_compensation)."""
+    name, passes, compensated = smoothing
     side = box_side(resolution, radius)
     return Scene(name="curvature", domain=(0.0, 0.0, side, side),
                  phases=(Phase("outside", 1.0, 0.1),
@@ -288,7 +294,8 @@ def curvature_scene(shape, resolution: float, radius: float = RADIUS,
                              shape.contains, partial(signed_distance, shape)))),
                  sigma=1.0, dx=radius / resolution, t_end=1.0,
                  numerics=replace(numerics or Numerics(), curvature_filter=name,
-                                  curvature_passes=passes))
+                                  curvature_passes=passes,
+                                  curvature_compensation=compensated))
 
 
 def check_resolutions(resolutions):
