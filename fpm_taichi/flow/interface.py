@@ -376,64 +376,136 @@ def mark_band(nb: ti.template(), n: ti.i32, has_normal: ti.template(),
         near_band[i] = near
 
 
-@ti.kernel
-def band_average(nb: ti.template(), n: ti.i32, band: ti.template(), values: ti.template(),
-                 out: ti.template(), smooth: ti.i32, along_normal: ti.i32, h: float,
-                 alpha: float, period_x: float, walls: ti.math.vec4,
-                 mirror: ti.template()):
-    """a^_i = sum_j W_ij a_j / sum_j W_ij over the fluid neighbours j (and i) that have
-    a normal, W_ij = w_ij |grad c~_j|, and with ``along_normal``
-    W_ij = w_ij |grad c~_j| (n_i . e_ij)^4 (e_ij the unit vector from i to j): an
-    average across the band more than along it (per pass, 5 times the variance across
-    as along, against 1 for the plain weight).  ``values`` is the band field a
-    (curvature, potential).  Wall particles take no part: their zero would pull the
-    band's values towards zero near every wall, more with every pass.  With
-    ``mirror`` (compile-time), within h of a wall, the mirror images of those neighbours (and of i)
-    take part too, with their values: the band continued across the wall.
+class BandWeights(NamedTuple):
+    """The weights of one band average, set by :func:`band_weights` and read by every
+    pass of :func:`band_average` (the positions, |grad c~| and the normals do not change
+    between passes)."""
 
-    With ``smooth`` this replaces a everywhere; without, only at fluid particles that
+    slots: object  # W_ij of neighbour slot k of i (a SlotTable field)
+    own: object    # W_ii = |grad c~_i| (0 without a normal)
+    total: object  # sum_j W_ij over i, its neighbours and their mirror images
+
+
+@ti.func
+def _is_band(nb: ti.template(), has_normal: ti.template(), j):
+    return has_normal[j] and nb.kind[j] == FLUID
+
+
+@ti.func
+def _add_images(nb: ti.template(), i, has_normal: ti.template(), grad_c: ti.template(),
+                normal_i, along_normal, values: ti.template(), with_values: ti.template(),
+                h, alpha, period_x, walls, near, sw, sk):
+    """(sw, sk) with W and (if ``with_values``, compile-time) W a added for each mirror
+    image near i of its band neighbours and of i, in order; none unless ``near`` (an
+    image is only near where a neighbour has a normal)."""
+    images = 1
+    if near:
+        images = images_near(nb.x[i], walls, period_x, h)
+    for m in range(1, images):
+        if image_allowed(m, period_x):
+            for k in range(nb.count[i] + 1):
+                j, d, ok = _candidate(nb, i, k, m, has_normal, True, h, period_x, walls)
+                if ok:
+                    w = _band_weight(d, h, alpha, grad_c[j], normal_i, along_normal)
+                    sw += w
+                    if ti.static(with_values):
+                        sk += w * values[j]
+    return sw, sk
+
+
+@ti.kernel
+def band_weights(nb: ti.template(), n: ti.i32, band: ti.template(),
+                 weights: ti.template(), along_normal: ti.i32, h: float, alpha: float,
+                 period_x: float, walls: ti.math.vec4, mirror: ti.template()):
+    """The weights W_ij of :func:`band_average` at the particles near the band:
+    W_ij = w_ij |grad c~_j| over the fluid neighbours j that have a normal (0 in the
+    other slots), W_ii = |grad c~_i| if i has one, and their sum, which with ``mirror``
+    (compile-time) takes in the mirror images within h of a wall too; with
+    ``along_normal`` W_ij = w_ij |grad c~_j| (n_i . e_ij)^4 (e_ij the unit vector from i
+    to j) at a particle with a normal: an average across the band more than along it
+    (per pass, 5 times the variance across as along, against 1 for the plain weight).
+    The sums run in the order the passes add, so that a pass gives what one loop over
+    the weights and the values together would, bit for bit."""
+    has_normal, grad_c, normal = ti.static(band.has_normal, band.grad_c, band.normal)
+    for i in range(n):
+        own = 0.0
+        sw = 0.0
+        if nb.kind[i] == FLUID and band.near_band[i]:
+            if has_normal[i]:
+                own = grad_c[i].norm()
+                sw = own
+            for k in range(nb.count[i]):
+                j = nb.index[i, k]
+                w = 0.0
+                if _is_band(nb, has_normal, j):
+                    d = displacement(nb.x[i], nb.x[j], period_x)
+                    w = _band_weight(d, h, alpha, grad_c[j], normal[i],
+                                     along_normal and has_normal[i])
+                    sw += w
+                weights.slots[i, k] = w
+            if ti.static(mirror):
+                sw, _ = _add_images(nb, i, has_normal, grad_c, normal[i],
+                                    along_normal and has_normal[i], weights.own, False, h,
+                                    alpha, period_x, walls, sw > 0.0, sw, 0.0)
+        weights.own[i] = own
+        weights.total[i] = sw
+
+
+@ti.func
+def _band_value(nb: ti.template(), i, band: ti.template(), values: ti.template(),
+                weights: ti.template(), smooth, along_normal, h, alpha, period_x, walls,
+                mirror: ti.template()):
+    """a^_i of one pass of :func:`band_average`."""
+    has_normal, grad_c, normal = ti.static(band.has_normal, band.grad_c, band.normal)
+    value = 0.0
+    if nb.kind[i] == FLUID and band.near_band[i]:
+        if has_normal[i] and not smooth:
+            value = values[i]
+        else:
+            sk = 0.0
+            if has_normal[i]:
+                sk = weights.own[i] * values[i]
+            for k in range(nb.count[i]):
+                j = nb.index[i, k]
+                if _is_band(nb, has_normal, j):
+                    sk += weights.slots[i, k] * values[j]
+            if ti.static(mirror):
+                _, sk = _add_images(nb, i, has_normal, grad_c, normal[i],
+                                    along_normal and has_normal[i], values, True, h,
+                                    alpha, period_x, walls, weights.total[i] > 0.0,
+                                    0.0, sk)
+            if weights.total[i] > 0.0:
+                value = sk / weights.total[i]
+    return value
+
+
+@ti.kernel
+def band_average(nb: ti.template(), n: ti.i32, band: ti.template(), a: ti.template(),
+                 b: ti.template(), weights: ti.template(), smooth: ti.i32,
+                 along_normal: ti.i32, h: float, alpha: float, period_x: float,
+                 walls: ti.math.vec4, mirror: ti.template(), passes: ti.template()):
+    """``passes`` passes a^_i = sum_j W_ij a_j / sum_j W_ij over the fluid neighbours j
+    (and i) that have a normal, with the weights of :func:`band_weights`, from ``a``
+    into ``b``, the next from ``b`` into ``a``, and so on (one launch: the passes are
+    unrolled at compile time); the result is in ``b`` after an odd number of passes, in
+    ``a`` after an even one.  The band field (curvature, potential) starts in ``a``.
+    Wall particles take no part: their zero would pull the band's values towards zero
+    near every wall, more with every pass.  With ``mirror`` (compile-time), within h of
+    a wall, the mirror images of those neighbours (and of i) take part too, with their
+    values: the band continued across the wall (their weights are recomputed here;
+    ``along_normal`` must be the weights').
+
+    With ``smooth`` a pass replaces a everywhere; without, only at fluid particles that
     have no normal of their own (the rim of the band), so that every particle whose
     stencil sees the interface has a value.  Wall particles and the fluid particles
     away from the band (``near_band`` 0, :func:`mark_band`) get zero, without a look
     at their neighbours.  ``band`` is the Band of fields the weights read.
     """
-    has_normal, grad_c, normal = ti.static(band.has_normal, band.grad_c, band.normal)
-    for i in range(n):
-        value = 0.0
-        if nb.kind[i] == FLUID and band.near_band[i]:
-            if has_normal[i] and not smooth:
-                value = values[i]
-            else:
-                sw = 0.0
-                sk = 0.0
-                if has_normal[i]:
-                    sw = grad_c[i].norm()
-                    sk = sw * values[i]
-                for k in range(nb.count[i]):
-                    j = nb.index[i, k]
-                    if has_normal[j] and nb.kind[j] == FLUID:
-                        d = displacement(nb.x[i], nb.x[j], period_x)
-                        w = _band_weight(d, h, alpha, grad_c[j], normal[i],
-                                         along_normal and has_normal[i])
-                        sw += w
-                        sk += w * values[j]
-                if ti.static(mirror):
-                    images = 1
-                    if sw > 0.0:  # an image is only near where a neighbour has a normal
-                        images = images_near(nb.x[i], walls, period_x, h)
-                    for m in range(1, images):
-                        if image_allowed(m, period_x):
-                            for k in range(nb.count[i] + 1):
-                                j, d, ok = _candidate(nb, i, k, m, has_normal, True, h,
-                                                      period_x, walls)
-                                if ok:
-                                    w = _band_weight(d, h, alpha, grad_c[j], normal[i],
-                                                     along_normal and has_normal[i])
-                                    sw += w
-                                    sk += w * values[j]
-                if sw > 0.0:
-                    value = sk / sw
-        out[i] = value
+    for p in ti.static(range(passes)):
+        src, dst = ti.static((a, b) if p % 2 == 0 else (b, a))
+        for i in range(n):
+            dst[i] = _band_value(nb, i, band, src, weights, smooth, along_normal, h,
+                                 alpha, period_x, walls, mirror)
 
 
 @ti.func

@@ -103,7 +103,7 @@ from ..engine.domain import wall_lines
 from ..engine.elliptic import DIRICHLET, INTERIOR, NEUMANN, EllipticSolver
 from ..engine.field_pool import allocate, owned_by
 from ..engine.multigrid import ProxyMultigrid
-from ..engine.neighbors import NeighborList
+from ..engine.neighbors import NeighborList, SlotTable
 from ..engine.operators import DerivativeOperators
 from ..engine.runtime import epsilon
 from ..engine.state import FLUID, ParticleState, numpy_dtype, rounded_capacity
@@ -438,6 +438,7 @@ class Stepper:
         self.viscosity.from_numpy(scene.viscosities.astype(numpy_dtype(self.density.dtype)))
 
         self.fields = _Fields(cap)
+        self._band_slots = SlotTable(self.neighbors, float)  # interface.BandWeights
         self.pressure_form = pressure_form(scene)
         flux_viscous = self.features.viscous and num.viscous_form == "flux"
         implicit_transpose = flux_viscous and num.viscous_transpose == "implicit"
@@ -665,28 +666,34 @@ class Stepper:
         ``flat`` F raw = (3 B^n - 3 B^2n + B^3n) raw, 3 n passes (see
         ``Numerics.curvature_filter``); with ``stages`` s > 0, then
         out = (1 + s (1 - B)) F raw, one pass more (``Numerics.curvature_compensation``).
-        The passes alternate between two work fields, the same for every band field, so
-        that the kernel is compiled for those two (src, dst) pairs only."""
+        The weights are set once (``interface.band_weights``); the n passes of a block
+        run in one launch (``interface.band_average`` unrolls them), alternating
+        between two work fields, the same for every band field, so that the kernel is
+        compiled for those two (src, dst) pairs and the counts of passes in use only."""
         s, f = self.state, self.fields
         nb = self.neighbors.neighborhood(s.x, s.kind)
         band = interface.Band(f.has_normal, f.near_band, f.grad_c, f.normal)
+        weights = interface.BandWeights(self._band_slots.field(), f.band_own, f.band_total)
+        interface.band_weights(nb, s.n, band, weights, int(along_normal), self.h,
+                               self.alpha, self.period, *self._mirror)
         passes = passes if smooth else 1
         f.band_work.copy_from(raw)
         src, dst = f.band_work, f.scratch
         for block, factor in enumerate(FLAT_FILTER if flat else (1.0,)):
-            for _ in range(passes):
-                self._band_pass(nb, band, src, dst, smooth, along_normal)
+            self._band_passes(nb, band, weights, src, dst, smooth, along_normal, passes)
+            if passes % 2:
                 src, dst = dst, src
             vectors.scale_add(out, float(block > 0), src, factor, s.n)  # out (+)= f B^k
         if stages:
             f.band_work.copy_from(out)
-            self._band_pass(nb, band, f.band_work, f.scratch, smooth, along_normal)
+            self._band_passes(nb, band, weights, f.band_work, f.scratch, smooth,
+                              along_normal, 1)
             vectors.scale_add(out, 1.0 + stages, f.scratch, -float(stages), s.n)
 
-    def _band_pass(self, nb, band, src, dst, smooth, along_normal):
-        interface.band_average(nb, self.state.n, band, src, dst, int(smooth),
+    def _band_passes(self, nb, band, weights, src, dst, smooth, along_normal, passes):
+        interface.band_average(nb, self.state.n, band, src, dst, weights, int(smooth),
                                int(along_normal), self.h, self.alpha, self.period,
-                               *self._mirror)
+                               *self._mirror, passes)
 
     def _body_force(self):
         s, f = self.state, self.fields
@@ -829,6 +836,7 @@ class _Fields:
         self.phi_raw, self.phi, self.coef = scalar(), scalar(), scalar()
         self.vx, self.vy, self.scratch = scalar(), scalar(), scalar()
         self.band_work = scalar()  # the band averages' second work field
+        self.band_own, self.band_total = scalar(), scalar()  # interface.BandWeights
         self.grad_c, self.normal, self.fs, self.force = vector(), vector(), vector(), \
             vector()
         self.grad_mu, self.grad_rho, self.grad_p = vector(), vector(), vector()
