@@ -52,9 +52,9 @@ weights are nearly symmetric in d, so that shows up only at second order.
 for the raw kappa (``kappa_raw`` = -div n) and the band-averaged kappa of every
 smoothing in SMOOTHINGS: the Gaussian filter (``Numerics.curvature_filter``) after 1, 5
 and 20 ``curvature_passes``, the flat filter after 3 x 20 and 3 x 30, and the flat
-filter 3 x 20 and 3 x 30 with ``curvature_compensation``, the default among them.  The target (issue 9): the default kappa's modes 2 to 4 (m = 2, 4 and the
-ellipse) within 2 % at R/dx = 25, and converging (the error not growing) with
-resolution.
+filter 3 x 20 and 3 x 30 with ``curvature_compensation``, the default among them.  The
+target (issue 9): the default kappa's modes 2 to 4 (m = 2, 4 and the ellipse) within
+2 % at R/dx = 25, and converging (the error not growing) with resolution.
 """
 
 from __future__ import annotations
