@@ -116,10 +116,14 @@ def test_bad_resolutions_are_a_clear_error():
 
 
 # ------------------------------------------------------------------ real clouds
+UNCOMPENSATED = cs.DEFAULT_SMOOTHING[:2] + (False,)  # the default filter alone
+
+
 @pytest.fixture(scope="module")
 def clouds():
-    """Circle at R/dx = 12; mode 4 at R/dx = 12 and 18; the circle at R/dx = 12 with the
-    fitted seeding (the default smoothing only)."""
+    """Circle at R/dx = 12; mode 4 at R/dx = 12 and 18 (with the default filter without
+    its compensation too); the circle at R/dx = 12 with the fitted seeding (the default
+    smoothing only)."""
     centre = lambda n: cs.box_side(n) / 2  # noqa: E731
     default = (cs.DEFAULT_SMOOTHING,)
     circle = cs.measure_shape(cs.PerturbedCircle(0.25, cx=centre(12), cy=centre(12)), 12,
@@ -127,8 +131,9 @@ def clouds():
     fitted = cs.measure_shape(
         cs.PerturbedCircle(0.25, cx=centre(12), cy=centre(12)), 12, smoothings=default,
         numerics=Numerics(seeding="fitted"))
+    with_twin = default + (UNCOMPENSATED,) if cs.DEFAULT_SMOOTHING[2] else default
     mode4 = {n: cs.measure_shape(cs.PerturbedCircle(0.25, cs.EPSILON, 4, centre(n),
-                                                    centre(n)), n, smoothings=default)
+                                                    centre(n)), n, smoothings=with_twin)
              for n in (12, 18)}
     return circle, mode4, fitted
 
@@ -215,6 +220,23 @@ def test_flat_filter_and_compensation_are_gaussian_filters_combined():
 
     assert amplitude(kappa[5, True, 3]) > amplitude(kappa[5, True, 0]) \
         > amplitude(B[5]) > 0
+
+
+@pytest.mark.skipif(not cs.DEFAULT_SMOOTHING[2], reason="the default has no compensation")
+def test_compensation_gives_back_what_the_raw_curvature_lost(clouds):
+    """Mode 4 on the lattice at R/dx = 12 and 18 is below 1 raw and after the filter
+    (0.7 and 0.5 at 12); the compensation multiplies it by about
+    1 + s (1 - exp(-k^2 h^2 / (4 alpha))), s = 3 (Numerics.curvature_compensation):
+    1.118 at 12, 1.053 at 18 (measured 1.116 and 1.050); s = 2 would give 1.078 and
+    1.035."""
+    _, mode4, _ = clouds
+    for n, row in mode4.items():
+        y = (4 * 3.0 / n) ** 2 / (4 * Numerics().alpha)  # k h = 4 h / R = 12 / n
+        gain = 1 + 3 * (1 - math.exp(-y))
+        compensated = row["kappa"][cs.DEFAULT_KEY]["mode_ratio"]
+        alone = row["kappa"][cs.smoothing_key(UNCOMPENSATED)]["mode_ratio"]
+        assert alone < compensated < 1.0
+        assert compensated / alone == pytest.approx(gain, rel=0.01)  # measured 0.2 to 0.3 %
 
 
 def test_table_and_figure_of_real_rows(clouds, tmp_path):
