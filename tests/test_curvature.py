@@ -230,9 +230,10 @@ def test_compensation_gives_back_what_the_raw_curvature_lost(clouds):
     1.118 at 12, 1.053 at 18 (measured 1.116 and 1.050); s = 2 would give 1.078 and
     1.035."""
     _, mode4, _ = clouds
-    for n, row in mode4.items():
-        y = (4 * 3.0 / n) ** 2 / (4 * Numerics().alpha)  # k h = 4 h / R = 12 / n
-        gain = 1 + 3 * (1 - math.exp(-y))
+    num = Numerics()
+    for row in mode4.values():
+        y = (4 * row["h"] / cs.RADIUS) ** 2 / (4 * num.alpha)  # k h = 4 h / R
+        gain = 1 + (num.colour_passes + 2) * (1 - math.exp(-y))
         compensated = row["kappa"][cs.DEFAULT_KEY]["mode_ratio"]
         alone = row["kappa"][cs.smoothing_key(UNCOMPENSATED)]["mode_ratio"]
         assert alone < compensated < 1.0
