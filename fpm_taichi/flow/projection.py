@@ -677,7 +677,7 @@ class Stepper:
         interface.band_weights(nb, s.n, band, weights, int(along_normal), self.h,
                                self.alpha, self.period, *self._mirror)
         passes = passes if smooth else 1
-        f.band_work.copy_from(raw)
+        vectors.copy(raw, f.band_work, s.n)
         src, dst = f.band_work, f.scratch
         for block, factor in enumerate(FLAT_FILTER if flat else (1.0,)):
             self._band_passes(nb, band, weights, src, dst, smooth, along_normal, passes)
@@ -685,7 +685,7 @@ class Stepper:
                 src, dst = dst, src
             vectors.scale_add(out, float(block > 0), src, factor, s.n)  # out (+)= f B^k
         if stages:
-            f.band_work.copy_from(out)
+            vectors.copy(out, f.band_work, s.n)
             self._band_passes(nb, band, weights, f.band_work, f.scratch, smooth,
                               along_normal, 1)
             vectors.scale_add(out, 1.0 + stages, f.scratch, -float(stages), s.n)
