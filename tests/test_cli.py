@@ -110,6 +110,18 @@ def test_run_laplace_writes_summary_and_resumes(tmp_path, capsys):
     assert list(read_diagnostics(tmp_path / "diagnostics.csv")["step"]) == [1, 2, 3, 4, 5]
     assert main(command + ["--resume", str(tmp_path / "none")]) == 2
     assert "holds no frames" in capsys.readouterr().err
+    # --branch: a new run from the frame at step 3, with a smaller time step from there
+    frame = str(tmp_path / "frames" / "frame_000003.npz")
+    branch = tmp_path / "branch"
+    assert main(command + ["--steps", "4", "--branch", frame, "--out", str(branch),
+                           "--set", "capillary_safety=0.25"]) == 0
+    rows, first = (read_diagnostics(d / "diagnostics.csv") for d in (branch, tmp_path))
+    assert list(rows["step"]) == [1, 2, 3, 4]
+    assert np.array_equal(rows["dt"][:3], first["dt"][:3]) and rows["dt"][3] < first["dt"][3]
+    assert main(command + ["--branch", frame]) == 2
+    assert "needs the new run's directory" in capsys.readouterr().err
+    assert main(command + ["--branch", frame, "--resume", str(tmp_path)]) == 2
+    assert "give one of them" in capsys.readouterr().err
 
 
 def test_the_resume_hint_repeats_the_command_with_resume():

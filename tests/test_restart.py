@@ -10,7 +10,7 @@ import pytest
 from fpm_taichi.studies.bubble_study import run_bubble
 from fpm_taichi.io.output import list_frames, read_diagnostics, read_frame
 from fpm_taichi.flow.projection import Stepper
-from fpm_taichi.flow.restart import check_scene, prepare_run_dir, restore
+from fpm_taichi.flow.restart import branch_run, check_scene, prepare_run_dir, restore
 from fpm_taichi.flow.scene import Numerics, Phase, Scene
 from fpm_taichi.studies.scenes.rising_bubble import rising_bubble_scene
 from fpm_taichi.flow.shapes import Circle
@@ -58,6 +58,56 @@ def test_a_resumed_run_is_bitwise_the_uninterrupted_one(bubble_runs):
         assert len(parts["series"][key]) == STEPS + 1
         assert np.allclose(parts["series"][key], whole["series"][key], rtol=1e-8), key
     assert parts["y_c_end"] == whole["y_c_end"] and parts["steps"] == STEPS
+
+
+def test_a_branch_with_the_same_numerics_is_bitwise_the_run_it_left(bubble_runs):
+    """Branched from the whole run's frame at step 5: with the same numerics it ends at
+    step 6 bitwise as that run did, and its CSVs hold that run's rows up to the frame;
+    with another dt safety it goes on with that one (a smaller step), and the frame it
+    writes records it, so that resuming from there is strict again."""
+    root, whole, _ = bubble_runs
+    frame = root / "whole" / "frames" / "frame_000005.npz"
+    same = root / "branch_same"
+    branch_run(frame, same)
+    run_bubble(DX, same, max_steps=STEPS, frame_every=5, progress=False, resume=True)
+    (step_a, a), (step_b, b) = _final(root / "whole"), _final(same)
+    assert step_a == step_b == STEPS
+    for key in a:
+        assert np.array_equal(a[key], b[key]), key
+    assert list(read_diagnostics(same / "diagnostics.csv")["step"]) == list(range(1, 7))
+
+    other = root / "branch_other"
+    branch_run(frame, other)
+    numerics = Numerics(capillary_safety=0.25)
+    run_bubble(DX, other, max_steps=STEPS, frame_every=5, progress=False, resume=True,
+               numerics=numerics)
+    rows = read_diagnostics(other / "diagnostics.csv")
+    whole_rows = read_diagnostics(root / "whole" / "diagnostics.csv")
+    assert np.array_equal(rows["dt"][:5], whole_rows["dt"][:5])
+    assert rows["dt"][5] < 0.6 * whole_rows["dt"][5]  # the capillary limit, halved
+    last = read_frame(list_frames(other)[-1])
+    assert last["step"] == STEPS and "branch" not in last["meta"]
+    assert last["meta"]["scene"]["numerics"]["capillary_safety"] == 0.25
+    with pytest.raises(ValueError, match="scene differs.*numerics"):
+        check_scene(rising_bubble_scene(dx=DX), last["meta"], other)
+
+
+def test_a_branch_checks_the_physics_and_the_directories(bubble_runs, tmp_path):
+    root, _, _ = bubble_runs
+    frame = root / "whole" / "frames" / "frame_000005.npz"
+    copied = branch_run(frame, tmp_path / "b")
+    assert read_frame(copied)["meta"]["branch"] == {"frame": str(frame)}
+    scene = rising_bubble_scene(dx=DX, numerics=Numerics(curvature_passes=10))
+    restore(scene, copied)  # another numerics: fine at a branch point
+    with pytest.raises(ValueError, match="scene differs.*sigma"):
+        restore(replace(scene, sigma=1.0), copied)  # other physics: never
+    with pytest.raises(ValueError, match="already holds a run"):
+        branch_run(frame, tmp_path / "b")
+    branch_run(frame, tmp_path / "b", overwrite=True)
+    with pytest.raises(ValueError, match="another --out"):
+        branch_run(frame, root / "whole")
+    with pytest.raises(ValueError, match="not a frame file"):
+        branch_run(tmp_path / "missing.npz", tmp_path / "c")
 
 
 def _drop():

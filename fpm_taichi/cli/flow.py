@@ -264,6 +264,10 @@ def _output_options(parser, default_out):
     parser.add_argument("--resume", type=Path, default=None, metavar="DIR",
                         help="continue the run in DIR from its last frame (give the same "
                              "scene parameters; a larger --t-end extends it)")
+    parser.add_argument("--branch", type=Path, default=None, metavar="FRAME",
+                        help="start a new run in --out DIR from FRAME, a frame file of "
+                             "another run: the same scene parameters, and --set may "
+                             "change the numerics from that frame on")
     parser.add_argument("--overwrite", action="store_true",
                         help="replace the run that DIR already holds (without this, a "
                              "directory with frames or diagnostics.csv is an error)")
@@ -329,10 +333,21 @@ def _scaled_dx(args, dx: float) -> float:
 
 def _run_dir(args) -> bool:
     """Settle the output directory of a ``run`` command by the rule of
-    :func:`fpm_taichi.flow.restart.prepare_run_dir`; True when the run is resumed."""
-    from ..flow.restart import prepare_run_dir
+    :func:`fpm_taichi.flow.restart.prepare_run_dir` (a branch's by
+    :func:`~fpm_taichi.flow.restart.branch_run`); True when the run goes on from a
+    frame (resumed or branched)."""
+    from ..flow.restart import branch_run, prepare_run_dir
 
     resume = args.resume is not None
+    if resume and args.branch is not None:
+        raise ValueError("--resume continues a run in its own directory and --branch "
+                         "starts a new one from a frame: give one of them")
+    if args.branch is not None:
+        if args.out is None:
+            raise ValueError("--branch FRAME needs the new run's directory: --out DIR")
+        args.out = Path(args.out)
+        branch_run(args.branch, args.out, overwrite=args.overwrite)
+        return True
     if resume and args.out is not None and args.out != args.resume:
         raise ValueError(f"--out {args.out} and --resume {args.resume} name different "
                          f"directories; --resume DIR alone is enough")

@@ -27,6 +27,15 @@ checking that the scene is the one that wrote it (its ``t_end`` may differ, to e
 a run).  :func:`prepare_run_dir` is the rule of the ``run`` commands: a directory that
 already holds a run is only overwritten with ``--overwrite`` and only continued with
 ``--resume``.
+
+:func:`branch_run` starts a new run directory from one frame of another run
+(``fpm-taichi run ... --branch FRAME --out DIR``): the frame and the run's CSVs are
+copied, the frame marked in its ``meta["branch"]``, and the run goes on from it as a
+resumed one (the CSV rows after the frame are dropped then).  The scene's physics must
+be the frame's; its numerics may differ (the question a branch asks: what would another
+choice do from here), and only at that frame: the frames the branch writes carry its
+own numerics, and resuming from them is strict again.  With the same numerics the
+branch is, on the CPU, bitwise the run it was copied from (tested).
 """
 
 from __future__ import annotations
@@ -34,13 +43,14 @@ from __future__ import annotations
 import csv
 import json
 import re
+import shutil
 from pathlib import Path
 
 import numpy as np
 
 from ..engine.runtime import current
 from ..engine.state import load_padded
-from ..io.output import list_frames, read_frame
+from ..io.output import list_frames, read_frame, write_frame
 from .scene import InitialParticles, Scene
 
 # the files a run writes into its directory (what --overwrite removes)
@@ -106,6 +116,9 @@ def check_scene(scene: Scene, meta: dict, where):
         raise ValueError(f"--resume: the frames in {where} carry no restart data (they "
                          f"were written before v0.8); rerun from the start")
     ours, theirs = _comparable(scene.describe()), _comparable(meta["scene"])
+    if "branch" in meta:  # a branch point (branch_run): its numerics may differ
+        ours.pop("numerics", None)
+        theirs.pop("numerics", None)
     if ours != theirs:
         keys = sorted(k for k in set(ours) | set(theirs) if ours.get(k) != theirs.get(k))
         detail = "; ".join(f"{k}: {ours.get(k)!r} here, {theirs.get(k)!r} in the run"
@@ -162,6 +175,34 @@ def truncate_rows(path, step_column: str, last) -> list[dict]:
     return [{k: _number(v) for k, v in r.items()} for r in rows]
 
 
+def branch_run(frame_path, out_dir, *, overwrite: bool = False) -> Path:
+    """Start the run directory ``out_dir`` from the frame at ``frame_path`` of another
+    run (module doc): the frame, marked as a branch point, and the run's CSVs.
+    ``out_dir`` follows the rule of :func:`prepare_run_dir`.  Returns the copied
+    frame's path."""
+    source = Path(frame_path)
+    if not source.is_file():
+        raise ValueError(f"--branch: {source} is not a frame file (a run's "
+                         f"frames/frame_*.npz)")
+    frame = read_frame(source)
+    if "restart" not in frame["meta"]:
+        raise ValueError(f"--branch: {source} carries no restart data (written before "
+                         f"v0.8)")
+    run = source.parent.parent
+    out = Path(out_dir)
+    if out.resolve() == run.resolve():
+        raise ValueError("--branch: give another --out than the run the frame is from "
+                         "(--resume continues that run)")
+    prepare_run_dir(out, overwrite=overwrite)
+    meta = dict(frame["meta"], branch={"frame": str(source)})
+    arrays = {k: v for k, v in frame.items() if k not in ("t", "step", "meta")}
+    copied = write_frame(out, frame["step"], frame["t"], arrays, meta)
+    for name in ("diagnostics.csv", "series.csv"):
+        if (run / name).exists():
+            shutil.copyfile(run / name, out / name)
+    return copied
+
+
 def _number(text):
     try:
         return float(text)
@@ -191,8 +232,6 @@ def prepare_run_dir(out_dir, *, overwrite: bool = False, resume: bool = False):
     if not overwrite:
         raise ValueError(f"{out} already holds a run (frames or diagnostics.csv): pass "
                          f"--overwrite to replace it, or --resume to continue it")
-    import shutil
-
     for name in RUN_DIRS:
         shutil.rmtree(out / name, ignore_errors=True)
     for name in RUN_FILES:

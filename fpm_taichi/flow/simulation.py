@@ -169,6 +169,7 @@ def run_scene(scene: Scene, out_dir=None, *, frame_every: int = 50,
               f"{', '.join(stepper.features.stage_names())}; pressure: "
               f"{stepper.pressure_form} form; Krylov iterations: {krylov}", file=sys.stderr)
     last_print = time.perf_counter()
+    t_start = stepper.t  # a resumed run's ETA counts from here
     interrupt = _Interrupt()
     try:
         interrupt.install()
@@ -203,7 +204,7 @@ def run_scene(scene: Scene, out_dir=None, *, frame_every: int = 50,
             now = time.perf_counter()
             if progress and now - last_print > 5.0:
                 last_print = now
-                _progress(scene, stepper, row, now - start)
+                _progress(scene, stepper, row, now - start, t_start)
         final_frame()
     finally:
         interrupt.restore()
@@ -286,9 +287,11 @@ def _check_stable(stepper: Stepper, report, write_last_frame, budget: float = ma
         f"{speed[i]:.3g}")
 
 
-def _progress(scene, stepper, row, elapsed):
-    frac = stepper.t / scene.t_end
-    eta = elapsed * (1 - frac) / frac if frac > 0 else math.nan
+def _progress(scene, stepper, row, elapsed, t_start: float):
+    """A progress line; the ETA extrapolates the rate since ``t_start`` (where the run
+    or its resumed part began) to ``t_end``."""
+    done = stepper.t - t_start
+    eta = elapsed * (scene.t_end - stepper.t) / done if done > 0 else math.nan
     iters = row.get("pressure_iterations", 0)
     print(f"[{scene.name}] step {stepper.step_index}  t = {stepper.t:.4g}/{scene.t_end:.4g}"
           f"  dt = {row['dt']:.3g} ({row['dt_limit']})  max|u| = {row['max_speed']:.3g}"
