@@ -117,7 +117,8 @@ def test_run_laplace_writes_summary_and_resumes(tmp_path, capsys):
                            "--set", "capillary_safety=0.25"]) == 0
     rows, first = (read_diagnostics(d / "diagnostics.csv") for d in (branch, tmp_path))
     assert list(rows["step"]) == [1, 2, 3, 4]
-    assert np.array_equal(rows["dt"][:3], first["dt"][:3]) and rows["dt"][3] < first["dt"][3]
+    assert np.array_equal(rows["dt"][:3], first["dt"][:3])
+    assert rows["dt"][3] < first["dt"][3]
     assert main(command + ["--branch", frame]) == 2
     assert "needs the new run's directory" in capsys.readouterr().err
     assert main(command + ["--branch", frame, "--resume", str(tmp_path)]) == 2
@@ -130,6 +131,11 @@ def test_the_resume_hint_repeats_the_command_with_resume():
     argv = ["run", "rising-bubble", "--dx", "0.0125", "--out", "out/b b", "--overwrite"]
     assert resume_command(argv, "out/b b") == \
         "fpm-taichi run rising-bubble --dx 0.0125 --resume 'out/b b'"
+    # a branch goes on from its own frames, with its numerics
+    argv = ["run", "laplace", "--branch", "a/frames/frame_000003.npz", "--out", "b",
+            "--set", "alpha=4"]
+    assert resume_command(argv, "b") == \
+        "fpm-taichi run laplace --set alpha=4 --resume b"
 
 
 def test_run_scene_from_toml_and_bad_set(tmp_path, capsys):

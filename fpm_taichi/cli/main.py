@@ -266,14 +266,16 @@ HANDLERS = {("verify", "poisson"): _verify_poisson, ("bench", "kernels"): _bench
 
 def resume_command(argv: list[str], out) -> str:
     """The command line that continues an interrupted run: ``argv`` without its
-    --out, --resume and --overwrite, with ``--resume out``."""
+    --out, --resume, --branch and --overwrite, with ``--resume out`` (a branch goes on
+    from the frames it wrote, which carry its numerics)."""
     kept, skip = [], False
     for arg in argv:
         if skip:
             skip = False
-        elif arg in ("--out", "--resume"):
+        elif arg in ("--out", "--resume", "--branch"):
             skip = True
-        elif arg != "--overwrite" and not arg.startswith(("--out=", "--resume=")):
+        elif arg != "--overwrite" and not arg.startswith(("--out=", "--resume=",
+                                                          "--branch=")):
             kept.append(arg)
     return " ".join(["fpm-taichi", *map(shlex.quote, kept), "--resume",
                      shlex.quote(str(out))])
