@@ -345,7 +345,6 @@ def _run_dir(args) -> bool:
     if args.branch is not None:
         if args.out is None:
             raise ValueError("--branch FRAME needs the new run's directory: --out DIR")
-        args.out = Path(args.out)
         branch_run(args.branch, args.out, overwrite=args.overwrite)
         return True
     if resume and args.out is not None and args.out != args.resume:

@@ -54,7 +54,8 @@ from ..io.output import list_frames, read_frame, write_frame
 from .scene import InitialParticles, Scene
 
 # the files a run writes into its directory (what --overwrite removes)
-RUN_FILES = ("diagnostics.csv", "series.csv", "summary.json")
+RUN_CSVS = ("diagnostics.csv", "series.csv")  # rows per step, kept up to a frame
+RUN_FILES = (*RUN_CSVS, "summary.json")
 RUN_DIRS = ("frames", "png")
 _ADDRESS = re.compile(r" at 0x[0-9a-fA-F]+")
 
@@ -197,7 +198,7 @@ def branch_run(frame_path, out_dir, *, overwrite: bool = False) -> Path:
     meta = dict(frame["meta"], branch={"frame": str(source)})
     arrays = {k: v for k, v in frame.items() if k not in ("t", "step", "meta")}
     copied = write_frame(out, frame["step"], frame["t"], arrays, meta)
-    for name in ("diagnostics.csv", "series.csv"):
+    for name in RUN_CSVS:
         if (run / name).exists():
             shutil.copyfile(run / name, out / name)
     return copied
