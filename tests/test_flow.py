@@ -114,19 +114,24 @@ def test_stratified_fluids_at_rest_stay_at_rest():
     """Heavy below light under gravity: the buoyancy is an interface force with the
     potential averaged over the band, balanced by the pressure like a drop.  What is
     left comes from the potential still varying across the band (the source treats it
-    as constant per particle): 4e-5 of the gravity-wave speed sqrt(g h) after five
-    steps, where the same scene with gravity as a body force reached 0.07."""
-    scene = Scene(name="layers", domain=(0, 0, 1, 1), dx=1 / 24, t_end=1.0,
-                  gravity=(0.0, -9.81), walls=FREE,
-                  phases=(Phase("light", 1.0, 0.1),
-                          Phase("heavy", 3.0, 0.1, region=Rectangle(0, 0, 1, 0.5))))
-    state, _ = advance(scene, 5)
-    fluid = state["kind"] == 0
-    assert np.abs(state["v"][fluid]).max() < 1e-4 * np.sqrt(9.81 * scene.h)
-    for lo, hi, rho in ((0.5 + 2 * scene.h, 1.0, 1.0), (0.0, 0.5 - 2 * scene.h, 3.0)):
-        sel = fluid & (state["x"][:, 1] > lo) & (state["x"][:, 1] < hi)
-        slope = np.polyfit(state["x"][sel, 1], state["p"][sel], 1)[0]
-        assert slope == pytest.approx(-9.81 * rho, rel=1e-3)
+    as constant per particle): 2.5e-5 of the gravity-wave speed sqrt(g h) after five
+    steps, where the same scene with gravity as a body force reached 0.07.  Most of it
+    is the band's tails (docs/validation.md, "The potential's tails"): with the
+    potential's average weighted by the inverse of its error variance, 3.9e-7."""
+    for weight, bound in (("gradient", 5e-5), ("inverse-variance", 4e-6)):
+        scene = Scene(name="layers", domain=(0, 0, 1, 1), dx=1 / 24, t_end=1.0,
+                      gravity=(0.0, -9.81), walls=FREE,
+                      phases=(Phase("light", 1.0, 0.1),
+                              Phase("heavy", 3.0, 0.1, region=Rectangle(0, 0, 1, 0.5))),
+                      numerics=Numerics(potential_weight=weight))
+        state, _ = advance(scene, 5)
+        fluid = state["kind"] == 0
+        assert np.abs(state["v"][fluid]).max() < bound * np.sqrt(9.81 * scene.h)
+        for lo, hi, rho in ((0.5 + 2 * scene.h, 1.0, 1.0),
+                            (0.0, 0.5 - 2 * scene.h, 3.0)):
+            sel = fluid & (state["x"][:, 1] > lo) & (state["x"][:, 1] < hi)
+            slope = np.polyfit(state["x"][sel, 1], state["p"][sel], 1)[0]
+            assert slope == pytest.approx(-9.81 * rho, rel=1e-3)
 
 
 def test_laplace_small_drop_jump_within_two_percent():

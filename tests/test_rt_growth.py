@@ -21,7 +21,25 @@ def test_mode_amplitude_of_the_initial_interface(sides, amplitude):
     p, box = scene.initial_particles(), scene.box
     a = mode_amplitude(p.x, p.phase, p.kind, K, box.width, box.width * box.height,
                        x0=box.x0)
-    assert a == pytest.approx(amplitude * 0.2, rel=0.01)
+    assert a == pytest.approx(amplitude * 0.2, rel=0.002)
+
+
+def test_seeding_displacement_is_divergence_free_without_slip_and_still_at_walls():
+    """The lattice is moved by a divergence-free field that is continuous across the
+    interface (no tangential slide there) and zero at the no-slip walls."""
+    scene = rayleigh_taylor_scene(amplitude=0.01, sides="periodic", dx=0.2 / 32)
+    move, (x0, y0, x1, y1) = scene.displacement, scene.domain
+    x, y = np.meshgrid(np.linspace(x0, x1, 41), np.linspace(y0, y1, 81))
+    e = 1e-7
+    divergence = (move(x + e, y)[0] - move(x - e, y)[0]
+                  + move(x, y + e)[1] - move(x, y - e)[1]) / (2 * e)
+    assert np.abs(divergence).max() < 1e-6 * 0.002 / 0.2
+    middle = (y0 + y1) / 2
+    below, above = move(x[0], middle - 1e-12), move(x[0], middle + 1e-12)
+    assert np.allclose(below, above, rtol=0, atol=1e-12)  # the old seeding: 4e-3 apart
+    assert np.abs(move(x[0], middle)[0]).max() < 1e-15
+    for wall in (y0, y1):
+        assert np.abs(np.array(move(x[0], np.full_like(x[0], wall)))).max() < 1e-15
 
 
 def test_mode_amplitude_follows_a_shift_of_the_heavy_phase():

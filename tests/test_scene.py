@@ -72,6 +72,9 @@ def test_bad_numerics_are_named():
         Numerics(curvature_passes=0)
     with pytest.raises(ValueError, match="curvature_filter must be one of gaussian, flat"):
         Numerics(curvature_filter="box")
+    with pytest.raises(ValueError,
+                       match="potential_weight must be one of gradient, inverse-variance"):
+        Numerics(potential_weight="square")
 
 
 def test_shapes_contain_the_right_points():

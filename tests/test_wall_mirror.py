@@ -47,7 +47,7 @@ def _differences(periodic, mirror):
 def test_mirror_walls_give_the_periodic_interface_fields(periodic):
     """c~, the normals and the raw curvature agree to rounding; the band-averaged
     curvature to 0.5 % (its weights |grad c~| come from the one-sided gradient that
-    the balanced force needs; measured 0.09 %)."""
+    the balanced force needs; measured 0.05 %, 0.09 % with the seeding of v0.16)."""
     diff, scale = _differences(periodic, True)
     assert diff["colour"] < 1e-12
     assert diff["normal"] < 1e-12
@@ -57,11 +57,14 @@ def test_mirror_walls_give_the_periodic_interface_fields(periodic):
 
 def test_one_sided_sums_at_walls_differ_from_the_periodic_fields(periodic):
     """The control: without the mirror the normals next to the walls tilt and the
-    raw curvature there is off by more than the interface's own curvature."""
+    raw curvature there is off by more than the interface's own curvature (measured:
+    0.10 rad, 2.1 times, and 3.5 % of it after the band average, against 0.05 % with
+    the mirror; with the seeding of v0.16, which slid the fluids past each other,
+    0.19 rad, 7.5 times and 15 %)."""
     diff, scale = _differences(periodic, False)
     assert diff["normal"] > 0.05
     assert diff["kappa_raw"] > scale
-    assert diff["kappa"] > 0.05 * scale
+    assert diff["kappa"] > 0.02 * scale
 
 
 @pytest.mark.slow  # an option's path with steppers of its own: kept out of the suite's time

@@ -353,10 +353,15 @@ def curvature(nb: ti.template(), n: ti.i32, normal: ti.template(),
 
 @ti.func
 def _band_weight(d, h, alpha, grad_c_j, normal_i, along_normal):
-    """W_ij of :func:`band_average` for the displacement d = x_j - x_i."""
-    w = weight(d, h, alpha) * grad_c_j.norm()
-    if along_normal:
+    """W_ij of :func:`band_average` for the displacement d = x_j - x_i: w_ij |grad c~_j|,
+    with ``along_normal`` 1 times (n_i . e_ij)^4, with 2 times |grad c~_j| (n_i . e_ij)^4
+    (see :func:`band_weights`)."""
+    g = grad_c_j.norm()
+    w = weight(d, h, alpha) * g
+    if along_normal == 1:
         w *= (normal_i.dot(d) / d.norm()) ** 4
+    elif along_normal == 2:
+        w *= g * (normal_i.dot(d) / d.norm()) ** 4
     return w
 
 
@@ -420,10 +425,21 @@ def band_weights(nb: ti.template(), n: ti.i32, band: ti.template(),
     """The weights W_ij of :func:`band_average` at the particles near the band:
     W_ij = w_ij |grad c~_j| over the fluid neighbours j that have a normal (0 in the
     other slots), W_ii = |grad c~_i| if i has one, and their sum, which with ``mirror``
-    (compile-time) takes in the mirror images within h of a wall too; with
-    ``along_normal`` W_ij = w_ij |grad c~_j| (n_i . e_ij)^4 (e_ij the unit vector from i
-    to j) at a particle with a normal: an average across the band more than along it
-    (per pass, 5 times the variance across as along, against 1 for the plain weight).
+    (compile-time) takes in the mirror images within h of a wall too.
+
+    ``along_normal`` (the potential's average; ``Numerics.potential_weight``) is 0 for
+    the plain weight; at a particle with a normal, 1 gives
+    W_ij = w_ij |grad c~_j| (n_i . e_ij)^4 (e_ij the unit vector from i to j) and 2
+    gives W_ij = w_ij |grad c~_j|^2 (n_i . e_ij)^4, W_ii = |grad c~_i|^2.  The power of
+    the cosine makes it an average across the band more than along it (per pass, 5
+    times the variance across as along, against 1 for the plain weight).  The square
+    of |grad c~| weighs each value by the inverse of its error variance: the
+    potential's foot distance d = (h / sqrt(alpha)) erfinv(2 c~ - 1) (:func:`potential`)
+    turns an error dc of c~ into dd = dc / |dc~/dd|, and |dc~/dd| = |grad c~| on the
+    model profile, so in the band's tails, where c~ is within a few 1e-3 of 0 or 1, d
+    answers to the cloud's arrangement many times over (docs/validation.md, "The
+    potential's tails").
+
     The sums run in the order the passes add, so that a pass gives what one loop over
     the weights and the values together would, bit for bit."""
     has_normal, grad_c, normal = ti.static(band.has_normal, band.grad_c, band.normal)
@@ -433,6 +449,8 @@ def band_weights(nb: ti.template(), n: ti.i32, band: ti.template(),
         if nb.kind[i] == FLUID and band.near_band[i]:
             if has_normal[i]:
                 own = grad_c[i].norm()
+                if along_normal == 2:
+                    own *= grad_c[i].norm()
                 sw = own
             for k in range(nb.count[i]):
                 j = nb.index[i, k]
@@ -440,12 +458,12 @@ def band_weights(nb: ti.template(), n: ti.i32, band: ti.template(),
                 if _is_band(nb, has_normal, j):
                     d = displacement(nb.x[i], nb.x[j], period_x)
                     w = _band_weight(d, h, alpha, grad_c[j], normal[i],
-                                     along_normal and has_normal[i])
+                                     along_normal * has_normal[i])
                     sw += w
                 weights.slots[i, k] = w
             if ti.static(mirror):
                 sw, _ = _add_images(nb, i, has_normal, grad_c, normal[i],
-                                    along_normal and has_normal[i], weights.own, False, h,
+                                    along_normal * has_normal[i], weights.own, False, h,
                                     alpha, period_x, walls, sw > 0.0, sw, 0.0)
         weights.own[i] = own
         weights.total[i] = sw
@@ -471,7 +489,7 @@ def _band_value(nb: ti.template(), i, band: ti.template(), values: ti.template()
                     sk += weights.slots[i, k] * values[j]
             if ti.static(mirror):
                 _, sk = _add_images(nb, i, has_normal, grad_c, normal[i],
-                                    along_normal and has_normal[i], values, True, h,
+                                    along_normal * has_normal[i], values, True, h,
                                     alpha, period_x, walls, weights.total[i] > 0.0,
                                     0.0, sk)
             if weights.total[i] > 0.0:

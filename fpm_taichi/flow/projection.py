@@ -114,8 +114,8 @@ from .diagnostics import Diagnostics
 from .flux_pressure import FluxPressure
 from .flux_viscous import FluxViscous
 from .management import ParticleManager, keep_inside, move_fluid
-from .scene import (SIDE_BITS, InitialParticles, Scene, pressure_form,
-                    pressure_preconditioner, wall_components)
+from .scene import (POTENTIAL_WEIGHTS, SIDE_BITS, InitialParticles, Scene,
+                    pressure_form, pressure_preconditioner, wall_components)
 from .timestep import TimeStepLimits
 
 
@@ -546,17 +546,18 @@ class Stepper:
         """The interface quantities at the current positions, without a step: the
         properties, stencils and interface stages as a step runs them.  NumPy copies,
         for the active particles, of colour (c~), grad_c, normal, has_normal, kappa_raw
-        (-div n) and kappa (after the band average); needs sigma > 0."""
+        (-div n) and kappa (after the band average), and with buoyancy phi_raw (the
+        potential at the nearest interface point) and phi (after its band average);
+        needs sigma > 0."""
         if not self.features.surface_tension:
             raise ValueError("interface_fields needs a scene with sigma > 0 (no "
                              "curvature is computed without surface tension)")
         self._properties()
         self._stencils()
         self._interface_force()
-        f = self.fields
-        return {name: getattr(f, name).to_numpy()[:self.n]
-                for name in ("colour", "grad_c", "normal", "has_normal", "kappa_raw",
-                             "kappa")}
+        names = ("colour", "grad_c", "normal", "has_normal", "kappa_raw", "kappa")
+        names += ("phi_raw", "phi") if self.features.buoyancy else ()
+        return {name: getattr(self.fields, name).to_numpy()[:self.n] for name in names}
 
     def project(self, dt: float):
         """Apply the pressure projection alone to the current velocities, v <- P v,
@@ -656,7 +657,8 @@ class Stepper:
             gx, gy = self._g_reduced
             interface.potential(s.x, s.n, f.has_normal, f.colour, f.normal, gx, gy,
                                 *self._x_ref, self.h, self.alpha, f.phi_raw)
-            self._band_average(f.phi_raw, f.phi, num.potential_passes, True, True)
+            self._band_average(f.phi_raw, f.phi, num.potential_passes, True,
+                               1 + POTENTIAL_WEIGHTS.index(num.potential_weight))
         interface.interface_coefficient(s.n, self.scene.sigma, f.kappa, self._drho,
                                         f.phi, f.coef)
 
@@ -669,7 +671,10 @@ class Stepper:
         The weights are set once (``interface.band_weights``); the n passes of a block
         run in one launch (``interface.band_average`` unrolls them), alternating
         between two work fields, the same for every band field, so that the kernel is
-        compiled for those two (src, dst) pairs and the counts of passes in use only."""
+        compiled for those two (src, dst) pairs and the counts of passes in use only.
+        ``along_normal`` is 0 (the plain weight) or the weight towards the normal of
+        ``interface.band_weights`` (1: |grad c~|, 2: its square;
+        ``Numerics.potential_weight``)."""
         s, f = self.state, self.fields
         nb = self.neighbors.neighborhood(s.x, s.kind)
         band = interface.Band(f.has_normal, f.near_band, f.grad_c, f.normal)

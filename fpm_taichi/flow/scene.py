@@ -46,6 +46,7 @@ VISCOUS_FORMS = ("fpm", "flux")
 TRANSPOSE_FORMS = ("explicit", "implicit")  # Numerics.viscous_transpose
 PAIR_VISCOSITIES = ("smoothed", "phase")  # Numerics.pair_viscosity
 CURVATURE_FILTERS = ("gaussian", "flat")  # Numerics.curvature_filter
+POTENTIAL_WEIGHTS = ("gradient", "inverse-variance")  # Numerics.potential_weight
 SEEDINGS = ("lattice", "fitted")  # Numerics.seeding
 PRECONDITIONERS = ("auto", "jacobi", "multigrid")  # Numerics.pressure_preconditioner
 # "auto" takes multigrid from this many particles (docs/benchmarks.md, "Multigrid for the
@@ -114,6 +115,14 @@ class Numerics:
     potential_passes : passes of the band average, weighted towards the normal, of the
         gravity potential taken at the nearest interface point (buoyancy with two
         densities): fewer leave it varying across the band, more smooth it along.
+    potential_weight : how that average weighs a neighbour's value: "gradient"
+        (w_ij |grad c~_j| (n_i . e_ij)^4, the default) or "inverse-variance"
+        (w_ij |grad c~_j|^2 (n_i . e_ij)^4: the inverse of the foot distance's error
+        variance, which keeps the band's tails, where erfinv(2 c~ - 1) answers to the
+        cloud's arrangement many times over, from moving the potential; stratified
+        fluids at rest 64 times quieter, the Rayleigh-Taylor rate at 0.9 sigma_c and
+        alpha 4 right, the rising bubble a little worse: an option, not the default;
+        docs/validation.md, "The potential's tails").
     rtol : relative residual of the pressure and viscous solves.
     viscous_pde_weight : weight of the PDE row in the viscous solve (docs/method.md section 4.2).
     pressure_form : "fpm" (the FPM elliptic rows with B = -grad rho / rho), "flux"
@@ -188,6 +197,7 @@ class Numerics:
     curvature_filter: str = "flat"
     curvature_compensation: bool = True
     potential_passes: int = 12
+    potential_weight: str = "gradient"
     rtol: float = 1e-8
     viscous_pde_weight: float = 1e6
     pressure_form: str = "auto"
@@ -231,6 +241,7 @@ class Numerics:
             raise ValueError(f"Numerics.viscous_form must be one of "
                              f"{', '.join(VISCOUS_FORMS)}; got {self.viscous_form!r}")
         for name, allowed in (("curvature_filter", CURVATURE_FILTERS),
+                              ("potential_weight", POTENTIAL_WEIGHTS),
                               ("seeding", SEEDINGS),
                               ("pressure_preconditioner", PRECONDITIONERS)):
             if getattr(self, name) not in allowed:

@@ -2,7 +2,8 @@
 
 The interface starts at y = H/2 + eta0 cos(k x), k = 2 pi / wavelength: the phases are
 given on the flat interface y = H/2 and the lattice is then moved by a divergence-free
-displacement (so that amplitudes below dx are represented too), in a box of
+displacement, continuous across the interface and zero at the walls (so that amplitudes
+below dx are represented too), in a box of
 height H = 2 * wavelength (one wavelength of fluid on each side, validation.md), with
 no-slip top and bottom.  With free-slip side walls the box is half a wavelength wide
 (cos(k x) has zero slope at both walls: lambda = 2L); with periodic sides it is one
@@ -51,11 +52,18 @@ def rayleigh_taylor_scene(wavelength: float = 0.2, rho_heavy: float = 3.0,
     y0 = height / 2
 
     def displacement(x, y):
-        """grad phi, phi = -/+ (eta0/k) cos(kx) exp(-k |y - y0|) above/below y0: a
-        divergence-free field that lifts the interface to y0 + eta0 cos(kx)."""
-        decay = np.exp(-k * np.abs(y - y0))
-        side = np.where(y >= y0, 1.0, -1.0)
-        return side * eta0 * np.sin(k * x) * decay, eta0 * np.cos(k * x) * decay
+        """(d psi/dy, -d psi/dx), psi = -(eta0/k) sin(kx) cos^2(pi z / H), z = y - y0:
+        a divergence-free field that lifts the interface to y0 + eta0 cos(kx), is
+        continuous across it (zero along it there: the fluids do not slide past each
+        other) and vanishes at the top and bottom walls (z = -/+ H/2).  Until v0.16
+        the seeding was the potential flow grad phi, phi = -/+ (eta0/k) cos(kx)
+        exp(-k|z|), which slides the fluids past each other by 2 eta0 sin(kx): that
+        strain moves the level of c~ by a fraction of h and the buoyancy potential
+        with it (docs/validation.md, "The seeding's slip")."""
+        z = y - y0
+        return ((eta0 / k) * (math.pi / height) * np.sin(k * x)
+                * np.sin(2 * math.pi * z / height),
+                eta0 * np.cos(k * x) * np.cos(math.pi * z / height) ** 2)
 
     return Scene(name="rayleigh-taylor", domain=(0.0, 0.0, width, height), dx=dx,
                  h_factor=h_factor,
