@@ -220,7 +220,8 @@ def test_displacement_moves_fluid_after_the_phases_are_assigned():
 
 def test_rayleigh_taylor_preset_lifts_the_interface_by_eta0():
     """Amplitudes far below dx are represented: the rows next to the flat interface
-    (at +-dx/2) move by eta0 cos(kx) exp(-k dx/2)."""
+    (at +-dx/2) move by eta0 cos(kx) cos^2(pi (dx/2) / H), H the box height (the
+    seeding's stream function, rayleigh_taylor.py)."""
     import math
 
     from fpm_taichi.studies.scenes.rayleigh_taylor import linear_growth_rate, rayleigh_taylor_scene
@@ -232,6 +233,7 @@ def test_rayleigh_taylor_preset_lifts_the_interface_by_eta0():
     for row in (near & (p.x[:, 1] > y0), near & (p.x[:, 1] < y0)):
         A = np.column_stack([np.ones(row.sum()), np.cos(k * p.x[row, 0])])
         amplitude = np.linalg.lstsq(A, p.x[row, 1], rcond=None)[0][1]
-        assert amplitude == pytest.approx(eta0 * math.exp(-k * scene.dx / 2), rel=0.01)
+        expected = eta0 * math.cos(math.pi * (scene.dx / 2) / scene.domain[3]) ** 2
+        assert amplitude == pytest.approx(expected, rel=0.01)
     assert np.all(p.phase[near & (p.x[:, 1] > y0 + scene.dx)] == 1)
     assert linear_growth_rate(scene, 0.2) == pytest.approx(8.3724, abs=1e-3)
