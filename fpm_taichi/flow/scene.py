@@ -120,9 +120,9 @@ class Numerics:
         (w_ij |grad c~_j|^2 (n_i . e_ij)^4: the inverse of the foot distance's error
         variance, which keeps the band's tails, where erfinv(2 c~ - 1) answers to the
         cloud's arrangement many times over, from moving the potential; stratified
-        fluids at rest 64 times quieter, the Rayleigh-Taylor rate at 0.9 sigma_c and
-        alpha 4 right, the rising bubble a little worse: an option, not the default;
-        docs/validation.md, "The potential's tails").
+        fluids at rest 64 times quieter, a Rayleigh-Taylor mode's potential at alpha 4
+        0.98 of the exact instead of 1.11, the rising bubble a little worse: an option,
+        not the default; docs/validation.md, "The potential's tails").
     rtol : relative residual of the pressure and viscous solves.
     viscous_pde_weight : weight of the PDE row in the viscous solve (docs/method.md section 4.2).
     pressure_form : "fpm" (the FPM elliptic rows with B = -grad rho / rho), "flux"
