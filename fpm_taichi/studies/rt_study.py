@@ -53,6 +53,20 @@ GROWTH_CASES = ((0.0, "rate", 1.0), (0.5, "rate", 1.5), (1.5, "oscillates", 0.8)
 BRACKET_CASES = ((0.9, "grows", 1.0), (1.1, "bounded", 1.0))
 
 
+def case_scene(sigma_fraction: float, divisions: int, *, wavelength: float = 0.2,
+               sides: str = "periodic", t_end: float = 1.0,
+               numerics: Numerics | None = None, h_factor: float = 3.0):
+    """The scene of one case: sigma = ``sigma_fraction`` sigma_c, amplitude AMPLITUDE
+    wavelengths, spacing wavelength / ``divisions``."""
+    def make(sigma):
+        return rayleigh_taylor_scene(wavelength=wavelength, sigma=sigma,
+                                     amplitude=AMPLITUDE, sides=sides,
+                                     dx=wavelength / divisions, t_end=t_end,
+                                     numerics=numerics, h_factor=h_factor)
+
+    return make(sigma_fraction * critical_sigma(make(0.0), wavelength))
+
+
 def run_growth_case(sigma_fraction: float, divisions: int, check: str, t_end: float, *,
                     wavelength: float = 0.2, sides: str = "periodic",
                     numerics: Numerics | None = None, out_dir=None,
@@ -65,14 +79,8 @@ def run_growth_case(sigma_fraction: float, divisions: int, check: str, t_end: fl
     from ..flow.simulation import run_scene
 
     k = 2 * math.pi / wavelength
-
-    def make(sigma):
-        return rayleigh_taylor_scene(wavelength=wavelength, sigma=sigma,
-                                     amplitude=AMPLITUDE, sides=sides,
-                                     dx=wavelength / divisions, t_end=t_end,
-                                     numerics=numerics, h_factor=h_factor)
-
-    scene = make(sigma_fraction * critical_sigma(make(0.0), wavelength))
+    scene = case_scene(sigma_fraction, divisions, wavelength=wavelength, sides=sides,
+                       t_end=t_end, numerics=numerics, h_factor=h_factor)
     stepper = Stepper(scene)
     times, amplitudes = [], []
 

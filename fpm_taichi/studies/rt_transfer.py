@@ -26,16 +26,8 @@ import numpy as np
 
 from ..engine.state import FLUID
 from ..flow.scene import Numerics
-from .rt_study import AMPLITUDE
-from .scenes.rayleigh_taylor import critical_sigma, rayleigh_taylor_scene
-
-
-def cosine_amplitude(x, values, weights, k: float) -> float:
-    """|A| of the weighted least-squares fit A cos(k x) + B sin(k x) + C to ``values``."""
-    basis = np.column_stack([np.cos(k * x), np.sin(k * x), np.ones_like(x)])
-    root = np.sqrt(weights)
-    coefficients, *_ = np.linalg.lstsq(basis * root[:, None], values * root, rcond=None)
-    return float(abs(coefficients[0]))
+from .curvature_study import mode_fit
+from .rt_study import AMPLITUDE, case_scene
 
 
 def mode_transfer(divisions: int, *, wavelength: float = 0.2, sides: str = "periodic",
@@ -45,12 +37,8 @@ def mode_transfer(divisions: int, *, wavelength: float = 0.2, sides: str = "peri
     interface point), phi (after its band average) and critical_ratio = T_phi / T_kappa."""
     from ..flow.projection import Stepper
 
-    def make(sigma):
-        return rayleigh_taylor_scene(wavelength=wavelength, sigma=sigma,
-                                     amplitude=AMPLITUDE, sides=sides,
-                                     dx=wavelength / divisions, numerics=numerics)
-
-    scene = make(critical_sigma(make(0.0), wavelength))  # any sigma > 0 does
+    scene = case_scene(1.0, divisions, wavelength=wavelength, sides=sides,
+                       numerics=numerics)  # any sigma > 0 does
     stepper = Stepper(scene)
     fields = stepper.interface_fields()
     x = stepper.state.x.to_numpy()[:stepper.n]
@@ -64,6 +52,7 @@ def mode_transfer(divisions: int, *, wavelength: float = 0.2, sides: str = "peri
     row = {"divisions": divisions, "sides": sides, "particles": stepper.n,
            "band_particles": int(band.sum())}
     for name, value in exact.items():
-        row[name] = cosine_amplitude(x[band, 0], fields[name][band], weights, k) / value
+        cosine = mode_fit(k * x[band, 0], fields[name][band], 1, weights)[1]
+        row[name] = abs(cosine) / value
     row["critical_ratio"] = row["phi"] / row["kappa"]
     return row
