@@ -11,7 +11,8 @@ from fpm_taichi.flow.scene import Numerics
 from fpm_taichi.studies import curvature_study as cs
 
 SHAPES = [cs.PerturbedCircle(0.25, 0.05, m, 0.5, 0.5) for m in cs.MODES] \
-    + [cs.Ellipse(0.3125, 0.2, 0.5, 0.5)]
+    + [cs.PerturbedCircle(0.25, 0.05, 4, 0.5, 0.5, math.pi / 8),
+       cs.Ellipse(0.3125, 0.2, 0.5, 0.5)]
 
 
 def _finite_differences(shape, t, step=1e-4):
@@ -95,6 +96,22 @@ def test_kappa_errors_read_a_halved_mode():
     assert out["mean_error"] == pytest.approx(0.0, abs=1e-12)
     assert out["max_error"] == pytest.approx(0.15, rel=1e-9)
     assert out["l2_error"] == pytest.approx(0.15 / math.sqrt(2), rel=1e-9)
+    # a turned mode: the ratio is the part in phase with the exact mode, the
+    # quadrature the part a quarter period off
+    exact = 4.0 * (1 + 0.3 * np.sin(2 * theta))
+    kappa = 4.0 * (1 + 0.15 * np.sin(2 * theta) + 0.06 * np.cos(2 * theta))
+    out = cs.kappa_errors(kappa, exact, np.ones(200), near, 0.25, theta, 2)
+    assert out["mode_ratio"] == pytest.approx(0.5, abs=1e-12)
+    assert abs(out["mode_quadrature"]) == pytest.approx(0.2, abs=1e-12)
+
+
+def test_a_turned_shape_is_the_same_curve_turned():
+    turned = cs.PerturbedCircle(0.25, 0.05, 4, 0.5, 0.5, math.pi / 8)
+    plain = cs.PerturbedCircle(0.25, 0.05, 4, 0.5, 0.5)
+    t = np.linspace(0.0, 2 * math.pi, 64)
+    assert np.allclose(turned.curvature(t + math.pi / 8), plain.curvature(t), rtol=1e-13)
+    assert turned.name == "r = R(1 + 0.05 cos 4(theta - 22.5 deg))"
+    assert [s.turn for s in cs.study_shapes() if s.mode == 4] == [0.0, math.pi / 8]
 
 
 def test_target_needs_every_mode_within_tolerance_and_converging():
@@ -181,6 +198,27 @@ def test_mode_4_raw_amplitude_converges_and_smoothing_flattens_it(clouds):
             _largest_gain(Numerics()) * row["kappa"]["raw"]["mode_ratio"]
         # shape and lattice are symmetric about the x axis: no sin(m theta) part
         assert abs(row["kappa"]["raw"]["mode_quadrature"]) < 1e-4
+
+
+def test_on_rows_the_mode_ratio_does_not_depend_on_how_the_lattice_is_turned(clouds):
+    """Mode 4 at R/dx = 12 turned by a quarter period (sin 4 theta): on the fitted rows
+    the default curvature keeps the same part of it in both turns (measured 0.6748 and
+    0.6721, the quadrature below 1e-3); on the lattice the staircase meets the two
+    turns at other places and the ratio moves by a third (0.527 and 0.699), the
+    negative control (docs/validation.md, "Curvature that varies")."""
+    c = cs.box_side(12) / 2
+    key = cs.DEFAULT_KEY
+    _, mode4, _ = clouds
+    ratio = {("lattice", 0.0): mode4[12]["kappa"][key]["mode_ratio"]}
+    for seeding, turn in (("lattice", math.pi / 8), ("fitted", 0.0), ("fitted", math.pi / 8)):
+        shape = cs.PerturbedCircle(0.25, cs.EPSILON, 4, c, c, turn)
+        row = cs.measure_shape(shape, 12, smoothings=(cs.DEFAULT_SMOOTHING,),
+                               numerics=Numerics(seeding=seeding))
+        ratio[seeding, turn] = row["kappa"][key]["mode_ratio"]
+        if seeding == "fitted":
+            assert abs(row["kappa"][key]["mode_quadrature"]) < 0.005
+    assert abs(ratio["fitted", math.pi / 8] - ratio["fitted", 0.0]) < 0.01
+    assert abs(ratio["lattice", math.pi / 8] - ratio["lattice", 0.0]) > 0.1
 
 
 @pytest.mark.slow  # an option's path with a stepper of its own: kept out of the suite's time

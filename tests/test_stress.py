@@ -116,27 +116,34 @@ def test_a_clean_stop_and_a_crash_are_told_apart(monkeypatch):
     assert "crashed" in stress.table([row])
 
 
-def test_reduced_matrix_ends_every_case_cleanly_and_writes_its_table(tmp_path, capsys):
-    """The default suite's two cases through the CLI: none crashes; a stopped case names
-    its step, time and place; a case that ran to the end ran every step and reports
-    every invariant."""
+# the default suite runs the reduced matrix for 250 steps a case; CI's smoke run for the
+# matrix's full 1,000 (its static drop alone took 60 s of the suite's time)
+@pytest.mark.parametrize("steps", [
+    250, pytest.param(stress.STEPS, marks=[pytest.mark.slow, pytest.mark.smoke])])
+def test_reduced_matrix_ends_every_case_cleanly_and_writes_its_table(steps, tmp_path,
+                                                                      capsys):
+    """The reduced matrix's two cases through the CLI: none crashes; a stopped case
+    names its step, time and place; a case that ran to the end ran every step and
+    reports every invariant."""
     import json
 
     from fpm_taichi.cli.main import main
 
     argv = ["stress", "--reduced", "--quiet", "--json", str(tmp_path / "s.json"),
             "--table", str(tmp_path / "s.md")]
+    if steps != stress.STEPS:
+        argv += ["--steps", str(steps)]
     assert main(argv) == 0
     rows = json.loads((tmp_path / "s.json").read_text())["rows"]
     assert [r["label"] for r in rows] == [c.label for c in stress.REDUCED]
     for r in rows:
         assert r["outcome"] in ("completed", "violated", "stopped"), r
         if r["outcome"] == "stopped":
-            assert r["steps"] < stress.STEPS
+            assert r["steps"] < steps
             for word in ("unstable at step", "t =", " at ("):
                 assert word in r["message"]
         else:
-            assert r["steps"] == stress.STEPS
+            assert r["steps"] == steps
             assert all(k in r for k in stress.RATIOS)
     table = (tmp_path / "s.md").read_text()
     assert sum(line.startswith("| ") for line in table.splitlines()) == len(rows) + 1

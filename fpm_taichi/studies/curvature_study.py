@@ -12,6 +12,9 @@ clouds, no time step.
       r' = -R eps m sin(m theta),   r'' = -R eps m^2 cos(m theta),
 
   to first order in eps kappa R = 1 + eps (m^2 - 1) cos(m theta) (m = 8: 1 +- 3.15);
+* mode 4 turned by a quarter of its period, r = R (1 + eps cos(4 (theta - pi/8))) =
+  R (1 + eps sin(4 theta)): the same curve, met by the lattice's rows at other places
+  (the lattice's staircase is the same under a turn by pi/2, not by pi/8);
 * the ellipse (a cos t, b sin t), a = 1.25 R, b = 0.8 R (area pi R^2), whose curvature
 
       kappa = a b / (a^2 sin^2 t + b^2 cos^2 t)^(3/2)
@@ -44,8 +47,10 @@ weights are nearly symmetric in d, so that shows up only at second order.
 * the transfer function of mode m: the weighted least-squares fit
   kappa(theta) = a0 + a_m cos(m theta) + b_m sin(m theta) over the band particles
   (theta the polar angle of the foot), and the same fit of the exact curvature at the
-  same particles; ``mode_ratio`` = a_m / a_m(exact), ``mode_quadrature`` =
-  b_m / a_m(exact) (a phase error; zero by symmetry on these shapes);
+  same particles; ``mode_ratio`` = (a_m a_m(exact) + b_m b_m(exact)) / |exact|^2,
+  the part in phase with the exact mode (a_m / a_m(exact) for the shapes that are not
+  turned, whose b_m(exact) is zero), and ``mode_quadrature`` = (b_m a_m(exact) - a_m
+  b_m(exact)) / |exact|^2 (a phase error);
 * the angle between the computed normal and the exact inward normal at the foot
   (weighted RMS, and max over the interface particles), in degrees,
 
@@ -53,8 +58,9 @@ for the raw kappa (``kappa_raw`` = -div n) and the band-averaged kappa of every
 smoothing in SMOOTHINGS: the Gaussian filter (``Numerics.curvature_filter``) after 1, 5
 and 20 ``curvature_passes``, the flat filter after 3 x 20 and 3 x 30, and the flat
 filter 3 x 20 and 3 x 30 with ``curvature_compensation``, the default among them.  The
-target (issue 9): the default kappa's modes 2 to 4 (m = 2, 4 and the ellipse) within
-2 % at R/dx = 25, and converging (the error not growing) with resolution.
+target (issue 9): the default kappa's modes 2 to 4 (m = 2, 4 in both turns and the
+ellipse) within 2 % at R/dx = 25, and converging (the error not growing) with
+resolution.
 """
 
 from __future__ import annotations
@@ -73,6 +79,7 @@ from ..flow.shapes import Function
 
 EPSILON = 0.05            # perturbation amplitude of the perturbed circles
 MODES = (2, 4, 8)
+TURNED_MODES = (4,)       # also turned by a quarter period against the lattice
 ELLIPSE_AXES = (1.25, 0.8)  # semi-axes in units of R
 RADIUS = 0.25
 BOX_RADII = 4.0
@@ -94,17 +101,22 @@ SEARCH_POINTS = 2048
 # ------------------------------------------------------------------------ shapes
 @dataclass(frozen=True)
 class PerturbedCircle:
-    """r(theta) = R (1 + eps cos(m theta)) about (cx, cy); eps = 0 is the circle."""
+    """r(theta) = R (1 + eps cos(m (theta - turn))) about (cx, cy); eps = 0 is the
+    circle.  ``turn`` (radians) turns the shape against the lattice's axes."""
 
     radius: float
     eps: float = 0.0
     m: int = 0
     cx: float = 0.0
     cy: float = 0.0
+    turn: float = 0.0
 
     @property
     def name(self) -> str:
-        return f"r = R(1 + {self.eps:g} cos {self.m}theta)" if self.eps else "circle"
+        if not self.eps:
+            return "circle"
+        angle = f"(theta - {math.degrees(self.turn):g} deg)" if self.turn else "theta"
+        return f"r = R(1 + {self.eps:g} cos {self.m}{angle})"
 
     @property
     def mode(self) -> int | None:
@@ -113,8 +125,9 @@ class PerturbedCircle:
     def _r(self, t):
         """r, r', r'' at the polar angle t."""
         R, e, m = self.radius, self.eps, self.m
-        return (R * (1 + e * np.cos(m * t)), -R * e * m * np.sin(m * t),
-                -R * e * m * m * np.cos(m * t))
+        phase = m * (t - self.turn)
+        return (R * (1 + e * np.cos(phase)), -R * e * m * np.sin(phase),
+                -R * e * m * m * np.cos(phase))
 
     def point(self, t):
         r, _, _ = self._r(t)
@@ -172,9 +185,13 @@ class Ellipse:
 
 
 def study_shapes(cx: float = 0.0, cy: float = 0.0, radius: float = RADIUS):
-    """The circle, the perturbed circles of MODES and the ellipse, centred at (cx, cy)."""
+    """The circle, the perturbed circles of MODES, those of TURNED_MODES turned by a
+    quarter of their period (cos m theta becomes sin m theta) and the ellipse, centred
+    at (cx, cy)."""
     shapes = [PerturbedCircle(radius, cx=cx, cy=cy)]
     shapes += [PerturbedCircle(radius, EPSILON, m, cx, cy) for m in MODES]
+    shapes += [PerturbedCircle(radius, EPSILON, m, cx, cy, math.pi / (2 * m))
+               for m in TURNED_MODES]
     shapes.append(Ellipse(ELLIPSE_AXES[0] * radius, ELLIPSE_AXES[1] * radius, cx, cy))
     return shapes
 
@@ -240,8 +257,10 @@ def kappa_errors(kappa, exact, weights, near, radius, theta=None, m=None) -> dic
            "max_error": float(np.abs(err[near]).max())}
     if m is not None:
         _, a, b = mode_fit(theta, kappa, m, weights)
-        _, a_exact, _ = mode_fit(theta, exact, m, weights)
-        out.update(mode_ratio=a / a_exact, mode_quadrature=b / a_exact)
+        _, a_exact, b_exact = mode_fit(theta, exact, m, weights)
+        norm = a_exact ** 2 + b_exact ** 2
+        out.update(mode_ratio=(a * a_exact + b * b_exact) / norm,
+                   mode_quadrature=(b * a_exact - a * b_exact) / norm)
     return out
 
 
