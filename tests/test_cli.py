@@ -86,6 +86,8 @@ def test_verify_json_and_thread_independence(tmp_path):
         assert one["l2_error"] == two["l2_error"] and one["iterations"] == two["iterations"]
 
 
+@pytest.mark.slow  # in CI's smoke run: 29 s of the default suite's time
+@pytest.mark.smoke
 def test_run_laplace_writes_summary_and_resumes(tmp_path, capsys):
     import json
 

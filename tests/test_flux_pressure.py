@@ -121,6 +121,8 @@ def test_numerics_rejects_an_unknown_pressure_form():
         Numerics(pressure_form="mac")
 
 
+@pytest.mark.slow  # in CI's smoke run: 22 s of the default suite's time
+@pytest.mark.smoke
 def test_static_bubble_at_density_ratio_1000_stays_at_rest():
     """Air in water: a bubble 1000 times lighter than the liquid around it, with the
     default numerics (the flux form).  With the FPM form this run stops unstable at

@@ -108,6 +108,8 @@ def test_oscillation_frequency_and_bound():
     assert oscillation(t[:900], a[:900])["omega"] is None   # not turned back yet
 
 
+@pytest.mark.slow  # in CI's smoke run: 20 s of the default suite's time
+@pytest.mark.smoke
 def test_short_run_grows_at_the_linear_rate():
     """sigma = 0 at 32 particles per wavelength (periodic, 39 steps): the fitted rate
     is within 2 % of the exact viscous theory (measured -0.6 %, docs/validation.md;

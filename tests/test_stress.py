@@ -116,8 +116,8 @@ def test_a_clean_stop_and_a_crash_are_told_apart(monkeypatch):
     assert "crashed" in stress.table([row])
 
 
-# the default suite runs the reduced matrix for 250 steps a case; CI's smoke run for the
-# matrix's full 1,000 (its static drop alone took 60 s of the suite's time)
+# the default suite runs the reduced matrix for 250 steps a case (27 s in a clean-clone
+# run); CI's smoke run for the matrix's full 1,000 (58 to 73 s)
 @pytest.mark.parametrize("steps", [
     250, pytest.param(stress.STEPS, marks=[pytest.mark.slow, pytest.mark.smoke])])
 def test_reduced_matrix_ends_every_case_cleanly_and_writes_its_table(steps, tmp_path,

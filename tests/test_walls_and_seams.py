@@ -103,6 +103,8 @@ def _drop(shift):
                  numerics=Numerics(manage_every=0))
 
 
+@pytest.mark.slow  # in CI's smoke run: 24 s of the default suite's time
+@pytest.mark.smoke
 def test_a_drop_across_the_periodic_seam_moves_like_the_same_drop_inside():
     """The drop at x = 0.3 and the same scene shifted by 15 dx (the drop then lies
     across the seam at x = 0.925): after 6 steps every particle's position (shifted
