@@ -136,37 +136,51 @@ def test_static_bubble_at_density_ratio_1000_stays_at_rest():
     assert summary["area_change"] < 0.01
 
 
-@pytest.mark.slow  # in CI's smoke run: two steppers of their own
+def _bubble_velocity(stepper):
+    """V_c: the mean vertical velocity of the bubble's particles (each of area dx^2)."""
+    n = stepper.n
+    v = stepper.state.v.to_numpy()[:n, 1]
+    bubble = (stepper.state.kind.to_numpy()[:n] == FLUID) & \
+        (stepper.state.phase.to_numpy()[:n] == 1)
+    return v[bubble].mean()
+
+
+@pytest.mark.slow  # in CI's smoke run: four steppers of their own
 @pytest.mark.smoke
 def test_the_flux_projection_gives_the_first_step_its_whole_acceleration():
     """The case-1 bubble at dx = 1/24 from rest, three steps: the increments
     (V_c^{n+1} - V_c^n) / dt of an exact projection are the same from the first step on,
     up to what viscosity takes as the flow starts (the reference's V_c / t is 0.537 at
-    t = 0.002).  The flux form's are 0.460, 0.443, 0.424.  The FPM form is an
+    t = 0.002).  The flux form's are 0.460, 0.443, 0.424.  And a projection is
+    idempotent: a step of dt = 1e-8 after the first (dt = 0.005) projects the velocity
+    again with no time for a force to act, and moves V_c by 0.6 %.  The FPM form is an
     approximate projection: its corrected velocity keeps a divergence that the next
-    step removes, so its first step reads about half the second (0.260, 0.410, 0.425;
-    docs/validation.md, "The first steps, and the FPM pressure form's projection"),
-    the negative control."""
+    step removes, so its first step reads about half the second (0.260, 0.410, 0.425)
+    and the second projection raises V_c by 61 % (docs/validation.md, "The first steps,
+    and the FPM pressure form's projection"), the negative control."""
     from dataclasses import replace
 
     from fpm_taichi.studies.scenes.rising_bubble import rising_bubble_scene
 
-    increments = {}
+    scene = rising_bubble_scene(dx=1 / 24)
+    increments, reprojected = {}, {}
     for form in ("flux", "fpm"):
-        scene = rising_bubble_scene(dx=1 / 24)
-        stepper = Stepper(replace(scene, numerics=replace(scene.numerics,
-                                                          pressure_form=form)))
+        numerics = replace(scene.numerics, pressure_form=form)
+        stepper = Stepper(replace(scene, numerics=numerics))
         before, steps = 0.0, []
         for _ in range(3):
             report = stepper.step()
-            n = stepper.n
-            v = stepper.state.v.to_numpy()[:n, 1]
-            bubble = (stepper.state.kind.to_numpy()[:n] == FLUID) & \
-                (stepper.state.phase.to_numpy()[:n] == 1)
-            steps.append((v[bubble].mean() - before) / report.dt)
-            before = v[bubble].mean()
+            steps.append((_bubble_velocity(stepper) - before) / report.dt)
+            before = _bubble_velocity(stepper)
         increments[form] = steps
+        stepper = Stepper(replace(scene, numerics=replace(numerics, dt_max=0.005)))
+        stepper.step()
+        first = _bubble_velocity(stepper)
+        stepper.step(remaining=1e-8)
+        reprojected[form] = _bubble_velocity(stepper) / first - 1
     flux, fpm_form = increments["flux"], increments["fpm"]
     assert flux[0] == pytest.approx(flux[1], rel=0.1)
     assert flux[0] > 0.8 * 0.537
+    assert abs(reprojected["flux"]) < 0.02
     assert fpm_form[0] < 0.7 * fpm_form[1]
+    assert reprojected["fpm"] > 0.3
