@@ -170,8 +170,9 @@ def test_the_flux_projection_gives_the_first_step_its_whole_acceleration():
         before, steps = 0.0, []
         for _ in range(3):
             report = stepper.step()
-            steps.append((_bubble_velocity(stepper) - before) / report.dt)
-            before = _bubble_velocity(stepper)
+            now = _bubble_velocity(stepper)
+            steps.append((now - before) / report.dt)
+            before = now
         increments[form] = steps
         stepper = Stepper(replace(scene, numerics=replace(numerics, dt_max=0.005)))
         stepper.step()
