@@ -94,8 +94,36 @@ def test_invariants_name_the_one_that_broke():
         checks = stress.invariants(built, [_row(), bad], initial, bound=1.0)
         broken = [k for k in stress.RATIOS if checks[k] > stress.LIMITS[k]]
         assert broken == [name]
+    # strays: the worst full measurement's fraction counts
+    strays = [0.0, 1.5 * stress.STRAY_LIMIT, 0.0]
+    checks = stress.invariants(built, [_row(), _row()], initial, 1.0, strays)
+    assert [k for k in stress.RATIOS if checks[k] > stress.LIMITS[k]] == ["strays"]
+    assert checks["stray_fraction"] == strays[1]
+    assert stress.worst_invariant({**checks, "outcome": "violated"}) == "strays 1.50"
     # NaN areas (quick steps) are not measurements
     assert stress.invariants(built, [_row(area_heavy=math.nan)], initial, 1.0)["area"] == 0
+
+
+def test_stray_particles_are_those_cut_off_from_their_phase():
+    """A lattice of spacing 1, phase 1 on the right half: no strays at reach 1.98 (a
+    hole's diameter in spacings); one phase-1 particle moved into phase 0 is one stray of
+    phase 1; a pair of them side by side has each other, so neither is a stray; a
+    phase of one particle is all stray."""
+    gx, gy = np.meshgrid(np.arange(20.0), np.arange(10.0))
+    x = np.column_stack([gx.ravel(), gy.ravel()])
+    phase = (x[:, 0] >= 10).astype(int)
+    reach = 1.98
+    assert stress.stray_particles(x, phase, 2, reach).tolist() == [0, 0]
+    carried = phase.copy()
+    carried[np.flatnonzero((x[:, 0] == 3) & (x[:, 1] == 5))] = 1
+    assert stress.stray_particles(x, carried, 2, reach).tolist() == [0, 1]
+    carried[np.flatnonzero((x[:, 0] == 4) & (x[:, 1] == 5))] = 1
+    assert stress.stray_particles(x, carried, 2, reach).tolist() == [0, 0]
+    # the gap that counts is the nearest one of the same phase, not of any phase
+    sparse = np.array([[0.0, 0.0], [2.5, 0.0], [1.0, 0.0]])
+    assert stress.stray_particles(sparse, np.array([0, 0, 1]), 2, reach).tolist() == [2, 1]
+    # a phase with no particle has no stray
+    assert stress.stray_particles(x, np.zeros(len(x), int), 3, reach).tolist() == [0, 0, 0]
 
 
 def test_a_clean_stop_and_a_crash_are_told_apart(monkeypatch):
@@ -159,6 +187,35 @@ def test_stress_command_refuses_unknown_scenes_and_reduced_with_scenes(capsys):
     assert "--reduced is a fixed set of cases" in capsys.readouterr().err
     assert main(["stress", "--reduced", "--set", "seeds=fitted"]) == 2
     assert "--set takes NAME=VALUE" in capsys.readouterr().err
+
+
+def test_stress_runs_one_case_by_its_label_and_keeps_its_frames(tmp_path, capsys):
+    """--case picks cases by label; --frames writes each one's frames (the first and
+    the last here) where ``render`` finds them, and the row is the one without frames;
+    a second run into the same place needs --overwrite; unknown labels are refused."""
+    import json
+
+    from fpm_taichi.cli.main import main
+    from fpm_taichi.io.output import list_frames
+
+    case = stress.REDUCED[0]
+    argv = ["stress", "--reduced", "--case", case.label, "--steps", "3", "--quiet",
+            "--json", str(tmp_path / "s.json"), "--frames", str(tmp_path / "frames")]
+    assert main(argv) == 0
+    (row,) = json.loads((tmp_path / "s.json").read_text())["rows"]
+    assert row["label"] == case.label and row["steps"] == 3
+    frames = list_frames(tmp_path / "frames" / case.slug)
+    assert [f.name for f in frames] == ["frame_000000.npz", "frame_000003.npz"]
+    bare = stress.run_case(case, steps=3)
+    for key in ("outcome", "t", "kinetic_energy", "area_change", "stray_fraction"):
+        assert row[key] == bare[key], key
+    assert main(argv) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert main(argv + ["--overwrite"]) == 0
+    assert main(["stress", "--case", "static-drop r7"]) == 2
+    assert "is not a case of the matrix" in capsys.readouterr().err
+    assert main(["stress", "--reduced", "--overwrite"]) == 2
+    assert "give --frames" in capsys.readouterr().err
 
 
 @pytest.mark.slow  # 75 cases of 1,000 steps: about 47 minutes on one core of the 2-core VM

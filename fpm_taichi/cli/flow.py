@@ -213,6 +213,16 @@ def add_commands(commands):
                              "all)")
     stress.add_argument("--reduced", action="store_true",
                         help="the reduced matrix of the default test suite (two cases)")
+    stress.add_argument("--case", action="append", default=[], metavar="LABEL",
+                        help="only this case of the matrix (repeatable), by its label as "
+                             "the table and the progress lines print it, e.g. "
+                             "'merging-drops r100 s:moderate mu:none/1 dt*0.5 j0 coarse'")
+    stress.add_argument("--frames", type=Path, default=None, metavar="DIR",
+                        help="write each case's frames (every 50 steps) to DIR/LABEL, "
+                             "the label's spaces and signs made '_'; draw them with "
+                             "fpm-taichi render DIR/LABEL")
+    stress.add_argument("--overwrite", action="store_true",
+                        help="with --frames: replace the runs that DIR/LABEL holds")
     stress.add_argument("--steps", type=positive_int, default=None,
                         help="steps per case (default 1000)")
     stress.add_argument("--json", type=Path, default=None, metavar="FILE",
@@ -643,6 +653,22 @@ def stress_command(args):
     if args.reduced and scenes is not None:
         raise ValueError("--reduced is a fixed set of cases: leave out --scenes")
     cases = list(REDUCED) if args.reduced else matrix(scenes)
+    if args.case:
+        known = {c.label: c for c in cases}
+        unknown = [label for label in args.case if label not in known]
+        if unknown:
+            raise ValueError(f"--case {unknown[0]!r} is not a case of the "
+                             f"{'reduced ' if args.reduced else ''}matrix"
+                             f"{' of ' + ', '.join(scenes) if scenes else ''}; its labels "
+                             f"are printed as the cases run, e.g. {cases[0].label!r}")
+        cases = [known[label] for label in dict.fromkeys(args.case)]
+    if args.frames is not None:  # refuse before the first case runs, not after
+        from ..flow.restart import prepare_run_dir
+
+        for case in cases:
+            prepare_run_dir(args.frames / case.slug, overwrite=args.overwrite)
+    elif args.overwrite:
+        raise ValueError("--overwrite replaces the runs of --frames DIR: give --frames")
     numerics = _numerics(args.set)
     info = _init(args)
     start = time.perf_counter()
@@ -651,7 +677,7 @@ def stress_command(args):
         _write_record(args, info, start, rows, table(rows), cases=len(cases))
 
     rows = run_matrix(cases, args.steps or STEPS, progress=not args.quiet, on_row=write,
-                      numerics=numerics)
+                      numerics=numerics, frames=args.frames)
     print(table(rows))
     crashed = [r["label"] for r in rows if r["outcome"] == "crashed"]
     if crashed:

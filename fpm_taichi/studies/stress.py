@@ -46,18 +46,26 @@ The invariants, with their limits:
 * every fluid particle with at least :data:`MIN_NEIGHBOURS` neighbours (the six
   unknowns of the quadratic fit and some to spare) and at most
   :data:`MAX_NEIGHBOURS_FACTOR` times the lattice's count pi (h / dx)^2;
-* every linear solve converged.
+* every linear solve converged;
+* each phase coherent: at most :data:`STRAY_LIMIT` of its initial particle count
+  stray (:func:`stray_particles`: no particle of its own phase within a hole's
+  diameter, 2 ``hole_radius`` h), at every full measurement.  A phase that breaks up
+  into particles scattered through the other one can keep its area, so the area
+  alone does not see it.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+import re
 import time
 import traceback
 from dataclasses import asdict, dataclass, replace
+from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from ..engine import runtime
 from ..engine.state import FLUID
@@ -83,6 +91,7 @@ SPACING = {"coarse": 1 / 24, "fine": 1 / 40}
 STEPS = 1000
 MEASURE_EVERY = 50
 AREA_LIMIT = 0.01
+STRAY_LIMIT = 0.01
 MIN_NEIGHBOURS = 8
 MAX_NEIGHBOURS_FACTOR = 2.0
 
@@ -114,6 +123,12 @@ class StressCase:
         return (f"{self.scene} r{self.density_ratio:g} s:{self.surface_tension} "
                 f"mu:{self.viscosity}/{self.viscosity_ratio:g} dt*{self.dt_safety:g} "
                 f"j{self.jitter:g} {self.resolution}")
+
+    @property
+    def slug(self) -> str:
+        """The label as a directory name (every character but letters, digits, '.'
+        and '-' made '_')."""
+        return re.sub(r"[^A-Za-z0-9.-]", "_", self.label)
 
 
 def pairwise_cases(scene: str) -> list[StressCase]:
@@ -240,9 +255,48 @@ def energy_bound(scene: Scene, particles: dict, interface_length: float) -> floa
                          interface_length)
 
 
-def invariants(scene: Scene, rows: list, initial: dict, bound: float) -> dict:
+def stray_particles(x: np.ndarray, phase: np.ndarray, n_phases: int,
+                    reach: float) -> np.ndarray:
+    """Per phase k, the number of its particles whose nearest other particle of phase
+    k is farther than ``reach`` (all of them where the phase has one particle): cut
+    off from their phase.  Particle management keeps the gaps within a phase below a
+    hole's diameter (it fills a disc of radius ``hole_radius`` h that has no particle),
+    so with ``reach`` that diameter a stray particle is one that the other phase has
+    carried away, not one of a stretched region.  ``x`` (n, 2) and ``phase`` (n,) are
+    the fluid particles'; distances are plain (the matrix's boxes have no periodic
+    side)."""
+    counts = np.zeros(n_phases, dtype=np.int64)
+    for k in range(n_phases):
+        own = x[phase == k]
+        if len(own) < 2:
+            counts[k] = len(own)
+            continue
+        nearest, _ = cKDTree(own).query(own, k=2)
+        counts[k] = int(np.count_nonzero(nearest[:, 1] > reach))
+    return counts
+
+
+def phase_counts(particles: dict, n_phases: int) -> np.ndarray:
+    """Each phase's number of fluid particles in ``particles`` (``State.to_numpy()``)."""
+    return np.bincount(particles["phase"][particles["kind"] == FLUID],
+                       minlength=n_phases)
+
+
+def stray_fraction(stepper: Stepper, initial_counts: np.ndarray) -> float:
+    """The largest of the phases' :func:`stray_particles` counts over the phase's
+    initial particle count (``initial_counts``), at the stepper's current positions."""
+    scene, state = stepper.scene, stepper.state.to_numpy()
+    fluid = state["kind"] == FLUID
+    reach = 2 * scene.numerics.hole_radius * scene.h
+    counts = stray_particles(state["x"][fluid], state["phase"][fluid],
+                             len(scene.phases), reach)
+    return float(max(c / max(n0, 1) for c, n0 in zip(counts, initial_counts)))
+
+
+def invariants(scene: Scene, rows: list, initial: dict, bound: float,
+               strays: list | None = None) -> dict:
     """Each invariant's worst value over the run and its ratio to its limit (above 1:
-    broken)."""
+    broken); ``strays`` the :func:`stray_fraction` of each full measurement."""
     energy = max(r["kinetic_energy"] for r in rows)
     areas = {}
     for ph in scene.phases:
@@ -256,6 +310,7 @@ def invariants(scene: Scene, rows: list, initial: dict, bound: float) -> dict:
     unconverged = sum(1 for r in rows for k, v in r.items()
                       if k.endswith("_converged") and not v)
     worst_area = max(areas.values())
+    worst_stray = max(strays or (0.0,))
     return {
         "kinetic_energy": energy, "energy_bound": bound,
         "energy": energy / bound if bound > 0 else (0.0 if energy == 0 else math.inf),
@@ -264,34 +319,44 @@ def invariants(scene: Scene, rows: list, initial: dict, bound: float) -> dict:
         "neighbours": max(MIN_NEIGHBOURS / max(low, 1e-300),
                           high / (MAX_NEIGHBOURS_FACTOR * lattice)),
         "unconverged_solves": unconverged, "solves": float(unconverged),
+        "stray_fraction": worst_stray, "strays": worst_stray / STRAY_LIMIT,
     }
 
 
 # each invariant's ratio to its limit breaks the invariant above this
-LIMITS = {"energy": 1.0, "area": 1.0, "neighbours": 1.0, "solves": 0.0}
+LIMITS = {"energy": 1.0, "area": 1.0, "neighbours": 1.0, "solves": 0.0, "strays": 1.0}
 RATIOS = tuple(LIMITS)
 
 
 def run_case(case: StressCase, steps: int = STEPS,
-             numerics: Numerics | None = None) -> dict:
+             numerics: Numerics | None = None, out_dir=None) -> dict:
     """Run one case (with ``numerics``, see :func:`build`); the row of the table
-    (outcome, steps, seconds, invariants)."""
+    (outcome, steps, seconds, invariants).  With ``out_dir`` the run writes its frames
+    there (every :data:`MEASURE_EVERY` steps, the steps it measures anyway, and where
+    it stops), for ``fpm-taichi render``; the row is the same."""
     runtime.make_room(FIELD_TREES)
     start = time.perf_counter()
     row = {**asdict(case), "label": case.label}
     steps_done = [0]
 
-    def count(stepper, _row):
-        steps_done[0] = stepper.step_index
-        return False
-
     try:
         scene, length = build(case, numerics)
         stepper = Stepper(scene)
-        bound = energy_bound(scene, stepper.state.to_numpy(), length)
-        result = run_scene(scene, None, max_steps=steps, progress=False,
-                           stepper=stepper, on_step=count, measure_every=MEASURE_EVERY)
-        checks = invariants(scene, result.rows, stepper.initial, bound)
+        start_state = stepper.state.to_numpy()
+        bound = energy_bound(scene, start_state, length)
+        counts, strays = phase_counts(start_state, len(scene.phases)), []
+        measured = f"area_{scene.phases[0].name}"  # finite in a full measurement's row
+
+        def count(stepper, step_row):
+            steps_done[0] = stepper.step_index
+            if math.isfinite(step_row.get(measured, math.nan)):
+                strays.append(stray_fraction(stepper, counts))
+            return False
+
+        result = run_scene(scene, out_dir, frame_every=MEASURE_EVERY, max_steps=steps,
+                           progress=False, stepper=stepper, on_step=count,
+                           measure_every=MEASURE_EVERY)
+        checks = invariants(scene, result.rows, stepper.initial, bound, strays)
         broken = [k for k in RATIOS if checks[k] > LIMITS[k]]
         row.update(outcome="violated" if broken else "completed", broken=broken,
                    steps=result.steps, t=stepper.t, particles=stepper.n, **checks,
@@ -307,13 +372,16 @@ def run_case(case: StressCase, steps: int = STEPS,
 
 
 def run_matrix(cases, steps: int = STEPS, progress: bool = True,
-               on_row=None, numerics: Numerics | None = None) -> list[dict]:
+               on_row=None, numerics: Numerics | None = None,
+               frames=None) -> list[dict]:
     """Run every case in turn, with ``numerics`` (see :func:`build`; one line each as it
     ends; ``on_row(rows)`` after each, so that a long matrix keeps what it has); the
-    rows."""
+    rows.  With ``frames`` (a directory) each case writes its frames into
+    ``frames / case.slug``."""
     rows = []
     for k, case in enumerate(cases, start=1):
-        row = run_case(case, steps, numerics)
+        out_dir = None if frames is None else Path(frames) / case.slug
+        row = run_case(case, steps, numerics, out_dir)
         rows.append(row)
         if on_row is not None:
             on_row(rows)
@@ -328,7 +396,7 @@ def worst_invariant(row: dict) -> str:
     """The invariant closest to (or furthest past) its limit, as 'name ratio'."""
     if row["outcome"] in ("stopped", "crashed"):
         return "-"
-    name = max(RATIOS[:3], key=lambda k: row[k])
+    name = max((k for k in RATIOS if k != "solves"), key=lambda k: row[k])
     text = f"{name} {row[name]:.2f}"
     if row["unconverged_solves"]:
         text += f"; {row['unconverged_solves']} unconverged solves"
