@@ -59,11 +59,11 @@ def test_flux_operators_are_consistent_and_converge():
     assert coarse[1] / fine[1] > 1.5  # at least first order Laplacian
 
 
-def _drop_scene(ratio, form):
+def _drop_scene(ratio, form, passes=1):
     return Scene(name="projection", domain=(0.0, 0.0, 1.0, 1.0), dx=1 / 24, t_end=1.0,
                  phases=(Phase("outside", 1.0), Phase("drop", ratio,
                                                       region=Circle(0.5, 0.5, 0.25))),
-                 numerics=Numerics(pressure_form=form))
+                 numerics=Numerics(pressure_form=form, pressure_passes=passes))
 
 
 def _energy_of_repeated_projections(ratio, form, times=6):
@@ -100,6 +100,39 @@ def test_fpm_projection_gains_energy_at_ratio_1000():
     """The defect the flux form removes (the negative control of the test above)."""
     energy = _energy_of_repeated_projections(1000.0, "fpm")
     assert energy[-1] > 1.5 * energy[0]
+
+
+def _divergence_after_a_step(form, passes):
+    """RMS of h div v / max|v| over the fluid particles after one step of the drop at
+    ratio 10 from a smooth velocity that is not divergence-free (the form's own
+    divergence, at the step's positions), and the step's solves."""
+    stepper = Stepper(_drop_scene(10.0, form, passes))
+    n, nw = stepper.n, stepper.n_walls
+    x = stepper.state.to_numpy()["x"][nw:n]
+    v = np.zeros((stepper.capacity, 2))
+    v[nw:n, 0] = np.sin(2 * np.pi * x[:, 1]) * np.sin(np.pi * x[:, 0])
+    v[nw:n, 1] = np.cos(3 * np.pi * x[:, 0]) * np.sin(np.pi * x[:, 1])
+    stepper.state.v.from_numpy(v)
+    stepper.max_speed = float(np.abs(v).max())
+    report = stepper.step()
+    ops = stepper.flux.ops if stepper.flux else stepper.ops
+    ops.divergence(stepper.state.v, stepper.fields.scratch)
+    div = stepper.fields.scratch.to_numpy()[nw:stepper.n]
+    speed = np.abs(stepper.state.v.to_numpy()[nw:stepper.n]).max()
+    return float(np.sqrt(np.mean(div ** 2)) * stepper.h / speed), report.solves
+
+
+@pytest.mark.parametrize("form", ["fpm", "flux"])
+def test_each_pressure_pass_takes_divergence_off(form):
+    """Numerics.pressure_passes: each further pass projects the corrected velocity
+    again, so the divergence left after a step falls with the passes (measured: FPM
+    form 0.072, 0.025, 0.015 for one, two and three passes; flux form 0.109, 0.070,
+    0.050), and every pass's solve is reported and converged."""
+    one, _ = _divergence_after_a_step(form, 1)
+    three, solves = _divergence_after_a_step(form, 3)
+    assert sorted(solves) == ["pressure", "pressure_pass2", "pressure_pass3"]
+    assert all(info.converged for info in solves.values())
+    assert three < (0.3 if form == "fpm" else 0.6) * one
 
 
 @pytest.mark.parametrize("ratio, form, expected", [
@@ -157,15 +190,17 @@ def test_the_flux_projection_gives_the_first_step_its_whole_acceleration():
     approximate projection: its corrected velocity keeps a divergence that the next
     step removes, so its first step reads about half the second (0.260, 0.410, 0.425)
     and the second projection raises V_c by 61 % (docs/validation.md, "The first steps,
-    and the FPM pressure form's projection"), the negative control."""
+    and the FPM pressure form's projection"), the negative control.  With three
+    pressure passes (``Numerics.pressure_passes``) the FPM form's first step reads
+    0.434 against its second's 0.444, and a second projection raises V_c by 5 %."""
     from dataclasses import replace
 
     from fpm_taichi.studies.scenes.rising_bubble import rising_bubble_scene
 
     scene = rising_bubble_scene(dx=1 / 24)
     increments, reprojected = {}, {}
-    for form in ("flux", "fpm"):
-        numerics = replace(scene.numerics, pressure_form=form)
+    for form, passes in (("flux", 1), ("fpm", 1), ("fpm", 3)):
+        numerics = replace(scene.numerics, pressure_form=form, pressure_passes=passes)
         stepper = Stepper(replace(scene, numerics=numerics))
         before, steps = 0.0, []
         for _ in range(3):
@@ -173,15 +208,18 @@ def test_the_flux_projection_gives_the_first_step_its_whole_acceleration():
             now = _bubble_velocity(stepper)
             steps.append((now - before) / report.dt)
             before = now
-        increments[form] = steps
+        increments[form, passes] = steps
         stepper = Stepper(replace(scene, numerics=replace(numerics, dt_max=0.005)))
         stepper.step()
         first = _bubble_velocity(stepper)
         stepper.step(remaining=1e-8)
-        reprojected[form] = _bubble_velocity(stepper) / first - 1
-    flux, fpm_form = increments["flux"], increments["fpm"]
+        reprojected[form, passes] = _bubble_velocity(stepper) / first - 1
+    flux, fpm_form = increments["flux", 1], increments["fpm", 1]
     assert flux[0] == pytest.approx(flux[1], rel=0.1)
     assert flux[0] > 0.8 * 0.537
-    assert abs(reprojected["flux"]) < 0.02
+    assert abs(reprojected["flux", 1]) < 0.02
     assert fpm_form[0] < 0.7 * fpm_form[1]
-    assert reprojected["fpm"] > 0.3
+    assert reprojected["fpm", 1] > 0.3
+    passes = increments["fpm", 3]
+    assert passes[0] == pytest.approx(passes[1], rel=0.05)
+    assert abs(reprojected["fpm", 3]) < 0.1

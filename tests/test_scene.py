@@ -70,6 +70,9 @@ def test_bad_numerics_are_named():
         Numerics(manage_every=-1)
     with pytest.raises(ValueError, match="curvature_passes"):
         Numerics(curvature_passes=0)
+    for passes in (0, 5, 1.5, True):
+        with pytest.raises(ValueError, match=r"pressure_passes must be an integer in \[1, 4\]"):
+            Numerics(pressure_passes=passes)
     with pytest.raises(ValueError, match="curvature_filter must be one of gaussian, flat"):
         Numerics(curvature_filter="box")
     with pytest.raises(ValueError,

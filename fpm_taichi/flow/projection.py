@@ -63,6 +63,14 @@ or g_x e_x along a periodic x axis, or all of g with three or more phases):
    their boundary values (the wall's own velocity for Dirichlet components: zero,
    or ``Scene.wall_velocity`` along a moving no-slip wall, :func:`wall_speeds`; the
    Shepard average of the fluid neighbours for a free-slip tangential component).
+   With ``Numerics.pressure_passes`` P > 1, steps 5 and 6 run P - 1 more times on
+   the corrected velocity: with u = v^{n+1} of the pass before (and its wall values),
+   (lap - (grad rho / rho) . grad) dq = (rho / dt) (div u - D_k) with
+   dq/dn = 0 on the walls (flux form: L_k(dq) = (div u - D_k) / dt), then
+   v^{n+1} = u - (dt / rho) grad dq and q += dq; no force acts in them.  The FPM form
+   does not project exactly (its corrected velocity keeps a divergence of about 0.2
+   max|v| / h in the band), so its velocity comes closer to the constraint with
+   each pass (:meth:`Stepper._further_passes`).
 
 *Interface force.*  s = sigma kappa^ - [rho] Phi^ ([rho] = rho_1 - rho_0).  *Gravity*
 (one or two phases) is written in reduced form: with Phi = g . (x - x_ref) and
@@ -761,23 +769,31 @@ class Stepper:
         if self.features.interface_force:
             solver.apply_stencil(f.colour, f.scratch)
             interface.add_interface_source(s.n, f.coef, f.scratch, solver.rhs)
-        multigrid = self.pressure_multigrid
+        self._solves["pressure"] = self._solve_fpm_rows(first_pass=True)
+
+    def _solve_fpm_rows(self, first_pass: bool):
+        """Solve the assembled FPM pressure system, with the multigrid preconditioner
+        where the stepper has one (its rebuild rule counts the first pass's solves)."""
+        solver, multigrid = self.pressure, self.pressure_multigrid
         if multigrid is None:
-            self._solves["pressure"] = solver.solve(rtol=self.scene.numerics.rtol)
-            return
-        multigrid.prepare(solver.matrix(), s.x)
+            return solver.solve(rtol=self.scene.numerics.rtol)
+        multigrid.prepare(solver.matrix(), self.state.x)
         info = solver.solve(rtol=self.scene.numerics.rtol, preconditioner=multigrid,
                             check_every=MULTIGRID_CHECK_EVERY)
-        multigrid.record(info.iterations)
-        self._solves["pressure"] = info
+        if first_pass:
+            multigrid.record(info.iterations)
+        return info
 
-    def _constraint(self, ops, move_jacobian: bool):
+    def _constraint(self, ops, move_jacobian: bool, update: bool = True):
         """scratch (div v*) -= the constraint's div v^{n+1}: -dt det(grad v*) with
-        ``move_jacobian`` (the gradient of ``ops``), and D_k with the area correction."""
+        ``move_jacobian`` (the gradient of ``ops``), and D_k with the area correction
+        (its rates set from the measured areas when ``update``, else those of the
+        step's first pass)."""
         if move_jacobian:
             self._add_move_jacobian(ops)
         if self.area_control:
-            s, areas = self.state, self.diagnostics.phase_areas()
+            s = self.state
+            areas = self.diagnostics.phase_areas() if update else None
             if areas is not None:  # else the step's finiteness check stops the run
                 self.area_control.update(areas, self._dt, self.max_speed)
             subtract_dilatation(s.n, self.n_walls, s.phase, self.area_control.rates,
@@ -807,13 +823,55 @@ class Stepper:
             interface.interface_force(s.n, s.kind, f.coef, f.grad_c, f.fs)
         _correct(s.n, self.n_walls, self._dt, f.vstar, f.rho, f.grad_p, f.fs,
                  int(self.features.interface_force), s.v)
+        self._further_passes()
         self._finish_correction()
 
     def _correct_flux(self):
         s, f = self.state, self.fields
         self.flux.correct(self._dt, f.vstar, f.coef, self.features.interface_force,
                           s.kind, s.v)
+        self._further_passes()
         self._finish_correction()
+
+    def _further_passes(self):
+        """Passes 2 to ``Numerics.pressure_passes`` of steps 5 and 6 (module doc):
+        each projects the corrected velocity v again (the wall particles' values set
+        for it first), with no force (no interface source, dp/dn = 0 on the walls,
+        where v . n = 0 already) and the first pass's
+        constraint (the same area rates; the move's Jacobian from v), solving for the
+        increment of q from zero; the increments add up to q.  Their solves are
+        reported as ``pressure_pass2`` and on."""
+        passes = self.scene.numerics.pressure_passes
+        if passes == 1:
+            return
+        s, f, q = self.state, self.fields, self.pressure_unknown
+        move_jacobian = self.scene.numerics.move_jacobian
+        vectors.copy(q, s.p, s.n)  # s.p sums the passes' q until _finish_correction
+        for k in range(2, passes + 1):
+            self._wall_velocity()  # the walls' values for the pass before's velocity
+            f.vstar.copy_from(s.v)
+            q.fill(0.0)
+            if self.flux:
+                self.flux.divergence(f.vstar, f.scratch)
+                self._constraint(self.flux.ops, move_jacobian, update=False)
+                info = self.flux.solve(f.scratch, self._dt, f.coef, f.colour, False,
+                                       (0.0, 0.0), self.scene.numerics.rtol)
+                self.flux.correct(self._dt, f.vstar, f.coef, False, s.kind, s.v)
+            else:
+                solver = self.pressure
+                self.ops.divergence(f.vstar, f.scratch)
+                self._constraint(self.ops, move_jacobian, update=False)
+                _pressure_problem(s.n, self.n_walls, self._dt, 0.0, 0.0, f.rho,
+                                  f.grad_rho, int(self.features.variable_density),
+                                  f.scratch, s.normal, solver.problem)
+                solver.assemble(s.x, s.normal)
+                info = self._solve_fpm_rows(first_pass=False)
+                self.ops.gradient(q, f.grad_p)
+                _correct(s.n, self.n_walls, self._dt, f.vstar, f.rho, f.grad_p, f.fs, 0,
+                         s.v)
+            self._solves[f"pressure_pass{k}"] = info
+            vectors.scale_add(s.p, 1.0, q, 1.0, s.n)
+        vectors.copy(s.p, q, s.n)
 
     def _finish_correction(self):
         """The reported pressure and the wall particles' velocities."""

@@ -49,6 +49,7 @@ CURVATURE_FILTERS = ("gaussian", "flat")  # Numerics.curvature_filter
 POTENTIAL_WEIGHTS = ("gradient", "inverse-variance")  # Numerics.potential_weight
 SEEDINGS = ("lattice", "fitted")  # Numerics.seeding
 PRECONDITIONERS = ("auto", "jacobi", "multigrid")  # Numerics.pressure_preconditioner
+MAX_PRESSURE_PASSES = 4  # Numerics.pressure_passes
 # "auto" takes multigrid from this many particles (docs/benchmarks.md, "Multigrid for the
 # pressure solve": a step of the static drop 1.2-1.5x faster at 37,632 particles, which
 # builds its hierarchy once, 2-2.4x at 148,992); below, Jacobi's serial iterations, and
@@ -138,6 +139,14 @@ class Numerics:
         :mod:`fpm_taichi.engine.multigrid`; FPM pressure form only), or "auto":
         multigrid for the FPM form from ``MULTIGRID_ABOVE`` particles when PyAMG is
         installed, Jacobi otherwise.
+    pressure_passes : how many times steps 5 and 6 (pressure and correction) run per
+        step: the first pass projects v* with the interface force, and each further
+        one projects the corrected velocity again with no force and the first pass's
+        constraint, adding its pressure to q.  The FPM form is an approximate
+        projection (a second projection of the rising bubble's first step raises its
+        rise velocity by 61 %, the flux form's by 0.6 %), so more passes bring its
+        velocity closer to the constraint, at one pressure solve each; 1 (the default)
+        is the plain projection (docs/validation.md, "More pressure passes").
     viscous_form : "fpm" (the FPM elliptic rows mu lap v + grad mu . grad v, with
         ``viscous_pde_weight``) or "flux" (pair viscosities 2 mu_i mu_j / (mu_i + mu_j)
         on difference stencils, a continuous shear stress across a viscosity jump;
@@ -202,6 +211,7 @@ class Numerics:
     viscous_pde_weight: float = 1e6
     pressure_form: str = "auto"
     pressure_preconditioner: str = "auto"
+    pressure_passes: int = 1
     viscous_form: str = "fpm"
     viscous_transpose: str = "explicit"
     pair_viscosity: str = "smoothed"
@@ -232,6 +242,10 @@ class Numerics:
             if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 50:
                 raise ValueError(f"Numerics.{name} must be an integer in [1, 50]; got "
                                  f"{value!r}")
+        if isinstance(self.pressure_passes, bool) or not isinstance(self.pressure_passes, int) \
+                or not 1 <= self.pressure_passes <= MAX_PRESSURE_PASSES:
+            raise ValueError(f"Numerics.pressure_passes must be an integer in [1, "
+                             f"{MAX_PRESSURE_PASSES}]; got {self.pressure_passes!r}")
         checked_number(o, "rtol", self.rtol, low=1e-14, high=1e-2)
         checked_number(o, "viscous_pde_weight", self.viscous_pde_weight, low=1e-3, high=1e8)
         if self.pressure_form not in PRESSURE_FORMS:
