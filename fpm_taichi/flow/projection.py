@@ -837,10 +837,10 @@ class Stepper:
         """Passes 2 to ``Numerics.pressure_passes`` of steps 5 and 6 (module doc):
         each projects the corrected velocity v again (the wall particles' values set
         for it first), with no force (no interface source, dp/dn = 0 on the walls,
-        where v . n = 0 already) and the first pass's
-        constraint (the same area rates; the move's Jacobian from v), solving for the
-        increment of q from zero; the increments add up to q.  Their solves are
-        reported as ``pressure_pass2`` and on."""
+        where v . n = 0 already) and the first pass's constraint (the same area rates;
+        the move's Jacobian from v), solving for the increment of q from zero; the
+        increments add up to q.  Their solves are reported as ``pressure_pass2`` and
+        on."""
         passes = self.scene.numerics.pressure_passes
         if passes == 1:
             return

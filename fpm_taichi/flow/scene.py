@@ -237,15 +237,12 @@ class Numerics:
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"Numerics.{name} must be true or false; got "
                                  f"{getattr(self, name)!r}")
-        for name in ("colour_passes", "curvature_passes", "potential_passes"):
+        for name, top in (("colour_passes", 50), ("curvature_passes", 50),
+                          ("potential_passes", 50), ("pressure_passes", MAX_PRESSURE_PASSES)):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 50:
-                raise ValueError(f"Numerics.{name} must be an integer in [1, 50]; got "
+            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= top:
+                raise ValueError(f"Numerics.{name} must be an integer in [1, {top}]; got "
                                  f"{value!r}")
-        if isinstance(self.pressure_passes, bool) or not isinstance(self.pressure_passes, int) \
-                or not 1 <= self.pressure_passes <= MAX_PRESSURE_PASSES:
-            raise ValueError(f"Numerics.pressure_passes must be an integer in [1, "
-                             f"{MAX_PRESSURE_PASSES}]; got {self.pressure_passes!r}")
         checked_number(o, "rtol", self.rtol, low=1e-14, high=1e-2)
         checked_number(o, "viscous_pde_weight", self.viscous_pde_weight, low=1e-3, high=1e8)
         if self.pressure_form not in PRESSURE_FORMS:
