@@ -232,7 +232,9 @@ class EllipticSolver:
         ``like``: a solver on the same neighbour list and weights, assembled at the
         same positions; its rows are copied wherever A, B, C and the boundary type
         agree (the two velocity components of the viscous step), bit for bit what a
-        fresh assembly gives, and only the right-hand side is recomputed there."""
+        fresh assembly gives, and only the right-hand side is recomputed there.  The
+        solver itself may be ``like``: its rows stay, and only f and g are new (the
+        further pressure passes)."""
         nl = self.neighbors
         self.n = nl.n
         self.guard.reset()

@@ -864,8 +864,8 @@ class Stepper:
                 _pressure_problem(s.n, self.n_walls, self._dt, 0.0, 0.0, f.rho,
                                   f.grad_rho, int(self.features.variable_density),
                                   f.scratch, s.normal, solver.problem)
-                solver.assemble(s.x, s.normal)
-                info = self._solve_fpm_rows(first_pass=False)
+                solver.assemble(s.x, s.normal, like=solver)  # the first pass's rows,
+                info = self._solve_fpm_rows(first_pass=False)  # a new right-hand side
                 self.ops.gradient(q, f.grad_p)
                 _correct(s.n, self.n_walls, self._dt, f.vstar, f.rho, f.grad_p, f.fs, 0,
                          s.v)
