@@ -1,8 +1,8 @@
 """Command line for flows: ``run laplace``, ``run rayleigh-taylor``, ``run
 rising-bubble``, ``run lid-driven-cavity``, ``run scene FILE.toml``, ``render DIR``,
 ``export DIR --vtk``, ``validate laplace-sweep``, ``validate rt-growth``, ``validate rising-bubble``,
-``validate curvature``, ``validate channel`` and ``stress`` (registered by
-:mod:`fpm_taichi.cli.main`)."""
+``validate curvature``, ``validate channel``, ``validate oscillating-drop`` and ``stress``
+(registered by :mod:`fpm_taichi.cli.main`)."""
 
 import json
 import sys
@@ -197,6 +197,26 @@ def add_commands(commands):
     _set_option(channel, "a Numerics choice for every run, e.g. --set "
                          "viscous_form=flux (repeatable; dt_max is the study's)")
     _study_outputs(channel, "the profile and convergence figure")
+
+    oscillating = vkinds.add_parser(
+        "oscillating-drop", help="a drop's capillary oscillation against linear theory",
+        description="A drop r = R (1 + 0.05 cos 2 theta) at rest in a closed box of side "
+                    "6R oscillates under surface tension for two periods; the frequency "
+                    "and damping fitted to its shape moment are compared with the exact "
+                    "linear mode of two viscous fluids (Rayleigh's omega^2 = 6 sigma / "
+                    "((rho_in + rho_out) R^3) when inviscid; see docs/validation.md).  "
+                    "Exits with 1 when the frequency is more than 2 % off at the finest "
+                    "resolution.")
+    oscillating.add_argument("--resolutions", type=number_list, default=[12.0, 25.0],
+                             help="particles per radius R/dx (default 12,25; at least 6)")
+    oscillating.add_argument("--density-ratios", type=number_list, default=[1.0, 10.0],
+                             help="rho_in / rho_out (default 1,10)")
+    oscillating.add_argument("--viscosity", type=float, default=0.01,
+                             help="both fluids' viscosity mu (default 0.01; 0: inviscid, "
+                                  "against Rayleigh's frequency)")
+    _set_option(oscillating, "a Numerics choice for every run, e.g. --set "
+                             "pressure_passes=3 (repeatable)")
+    _study_outputs(oscillating, "the shape moment against time and theory")
 
     stress = commands.add_parser(
         "stress", help="the stress matrix of numerical stability",
@@ -639,6 +659,20 @@ def channel_command(args):
     return 0 if met else 1
 
 
+def oscillating_drop_command(args):
+    from ..studies.oscillation_study import TARGET, figure, table, targets_met, validate
+
+    numerics = _numerics(args.set)
+    info = _init(args)
+    start = time.perf_counter()
+    rows = validate(args.resolutions, args.density_ratios, viscosity=args.viscosity,
+                    numerics=numerics, progress=not args.quiet)
+    met = _report_study(args, info, start, rows, table, figure, targets_met)
+    if not met:
+        print(f"oscillating-drop: the frequency is more than {100 * TARGET:g} % off at the "
+              f"finest resolution (see the table)", file=sys.stderr)
+    return 0 if met else 1
+
 
 def stress_command(args):
     from ..studies.stress import REDUCED, STEPS, SCENES, matrix, run_matrix, table
@@ -695,4 +729,6 @@ HANDLERS = {("run", "laplace"): run_laplace_command, ("run", "scene"): run_scene
             ("validate", "curvature"): curvature_command,
             ("run", "rising-bubble"): run_rising_bubble_command,
             ("validate", "rising-bubble"): rising_bubble_command,
-            ("validate", "channel"): channel_command, ("stress", None): stress_command}
+            ("validate", "channel"): channel_command,
+            ("validate", "oscillating-drop"): oscillating_drop_command,
+            ("stress", None): stress_command}

@@ -1,6 +1,7 @@
 """Exact and theoretical results the scenes are checked against (validation.md):
-Laplace's law, and the Rayleigh-Taylor growth rate (inviscid and exact viscous, with
-surface tension; Chandrasekhar 1961, ch. X)."""
+Laplace's law, the Rayleigh-Taylor growth rate (inviscid and exact viscous, with
+surface tension; Chandrasekhar 1961, ch. X), the two-layer channel, and the frequency of
+a drop's capillary oscillation (Rayleigh 1879)."""
 
 
 def laplace_jump(sigma: float, radius: float) -> float:
@@ -170,3 +171,90 @@ def poiseuille_startup_velocity(y, t: float, height: float, nu: float, accel: fl
         * np.exp(-nu * k * k * t)
     series = np.sin(np.multiply.outer(y, k)) @ amplitude
     return accel * y * (height - y) / (2 * nu) - series
+
+
+
+def drop_oscillation_omega(mode: int, sigma: float, rho_in: float, rho_out: float,
+                           radius: float) -> float:
+    """Angular frequency of the small-amplitude mode ``mode`` of a circular interface
+    of radius R between two inviscid fluids in 2D (Rayleigh's planar oscillation):
+    omega^2 = m (m^2 - 1) sigma / ((rho_in + rho_out) R^3)."""
+    _check_drop_mode(mode, sigma=sigma, rho_in=rho_in, rho_out=rho_out, radius=radius)
+    return (mode * (mode * mode - 1) * sigma / ((rho_in + rho_out) * radius ** 3)) ** 0.5
+
+
+def _check_drop_mode(mode, **positive):
+    if not (isinstance(mode, int) and mode >= 2):
+        raise ValueError(f"mode must be a whole number >= 2; got {mode!r}")
+    for name, value in positive.items():
+        if not value > 0:
+            raise ValueError(f"{name} must be positive; got {value!r}")
+
+
+def _drop_mode_matrix(s, m, sigma, rho_in, rho_out, mu_in, mu_out, radius):
+    """The 5 x 5 system of the viscous mode e^(s t) (:func:`drop_oscillation_mode`)
+    in the unknowns (a_in, b_in, a_out, b_out, eta), each of a and b its value at r = R."""
+    import cmath
+
+    import numpy as np
+    from scipy.special import ive, kve
+
+    R = radius
+    k_in, k_out = cmath.sqrt(s * rho_in / mu_in), cmath.sqrt(s * rho_out / mu_out)
+    # b'/b at R: I_n' = (I_(n-1) + I_(n+1)) / 2, K_n' = -(K_(n-1) + K_(n+1)) / 2 (the
+    # exponential scalings of ive and kve cancel in the ratios)
+    zi, zo = k_in * R, k_out * R
+    d_in = k_in * (ive(m - 1, zi) + ive(m + 1, zi)) / (2 * ive(m, zi))
+    d_out = -k_out * (kve(m - 1, zo) + kve(m + 1, zo)) / (2 * kve(m, zo))
+
+    def columns(k, db, da, dda):
+        """(U, V, U', V') at R per unit a (first) and unit b (second): a'/a = da,
+        a''/a = dda; b'/b = db, b''/b from the modified Bessel equation."""
+        ddb = -db / R + k * k + m * m / R ** 2
+        return ((da, m / R), (-m / R, -db), (dda, m / R * db - m / R ** 2),
+                (-m / R * da + m / R ** 2, -ddb))
+
+    U_i, V_i, dU_i, dV_i = columns(k_in, d_in, m / R, m * (m - 1) / R ** 2)
+    U_o, V_o, dU_o, dV_o = columns(k_out, d_out, -m / R, m * (m + 1) / R ** 2)
+
+    def shear(mu, U, V, dV, j):
+        return mu * (dV[j] - V[j] / R - m * U[j] / R)
+
+    return np.array([
+        [U_i[0], U_i[1], -U_o[0], -U_o[1], 0.0],
+        [V_i[0], V_i[1], -V_o[0], -V_o[1], 0.0],
+        [U_i[0], U_i[1], 0.0, 0.0, -s],
+        [shear(mu_in, U_i, V_i, dV_i, 0), shear(mu_in, U_i, V_i, dV_i, 1),
+         -shear(mu_out, U_o, V_o, dV_o, 0), -shear(mu_out, U_o, V_o, dV_o, 1), 0.0],
+        [-rho_in * s - 2 * mu_in * dU_i[0], -2 * mu_in * dU_i[1],
+         rho_out * s + 2 * mu_out * dU_o[0], 2 * mu_out * dU_o[1],
+         -sigma * (m * m - 1) / R ** 2]], dtype=complex)
+
+
+def drop_oscillation_mode(mode: int, sigma: float, rho_in: float, rho_out: float,
+                          mu_in: float, mu_out: float, radius: float) -> complex:
+    """The exact small-amplitude mode eta cos(m theta) e^(s t) of a circular interface
+    of radius R between two viscous fluids in 2D, s = -gamma + i omega (the damping
+    gamma and the angular frequency omega), the root of det M(s) = 0 that continues
+    Rayleigh's inviscid i omega_m (:func:`drop_oscillation_omega`) as the viscosities
+    grow from zero.
+
+    With u = grad phi + curl(psi e_z), phi harmonic and p = -rho s phi, psi solving
+    s psi = nu lap psi: inside phi = a (r/R)^m cos(m theta), psi = b I_m(k r) / I_m(k R)
+    sin(m theta); outside phi = a (r/R)^-m ..., psi = b K_m(k r) / K_m(k R) ...;
+    k^2 = s / nu.  M(s) holds the conditions at r = R: u_r and u_theta continuous,
+    s eta = u_r, the shear stress mu (r d(u_theta / r)/dr + (1/r) du_r/dtheta) continuous,
+    and the normal stress's jump (-p + 2 mu du_r/dr)_out - (...)_in = sigma (m^2 - 1)
+    eta / R^2.  In the limit of a drop in vacuum and small viscosity it gives the
+    damping gamma = 2 m (m - 1) nu / R^2 (tests/test_oscillating_drop.py)."""
+    import numpy as np
+    from scipy.optimize import newton
+
+    _check_drop_mode(mode, sigma=sigma, rho_in=rho_in, rho_out=rho_out, radius=radius,
+                     mu_in=mu_in, mu_out=mu_out)
+    s = 1j * drop_oscillation_omega(mode, sigma, rho_in, rho_out, radius)
+    for scale in np.geomspace(1e-6, 1.0, 25):  # continuation from nearly inviscid
+        s = newton(lambda z: np.linalg.det(_drop_mode_matrix(
+            z, mode, sigma, rho_in, rho_out, scale * mu_in, scale * mu_out, radius)),
+            s, tol=1e-12, maxiter=200)
+    return complex(s)
