@@ -122,8 +122,7 @@ def fit_oscillation(t, m, omega_guess: float) -> dict:
     def model(t, a, omega, phi, gamma, c):
         return a * np.cos(omega * t + phi) * np.exp(-gamma * t) + c
 
-    guess = [m[0] - m[-1:].mean() if len(m) > 1 else m[0], omega_guess, 0.0, 0.0, 0.0]
-    p, cov = curve_fit(model, t, m, p0=guess, maxfev=20000)
+    p, cov = curve_fit(model, t, m, p0=[m[0], omega_guess, 0.0, 0.0, 0.0], maxfev=20000)
     a, omega, phi, gamma, c = p
     if a < 0:  # the same curve with A > 0
         a, phi = -a, phi + math.pi

@@ -173,7 +173,6 @@ def poiseuille_startup_velocity(y, t: float, height: float, nu: float, accel: fl
     return accel * y * (height - y) / (2 * nu) - series
 
 
-
 def drop_oscillation_omega(mode: int, sigma: float, rho_in: float, rho_out: float,
                            radius: float) -> float:
     """Angular frequency of the small-amplitude mode ``mode`` of a circular interface
