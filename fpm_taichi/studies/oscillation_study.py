@@ -166,7 +166,7 @@ def run_case(resolution: float, density_ratio: float = 1.0, *,
             "resolution": resolution, "dx": scene.dx, "mode": mode, "eps": eps,
             "particles": stepper.n, "steps": result.steps, "t_end": scene.t_end,
             "seconds": time.perf_counter() - start, "omega_theory": theory.imag,
-            "gamma_theory": -theory.real, **fit,
+            "gamma_theory": 0.0 - theory.real, **fit,  # 0.0, not -0.0, when inviscid
             "omega_ratio": fit["omega"] / theory.imag,
             "initial_moment": moments[0], "nominal_moment": (mode + 2) * eps / 2,
             "series": {"t": times, "moment": moments}}
