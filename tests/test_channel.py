@@ -93,9 +93,11 @@ def test_scene_parameters_are_checked():
 # 6.40 % against 6.36 %, and 17.98 % against 17.98 %), still below the advection limit.
 STEADY_DT = 0.03
 
-# the flux form's Poiseuille run is under -m slow (the suite's time); its viscosity-jump
-# tests below stay in the suite
-@pytest.mark.parametrize("form", ["fpm", pytest.param("flux", marks=pytest.mark.slow)])
+# the Poiseuille runs are under -m slow (the suite's time), the FPM form's in CI's smoke
+# run (27 s); the flux form's viscosity-jump tests below stay in the suite
+@pytest.mark.parametrize("form", [
+    pytest.param("fpm", marks=[pytest.mark.slow, pytest.mark.smoke]),
+    pytest.param("flux", marks=pytest.mark.slow)])
 def test_single_fluid_channel_reaches_the_exact_poiseuille_profile(form):
     """From rest to steady state (nu = 1: 15 decay times of the slowest mode), in either
     viscous form.  The body force is on the right-hand side of the viscous solve, so the

@@ -110,6 +110,8 @@ def test_fluid_at_rest_under_gravity_stays_at_rest_with_hydrostatic_pressure():
     assert slope == pytest.approx(-9.81 * 3.0, rel=1e-6)
 
 
+@pytest.mark.slow  # in CI's smoke run: 32 s of the default suite's time
+@pytest.mark.smoke
 def test_stratified_fluids_at_rest_stay_at_rest():
     """Heavy below light under gravity: the buoyancy is an interface force with the
     potential averaged over the band, balanced by the pressure like a drop.  What is
