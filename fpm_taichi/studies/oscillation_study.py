@@ -45,7 +45,7 @@ import numpy as np
 from ..engine.state import FLUID
 from ..flow.scene import Numerics, Phase, Scene
 from ..flow.shapes import Function
-from .curvature_study import PerturbedCircle, signed_distance
+from .curvature_study import MIN_RESOLUTION, PerturbedCircle, check_resolutions, signed_distance
 from .theory import drop_oscillation_mode, drop_oscillation_omega
 
 RADIUS = 0.25
@@ -58,7 +58,6 @@ BOX_RADII = 6.0            # box side / R
 PERIODS = 2.0              # the run's length in periods of the theory
 DENSITY_RATIOS = (1.0, 10.0)
 RESOLUTIONS = (12, 25)     # particles per radius R/dx
-MIN_RESOLUTION = 6
 TARGET = 0.02              # |omega / omega_theory - 1| at the finest resolution
 
 
@@ -71,8 +70,6 @@ def oscillating_drop_scene(resolution: float, density_ratio: float = 1.0, *,
     if not resolution >= MIN_RESOLUTION:
         raise ValueError(f"resolution (R/dx) must be at least {MIN_RESOLUTION}; got "
                          f"{resolution!r}")
-    if not (isinstance(mode, int) and mode >= 2):
-        raise ValueError(f"mode must be a whole number >= 2; got {mode!r}")
     if not 0 < eps < 0.3:
         raise ValueError(f"eps must lie in (0, 0.3) (a small perturbation); got {eps!r}")
     for name, value in (("density_ratio", density_ratio), ("periods", periods)):
@@ -80,11 +77,11 @@ def oscillating_drop_scene(resolution: float, density_ratio: float = 1.0, *,
             raise ValueError(f"{name} must be a positive number; got {value!r}")
     if not (math.isfinite(viscosity) and viscosity >= 0):
         raise ValueError(f"viscosity must be zero or positive; got {viscosity!r}")
+    omega = theory_mode(mode, density_ratio, viscosity, radius).imag  # checks mode
     dx = radius / resolution
     side = round(BOX_RADII * resolution) * dx
     shape = PerturbedCircle(radius, eps, mode, side / 2, side / 2)
     rho_in = density_ratio * DENSITY_OUT
-    omega = theory_mode(mode, density_ratio, viscosity, radius).imag
     return Scene(name="oscillating-drop", domain=(0.0, 0.0, side, side),
                  phases=(Phase("outside", DENSITY_OUT, viscosity),
                          Phase("drop", rho_in, viscosity, region=Function(
@@ -176,10 +173,7 @@ def validate(resolutions=RESOLUTIONS, density_ratios=DENSITY_RATIOS, *,
              viscosity: float = VISCOSITY, numerics: Numerics | None = None,
              progress: bool = True) -> list:
     """Every density ratio at every resolution; the rows."""
-    for r in resolutions:
-        if not r >= MIN_RESOLUTION:
-            raise ValueError(f"--resolutions: R/dx must be at least {MIN_RESOLUTION}; "
-                             f"got {r!r}")
+    resolutions = check_resolutions(resolutions)
     plan = [(ratio, r) for ratio in density_ratios for r in resolutions]
     rows = []
     for j, (ratio, r) in enumerate(plan, start=1):
