@@ -119,13 +119,16 @@ def test_stratified_fluids_at_rest_stay_at_rest():
     as constant per particle): 2.5e-5 of the gravity-wave speed sqrt(g h) after five
     steps, where the same scene with gravity as a body force reached 0.07.  Most of it
     is the band's tails (docs/validation.md, "The potential's tails"): with the
-    potential's average weighted by the inverse of its error variance, 3.9e-7."""
-    for weight, bound in (("gradient", 5e-5), ("inverse-variance", 4e-6)):
+    potential's average weighted by the inverse of its error variance, 3.9e-7; with
+    the source's grad s . grad c~ (``strength_gradient``), which takes the tails'
+    variation of s into the pressure, 1.1e-5."""
+    for choice, bound in (({}, 5e-5), ({"potential_weight": "inverse-variance"}, 4e-6),
+                          ({"strength_gradient": True}, 2e-5)):
         scene = Scene(name="layers", domain=(0, 0, 1, 1), dx=1 / 24, t_end=1.0,
                       gravity=(0.0, -9.81), walls=FREE,
                       phases=(Phase("light", 1.0, 0.1),
                               Phase("heavy", 3.0, 0.1, region=Rectangle(0, 0, 1, 0.5))),
-                      numerics=Numerics(potential_weight=weight))
+                      numerics=Numerics(**choice))
         state, _ = advance(scene, 5)
         fluid = state["kind"] == 0
         assert np.abs(state["v"][fluid]).max() < bound * np.sqrt(9.81 * scene.h)

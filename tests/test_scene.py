@@ -78,6 +78,8 @@ def test_bad_numerics_are_named():
     with pytest.raises(ValueError,
                        match="potential_weight must be one of gradient, inverse-variance"):
         Numerics(potential_weight="square")
+    with pytest.raises(ValueError, match="force_weight must be one of volume, density"):
+        Numerics(force_weight="mass")
 
 
 def test_shapes_contain_the_right_points():

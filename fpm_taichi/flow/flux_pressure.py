@@ -26,7 +26,9 @@ The source s_i L_k(c~)_i is the divergence of the interface acceleration s G_k(c
 with s frozen at particle i, as in the FPM form.  (Adding the rest of that
 divergence, sum_j (s_j - s_i) d_ij . G_k(c~)_j with d_ij the divergence stencil, took
 the area change of the rising bubble of docs/validation.md at dx = 1/40 from 8.0 % to
-8.7 %: it is left out.)
+8.7 %: it is left out; ``Numerics.strength_gradient`` adds grad s . G_k(c~) with the
+least-squares grad s, an option measured in docs/validation.md, "Where the force
+acts".)
 
 <a>_i is the Shepard average over the fluid neighbours of wall particle i
 (:func:`fpm_taichi.flow.interface.fluid_average`): the wall row is the Neumann condition

@@ -590,6 +590,36 @@ def interface_coefficient(n: ti.i32, sigma: float, kappa: ti.template(), drho: f
 
 
 @ti.kernel
+def density_weighted_colour(n: ti.i32, colour: ti.template(), rho_0: float, drho: float,
+                            out: ti.template()):
+    """H(c~) = (rho_0 c~ + [rho] c~^2 / 2) / rho_bar, rho_bar = rho_0 + [rho] / 2: the
+    colour whose gradient H' grad c~ = (rho(c~) / rho_bar) grad c~ carries the interface
+    force with Brackbill's density scaling (``Numerics.force_weight = "density"``);
+    H(0) = 0 and H(1) = 1, so the force's jump across the band is unchanged."""
+    rho_bar = rho_0 + 0.5 * drho
+    for i in range(n):
+        c = colour[i]
+        out[i] = c * (rho_0 + 0.5 * drho * c) / rho_bar
+
+
+@ti.kernel
+def add_strength_gradient(n: ti.i32, n_walls: ti.i32, dt: float, rho: ti.template(),
+                          by_rho: ti.i32, grad_s: ti.template(), grad_h: ti.template(),
+                          div: ti.template()):
+    """div_i += dt grad s_i . G_i / rho_i (``by_rho``) or dt grad s_i . G_i at the fluid
+    rows (``Numerics.strength_gradient``): the part of the divergence of the interface
+    acceleration, div(s G / rho) = s div(G / rho) + grad s . G / rho, that the frozen-s
+    source s_i [(I - beta) H]_i leaves out, added to div v* so that the pressure's
+    source holds it (G = grad H for the FPM form; G_k(H), which holds 1 / rho, for
+    the flux form)."""
+    for i in range(n_walls, n):
+        value = dt * grad_s[i].dot(grad_h[i])
+        if by_rho:
+            value /= rho[i]
+        div[i] += value
+
+
+@ti.kernel
 def add_interface_source(n: ti.i32, coef: ti.template(),
                          stencil_of_colour: ti.template(), rhs: ti.template()):
     """rhs_i += s_i [(I - beta) c~]_i: the balanced-force source (see

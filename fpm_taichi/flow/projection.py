@@ -89,6 +89,21 @@ force per unit volume rho g_x drives a channel along its axis), and only g_r = g
 is reduced.  With three or more phases all of gravity is a body force in v*
 (g_b = g, not balanced).  :func:`gravity_parts` makes the split.
 
+*Where the force acts in the band* (``Numerics.force_weight``).  Everywhere above,
+c~ in the interface force and its source can be replaced by a colour H(c~) with
+H(0) = 0 and H(1) = 1: F_s = s grad H, source s_i [(I - beta) H]_i (flux form:
+s L_k(H), s G_k(H)), and p = q + s H where s is constant, so the balance is as exact.
+"volume" (the default) is H = c~: the same force per unit volume across the band, an
+acceleration s grad c~ / rho that is rho_heavy / rho_light times larger on the band's
+light side.  "density" is H' = rho(c~) / rho_bar, rho_bar = (rho_0 + rho_1) / 2
+(Brackbill et al.'s density scaling; :func:`fpm_taichi.flow.interface.density_weighted_colour`):
+the same acceleration s grad c~ / rho_bar on both sides.  With
+``Numerics.strength_gradient`` div v* in the source gains (dt / rho) grad s . grad H
+(flux form: dt grad s . G_k(H)): the rest of the divergence of the interface
+acceleration, div(s grad H / rho) = (s L H + grad s . grad H) / rho, where s varies;
+with the frozen s alone the corrected velocity keeps the divergence
+(dt / rho) grad s . grad H (docs/method.md section 7.6).
+
 Skipped when the scene does not need them (decided once, in :class:`Features`): the
 whole interface stage when one phase has the same density and viscosity everywhere;
 normal, curvature and CSF when sigma = 0; the grad rho term when the densities are
@@ -481,6 +496,15 @@ class Stepper:
         self._g_reduced, self._g_body = gravity_parts(scene)
         self._drho = float(scene.densities[1] - scene.densities[0]) \
             if len(scene.phases) == 2 else 0.0
+        self._rho_0 = float(scene.densities[0])
+        # the colour H that carries the interface force, and its gradient: c~ itself,
+        # or H(c~) with Numerics.force_weight = "density" (module doc, "Where the
+        # force acts in the band")
+        self._density_weighted = self.features.interface_force and \
+            num.force_weight == "density" and self._drho != 0.0
+        self._force_colour = (allocate(float, cap),
+                              allocate(ti.types.vector(2, float), cap)) \
+            if self._density_weighted else (self.fields.colour, self.fields.grad_c)
         # the wall lines across which the interface fields see the fluid's mirror
         # image (Numerics.mirror_walls); _mirror is set per step by _properties: on
         # only while some particle within 3 h of a wall sees both phases (the mirror
@@ -669,6 +693,10 @@ class Stepper:
                                1 + POTENTIAL_WEIGHTS.index(num.potential_weight))
         interface.interface_coefficient(s.n, self.scene.sigma, f.kappa, self._drho,
                                         f.phi, f.coef)
+        if self._density_weighted:  # Numerics.force_weight: F_s = s grad H(c~)
+            interface.density_weighted_colour(s.n, f.colour, self._rho_0, self._drho,
+                                              self._force_colour[0])
+            self.ops.gradient(*self._force_colour)
 
     def _band_average(self, raw, out, passes, smooth, along_normal, flat=False,
                       stages=0):
@@ -759,6 +787,10 @@ class Stepper:
         s, f, ops, solver = self.state, self.fields, self.ops, self.pressure
         ops.divergence(f.vstar, f.scratch)
         self._constraint(ops, move_jacobian)
+        if self.features.interface_force and self.scene.numerics.strength_gradient:
+            ops.gradient(f.coef, f.fs)  # grad s (f.fs is free until _correct)
+            interface.add_strength_gradient(s.n, self.n_walls, self._dt, f.rho, 1, f.fs,
+                                            self._force_colour[1], f.scratch)
         if self.features.variable_density:
             ops.gradient(f.rho, f.grad_rho)
         gx, gy = self._g_body
@@ -767,7 +799,7 @@ class Stepper:
                           solver.problem)
         solver.assemble(s.x, s.normal)
         if self.features.interface_force:
-            solver.apply_stencil(f.colour, f.scratch)
+            solver.apply_stencil(self._force_colour[0], f.scratch)
             interface.add_interface_source(s.n, f.coef, f.scratch, solver.rhs)
         self._solves["pressure"] = self._solve_fpm_rows(first_pass=True)
 
@@ -812,15 +844,21 @@ class Stepper:
         flux.divergence(f.vstar, f.scratch)
         self._constraint(flux.ops, move_jacobian)
         flux.assemble(f.rho, s.x, s.kind, s.normal)
+        if self.features.interface_force and self.scene.numerics.strength_gradient:
+            flux.ops.gradient(f.coef, f.fs)  # grad s (f.fs is free until _correct)
+            flux.gradient_k(self._force_colour[0], s.kind, f.grad_p)  # G_k(H)
+            interface.add_strength_gradient(s.n, self.n_walls, self._dt, f.rho, 0, f.fs,
+                                            f.grad_p, f.scratch)
         self._solves["pressure"] = flux.solve(
-            f.scratch, self._dt, f.coef, f.colour, self.features.interface_force,
+            f.scratch, self._dt, f.coef, self._force_colour[0],
+            self.features.interface_force,
             self._g_body, self.scene.numerics.rtol)
 
     def _correct(self):
         s, f = self.state, self.fields
         self.ops.gradient(self.pressure.psi, f.grad_p)
-        if self.features.interface_force:  # F_s = s grad c~ (the flux form has its own)
-            interface.interface_force(s.n, s.kind, f.coef, f.grad_c, f.fs)
+        if self.features.interface_force:  # F_s = s grad H (the flux form has its own)
+            interface.interface_force(s.n, s.kind, f.coef, self._force_colour[1], f.fs)
         _correct(s.n, self.n_walls, self._dt, f.vstar, f.rho, f.grad_p, f.fs,
                  int(self.features.interface_force), s.v)
         self._further_passes()

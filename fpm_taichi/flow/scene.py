@@ -47,6 +47,7 @@ TRANSPOSE_FORMS = ("explicit", "implicit")  # Numerics.viscous_transpose
 PAIR_VISCOSITIES = ("smoothed", "phase")  # Numerics.pair_viscosity
 CURVATURE_FILTERS = ("gaussian", "flat")  # Numerics.curvature_filter
 POTENTIAL_WEIGHTS = ("gradient", "inverse-variance")  # Numerics.potential_weight
+FORCE_WEIGHTS = ("volume", "density")  # Numerics.force_weight
 SEEDINGS = ("lattice", "fitted")  # Numerics.seeding
 PRECONDITIONERS = ("auto", "jacobi", "multigrid")  # Numerics.pressure_preconditioner
 MAX_PRESSURE_PASSES = 4  # Numerics.pressure_passes
@@ -124,6 +125,22 @@ class Numerics:
         fluids at rest 64 times quieter, a Rayleigh-Taylor mode's potential at alpha 4
         0.98 of the exact instead of 1.11, the rising bubble a little worse: an option,
         not the default; docs/validation.md, "The potential's tails").
+    force_weight : how the interface force F_s = s grad H(c~) is spread across the
+        band: "volume" (H = c~: the same force per unit volume on both sides, so the
+        light side of the band is accelerated rho_heavy / rho_light times more than
+        the heavy side) or "density" (H' = rho(c~) / rho_bar, rho_bar the mean of
+        the two densities, H(0) = 0, H(1) = 1: Brackbill et al.'s density scaling,
+        the same acceleration s grad c~ / rho_bar on both sides).  The jump of the
+        pressure across the band is s either way, and a constant s stays balanced
+        exactly (p = q + s H); with one density the two are the same.
+    strength_gradient : the pressure source holds grad s . grad H as well as
+        s [(I - beta) H] (flux form: grad s . G_k(H) beside s L_k(H)), so that the
+        source is the whole divergence of the interface acceleration s grad H / rho
+        where s varies (across the band: the potential's and the curvature's tails;
+        along it: the buoyancy of a tilted or curved interface); with the frozen s
+        alone (false, the default) the corrected velocity keeps the divergence
+        (dt / rho) grad s . grad H in the band.  A constant s is balanced exactly
+        either way.
     rtol : relative residual of the pressure and viscous solves.
     viscous_pde_weight : weight of the PDE row in the viscous solve (docs/method.md section 4.2).
     pressure_form : "fpm" (the FPM elliptic rows with B = -grad rho / rho), "flux"
@@ -207,6 +224,8 @@ class Numerics:
     curvature_compensation: bool = True
     potential_passes: int = 12
     potential_weight: str = "gradient"
+    force_weight: str = "volume"
+    strength_gradient: bool = False
     rtol: float = 1e-8
     viscous_pde_weight: float = 1e6
     pressure_form: str = "auto"
@@ -233,7 +252,7 @@ class Numerics:
         checked_number(o, "normal_threshold", self.normal_threshold, low=0.0, low_open=True,
                 high=1.0)
         for name in ("smooth_curvature", "curvature_compensation", "mirror_walls",
-                     "move_jacobian", "area_correction"):
+                     "move_jacobian", "area_correction", "strength_gradient"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"Numerics.{name} must be true or false; got "
                                  f"{getattr(self, name)!r}")
@@ -253,6 +272,7 @@ class Numerics:
                              f"{', '.join(VISCOUS_FORMS)}; got {self.viscous_form!r}")
         for name, allowed in (("curvature_filter", CURVATURE_FILTERS),
                               ("potential_weight", POTENTIAL_WEIGHTS),
+                              ("force_weight", FORCE_WEIGHTS),
                               ("seeding", SEEDINGS),
                               ("pressure_preconditioner", PRECONDITIONERS)):
             if getattr(self, name) not in allowed:
