@@ -38,9 +38,9 @@ CHOICES = ({"force_weight": "volume"}, {"force_weight": "density"},
            {"strength_gradient": True})
 
 
-# the flux form in CI's smoke run (21 s)
-@pytest.mark.parametrize("pressure_form", [
-    "fpm", pytest.param("flux", marks=[pytest.mark.slow, pytest.mark.smoke])])
+@pytest.mark.slow  # in CI's smoke run: 48 s, with the compilation of each choice's kernels
+@pytest.mark.smoke
+@pytest.mark.parametrize("pressure_form", ["fpm", "flux"])
 def test_a_constant_strength_is_balanced_exactly_by_every_choice(monkeypatch,
                                                                  pressure_form):
     """With s the same at every particle, p = q + s H solves the pressure system, so
