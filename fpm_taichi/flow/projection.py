@@ -505,6 +505,9 @@ class Stepper:
         self._force_colour = (allocate(float, cap),
                               allocate(ti.types.vector(2, float), cap)) \
             if self._density_weighted else (self.fields.colour, self.fields.grad_c)
+        # Numerics.strength_gradient: grad s . grad H in the pressure's source
+        self._strength_gradient = self.features.interface_force and \
+            num.strength_gradient
         # the wall lines across which the interface fields see the fluid's mirror
         # image (Numerics.mirror_walls); _mirror is set per step by _properties: on
         # only while some particle within 3 h of a wall sees both phases (the mirror
@@ -787,7 +790,7 @@ class Stepper:
         s, f, ops, solver = self.state, self.fields, self.ops, self.pressure
         ops.divergence(f.vstar, f.scratch)
         self._constraint(ops, move_jacobian)
-        if self.features.interface_force and self.scene.numerics.strength_gradient:
+        if self._strength_gradient:
             ops.gradient(f.coef, f.fs)  # grad s (f.fs is free until _correct)
             interface.add_strength_gradient(s.n, self.n_walls, self._dt, f.rho, 1, f.fs,
                                             self._force_colour[1], f.scratch)
@@ -844,7 +847,7 @@ class Stepper:
         flux.divergence(f.vstar, f.scratch)
         self._constraint(flux.ops, move_jacobian)
         flux.assemble(f.rho, s.x, s.kind, s.normal)
-        if self.features.interface_force and self.scene.numerics.strength_gradient:
+        if self._strength_gradient:
             flux.ops.gradient(f.coef, f.fs)  # grad s (f.fs is free until _correct)
             flux.gradient_k(self._force_colour[0], s.kind, f.grad_p)  # G_k(H)
             interface.add_strength_gradient(s.n, self.n_walls, self._dt, f.rho, 0, f.fs,
