@@ -66,9 +66,12 @@ def test_numerics_checks_area_correction():
 
 @pytest.mark.parametrize("scene_name", ["rising-bubble", "rayleigh-taylor"])
 def test_phase_areas_are_the_sums_of_the_measured_volumes(scene_name):
-    """The block shortcut of Diagnostics.phase_areas gives every sample the owner the
-    full measurement gives it (a walled box, and one periodic in x), on a cloud that
-    has moved off its lattice."""
+    """Diagnostics.phase_areas gives the phases the shares of the full measurement's
+    volumes, and its blocks give every sample the share that measuring it against
+    each phase's nearest particle gives (a walled box, and one periodic in x), on a
+    cloud that has moved off its lattice."""
+    from fpm_taichi.engine.state import FLUID
+    from fpm_taichi.flow.diagnostics import SAMPLES_PER_DX, _phase_shares
     from fpm_taichi.studies.scenes.rayleigh_taylor import rayleigh_taylor_scene
     from fpm_taichi.studies.scenes.rising_bubble import rising_bubble_scene
 
@@ -88,3 +91,102 @@ def test_phase_areas_are_the_sums_of_the_measured_volumes(scene_name):
         assert areas[k] == pytest.approx(row[f"area_{ph.name}"], rel=1e-13)
         assert areas[k] == pytest.approx(volumes[phase == k].sum(), rel=1e-13)
     assert 0 < areas[1] < areas.sum()
+    diagnostics = stepper.diagnostics
+    fluid = stepper.state.kind.to_numpy()[:n] == FLUID
+    pts = diagnostics._sample_frame(stepper.state.x.to_numpy()[:n][fluid])
+    dist = np.column_stack([diagnostics._tree(pts[phase[fluid] == k]).query(
+        diagnostics.samples)[0] for k in range(len(scene.phases))])
+    every_sample = _phase_shares(dist, scene.dx * scene.dx / SAMPLES_PER_DX).sum(axis=0)
+    assert np.allclose(areas, every_sample * diagnostics.sample_area, rtol=1e-12, atol=0)
+
+
+def test_phase_shares_are_linear_in_the_distance_from_the_bisector_and_a_partition():
+    from scipy.spatial import cKDTree
+
+    from fpm_taichi.flow.diagnostics import _phase_shares
+
+    dx, h = 1.0, 0.25
+    a, b = np.array([0.0, 0.0]), np.array([1.3, 0.0])  # two particles of two phases
+    t = np.linspace(-0.3, 0.3, 13)  # from the bisector, towards b
+    for y in (0.0, 0.4, -0.7):  # on the segment and off it
+        samples = np.column_stack([0.65 + t, np.full_like(t, y)])
+        dist = np.column_stack([np.hypot(*(samples - p).T) for p in (a, b)])
+        shares = _phase_shares(dist, dx * h)
+        assert np.allclose(shares[:, 1], np.clip(0.5 + t * 1.3 / (dx * h), 0, 1),
+                           rtol=0, atol=1e-12)
+        assert np.allclose(shares.sum(axis=1), 1.0, rtol=0, atol=1e-15)
+    # a phase with no particle gets nothing; three phases still share out the sample
+    absent = _phase_shares(np.array([[1.0, np.inf], [np.inf, 2.0]]), dx * h)
+    assert np.array_equal(absent, [[1.0, 0.0], [0.0, 1.0]])
+    rng = np.random.default_rng(5)
+    d = rng.uniform(1.0, 1.15, (200, 3))
+    three = _phase_shares(d, dx * h)
+    assert np.allclose(three.sum(axis=1), 1.0, rtol=0, atol=1e-14)
+    nudged = _phase_shares(d + rng.uniform(-1e-7, 1e-7, d.shape), dx * h)
+    assert np.abs(nudged - three).max() < 1e-5  # continuous: no owner flips
+    # two layers of 8 rows, the upper slid along the lower: exactly half the area each;
+    # the samples see the zigzag of the edges between the rows within the tolerance
+    side = 16
+    grid = (np.arange(4 * side) + 0.5) * h
+    samples = np.column_stack([c.ravel() for c in np.meshgrid(grid, grid)])
+    xs, ys = np.meshgrid(np.arange(side) + 0.5, np.arange(side) + 0.5)
+    upper = ys.ravel() > side / 2
+    for slide in np.linspace(0.0, 0.5, 11):
+        pts = np.column_stack([(xs.ravel() + slide * upper) % side, ys.ravel()])
+        dist = np.column_stack([cKDTree(pts[upper == k], boxsize=[side, 1e6]).query(samples)[0]
+                                for k in (False, True)])
+        area = _phase_shares(dist, dx * h)[:, 1].sum() * h * h
+        assert abs(area / (side * side / 2) - 1) < TOLERANCE
+
+
+def test_a_drop_s_sampled_area_follows_its_particles_without_jumps():
+    """Every particle of a drop on its lattice pushed outward by 0.01 dx a time: the
+    sampled area grows with the exact area of the Voronoi cells (scipy's Voronoi
+    diagram of the same cloud) at every push.  Samples given whole to the nearest
+    particle stay put for 0.2 dx and then jump by 64 (docs/validation.md, "The sampled
+    area's jumps")."""
+    from scipy.spatial import Voronoi
+
+    from fpm_taichi.studies.scenes.laplace import laplace_scene
+
+    scene = laplace_scene(radius=0.25, dx=0.25 / 12)
+    stepper = Stepper(scene)
+    n, nw, dx = stepper.n, stepper.n_walls, scene.dx
+    x0 = stepper.state.x.to_numpy()
+    drop = np.zeros(len(x0), bool)
+    drop[nw:n] = stepper.state.phase.to_numpy()[nw:n] == 1
+    centre = x0[drop].mean(axis=0)
+    sampled, exact = [], []
+    for push in np.arange(26) * 0.01 * dx:
+        x = x0.copy()
+        r = x[drop] - centre
+        x[drop] = centre + r * (1 + push / np.hypot(*r.T))[:, None]
+        stepper.state.x.from_numpy(x)
+        sampled.append(stepper.diagnostics.phase_areas()[1])
+        cells = Voronoi(x[nw:n])
+        area = 0.0
+        for i in np.flatnonzero(drop[nw:n]):  # the drop's cells are bounded polygons
+            p = cells.vertices[cells.regions[cells.point_region[i]]]
+            area += 0.5 * abs(p[:, 0] @ np.roll(p[:, 1], 1) - p[:, 1] @ np.roll(p[:, 0], 1))
+        exact.append(area)
+    sampled, exact = np.array(sampled), np.array(exact)
+    growth = np.diff(sampled) / np.diff(exact)
+    assert growth.min() > 0.5 and growth.max() < 2.0, growth
+    assert np.abs(sampled / exact - 1).max() < TOLERANCE
+
+
+def test_phases_mixed_everywhere_share_out_the_box():
+    """No block of samples is pure when the phases are mixed particle by particle (as
+    in a run whose phases broke up): the areas still add up to the box."""
+    from fpm_taichi.studies.scenes.laplace import laplace_scene
+
+    scene = laplace_scene(radius=0.25, dx=0.25 / 12)
+    stepper = Stepper(scene)
+    n, nw = stepper.n, stepper.n_walls
+    phase = stepper.state.phase.to_numpy()
+    phase[nw:n] = np.random.default_rng(7).integers(0, 2, n - nw)
+    stepper.state.phase.from_numpy(phase)
+    areas = stepper.diagnostics.phase_areas()
+    box = scene.box
+    assert areas.sum() == pytest.approx(box.width * box.height, rel=1e-12)
+    assert np.all(areas > 0.3 * box.width * box.height)

@@ -24,9 +24,13 @@ vortex of tests/test_move_jacobian.py).  The areas partition the box, so
 sum_k (A_k(0) - A_k) = 0, every J_k update adds up to zero over the phases, and
 sum_k A_k D_k = 0: no net source, as the pure-Neumann pressure problem needs.
 
-*The tolerance.*  The measured areas flicker by a few 1e-4 of a phase's area as the
-particles move across the sampling lattice, and a correction of that flicker would be
-a flow of its own: for a static drop of radius R = 0.2 at R/dx = 25 (sigma 0.5, mu 0.1,
+*The tolerance.*  The sampled area is not the exact area of the Voronoi cells: it
+differs from it by a smooth function of where the Voronoi edges between the phases lie
+among the samples, up to 1.05e-3 of the area for a drop of radius 0.25 at R/dx = 12
+pushed outward by up to 0.25 dx (tests/test_area_correction.py; before the samples
+near an interface were shared between the phases, the area flickered by a few 1e-4 and
+jumped by up to 0.9 %, docs/validation.md).  A correction of that error would be a
+flow of its own: for a static drop of radius R = 0.2 at R/dx = 25 (sigma 0.5, mu 0.1,
 dt 1.05e-3) one sample (3.2e-5 of its area) corrected over four steps moves the
 interface at (R / 2) D = 7.6e-4, a capillary number of 1.5e-4, above the 1e-4 allowed
 for the spurious currents.  So errors below e_tol = TOLERANCE of the phase's
