@@ -26,7 +26,7 @@ sum_k A_k D_k = 0: no net source, as the pure-Neumann pressure problem needs.
 
 *The tolerance.*  The sampled area is not the exact area of the Voronoi cells: it
 differs from it by a smooth function of where the Voronoi edges between the phases lie
-among the samples, up to 1.05e-3 of the area for a drop of radius 0.25 at R/dx = 12
+among the samples, up to 7.7e-4 of the area for a drop of radius 0.25 at R/dx = 12
 pushed outward by up to 0.25 dx (tests/test_area_correction.py; before the samples
 near an interface were shared between the phases, the area flickered by a few 1e-4 and
 jumped by up to 0.9 %, docs/validation.md).  A correction of that error would be a
