@@ -143,8 +143,8 @@ def test_a_drop_s_sampled_area_follows_its_particles_without_jumps():
     """Every particle of a drop on its lattice pushed outward by 0.01 dx a time: the
     sampled area grows with the exact area of the Voronoi cells (scipy's Voronoi
     diagram of the same cloud) at every push.  Samples given whole to the nearest
-    particle stay put for 0.2 dx and then jump by 64 (docs/validation.md, "The sampled
-    area's jumps")."""
+    particle kept the area for 0.2 dx and then jumped (growth 0, then several times
+    the exact; docs/validation.md, "The sampled area's jumps")."""
     from scipy.spatial import Voronoi
 
     from fpm_taichi.studies.scenes.laplace import laplace_scene
