@@ -249,11 +249,14 @@ class Diagnostics:
                              minlength=self._nph).astype(float)  # (int when none is)
         in_pure = pure[self._block_of]
         everyone = self._tree(pts)
-        if per_particle:  # a pure block's samples go whole to their nearest particle
-            _, owner = everyone.query(self.samples, workers=_workers(len(self.samples)))
-            volumes = np.bincount(owner[in_pure], minlength=len(pts)).astype(float)
         mixed = self.samples[~in_pure]
-        d_0, owner = everyone.query(mixed, workers=_workers(len(mixed)))
+        if per_particle:  # every sample's nearest; a pure block's samples go whole to it
+            d_all, owner_all = everyone.query(self.samples,
+                                              workers=_workers(len(self.samples)))
+            volumes = np.bincount(owner_all[in_pure], minlength=len(pts)).astype(float)
+            d_0, owner = d_all[~in_pure], owner_all[~in_pure]
+        else:
+            d_0, owner = everyone.query(mixed, workers=_workers(len(mixed)))
         own = phase[owner]
         rows = np.arange(len(mixed))
         dist = np.full((len(mixed), self._nph), np.inf)
