@@ -12,6 +12,25 @@ from fpm_taichi.flow.area_control import (INTEGRAL_STEPS, RELAXATION_STEPS, SPEE
                                           TOLERANCE, AreaControl)
 from fpm_taichi.flow.projection import Stepper
 from fpm_taichi.flow.scene import Numerics
+from fpm_taichi.flow.voronoi_sampling import FAR, SAMPLES_PER_DX, phase_shares
+
+
+@ti.kernel
+def _shares_kernel(square: ti.types.ndarray(), out: ti.types.ndarray(), nph: ti.template(),
+                   width: float):
+    for i in range(square.shape[0]):
+        w = phase_shares(ti.Vector([square[i, k] for k in ti.static(range(nph))]), width)
+        for k in ti.static(range(nph)):
+            out[i, k] = w[k]
+
+
+def _phase_shares(dist, width):
+    """The device's shares (voronoi_sampling.phase_shares) of samples at distances
+    ``dist`` (samples x phases; inf for a phase with no particle)."""
+    square = np.where(np.isfinite(dist), dist ** 2, FAR)
+    out = np.zeros_like(square)
+    _shares_kernel(np.ascontiguousarray(square), out, square.shape[1], width)
+    return out
 
 
 def _control(areas):
@@ -67,11 +86,13 @@ def test_numerics_checks_area_correction():
 @pytest.mark.parametrize("scene_name", ["rising-bubble", "rayleigh-taylor"])
 def test_phase_areas_are_the_sums_of_the_measured_volumes(scene_name):
     """Diagnostics.phase_areas gives the phases the shares of the full measurement's
-    volumes, and its blocks give every sample the share that measuring it against
-    each phase's nearest particle gives (a walled box, and one periodic in x), on a
-    cloud that has moved off its lattice."""
+    volumes, the same bits with the search skipped where one phase is near, and every
+    sample the share that measuring it against each phase's nearest particle gives (a
+    k-d tree; a walled box, and one periodic in x), on a cloud that has moved off its
+    lattice."""
+    from scipy.spatial import cKDTree
+
     from fpm_taichi.engine.state import FLUID
-    from fpm_taichi.flow.diagnostics import SAMPLES_PER_DX, _phase_shares
     from fpm_taichi.studies.scenes.rayleigh_taylor import rayleigh_taylor_scene
     from fpm_taichi.studies.scenes.rising_bubble import rising_bubble_scene
 
@@ -79,31 +100,71 @@ def test_phase_areas_are_the_sums_of_the_measured_volumes(scene_name):
         rayleigh_taylor_scene()
     stepper = Stepper(scene)
     rng = np.random.default_rng(3)
-    n, nw = stepper.n, stepper.n_walls
-    x = stepper.state.x.to_numpy()
+    state, n, nw = stepper.state, stepper.n, stepper.n_walls
+    x = state.x.to_numpy()
     x[nw:n] += rng.uniform(-0.3, 0.3, (n - nw, 2)) * scene.dx
-    stepper.state.x.from_numpy(x)
+    state.x.from_numpy(x)
     row = stepper.diagnostics.measure()
     areas = stepper.diagnostics.phase_areas()
     volumes = stepper.diagnostics.volumes
-    phase = stepper.state.phase.to_numpy()[:n]
+    phase = state.phase.to_numpy()[:n]
     for k, ph in enumerate(scene.phases):
         assert areas[k] == pytest.approx(row[f"area_{ph.name}"], rel=1e-13)
         assert areas[k] == pytest.approx(volumes[phase == k].sum(), rel=1e-13)
     assert 0 < areas[1] < areas.sum()
-    diagnostics = stepper.diagnostics
-    fluid = stepper.state.kind.to_numpy()[:n] == FLUID
-    pts = diagnostics._sample_frame(stepper.state.x.to_numpy()[:n][fluid])
-    dist = np.column_stack([diagnostics._tree(pts[phase[fluid] == k]).query(
-        diagnostics.samples)[0] for k in range(len(scene.phases))])
+    sampler = stepper.diagnostics.sampler
+    searched = sampler.volumes(state.x, state.kind, state.phase, n,
+                               stepper.diagnostics.volume)
+    assert np.array_equal(areas, searched)
+    # every sample against a k-d tree of each phase
+    box = scene.box
+    fluid = state.kind.to_numpy()[:n] == FLUID
+    pts = x[:n][fluid] - [box.x0, box.y0]
+    if box.periodic_x:
+        pts[:, 0] %= box.width
+    gx = (np.arange(sampler.nx) + 0.5) * box.width / sampler.nx
+    gy = (np.arange(sampler.ny) + 0.5) * box.height / sampler.ny
+    samples = np.column_stack([c.ravel() for c in np.meshgrid(gx, gy)])
+    size = [box.width, 1e6] if box.periodic_x else None
+    dist = np.column_stack([cKDTree(pts[phase[fluid] == k], boxsize=size).query(samples)[0]
+                            for k in range(len(scene.phases))])
     every_sample = _phase_shares(dist, scene.dx * scene.dx / SAMPLES_PER_DX).sum(axis=0)
-    assert np.allclose(areas, every_sample * diagnostics.sample_area, rtol=1e-12, atol=0)
+    assert np.allclose(areas, every_sample * sampler.sample_area, rtol=1e-12, atol=0)
+
+
+def test_the_search_is_skipped_only_where_it_would_find_one_phase():
+    """Two particles of two phases, a in a cell's lower-left corner and b just inside the
+    second ring of cells to its right: a sample in a's cell near its upper-right corner
+    is nearly as close to b, so b gets a share, and the areas alone (which skip the
+    search in cells with one phase within two rings) must find it as the search does.
+    A shortcut that looked one ring out only would give the sample whole to a."""
+    from scipy.spatial.distance import cdist
+
+    from fpm_taichi.engine.domain import Box
+    from fpm_taichi.engine.state import FLUID
+    from fpm_taichi.flow.voronoi_sampling import SampledVoronoi
+
+    box, dx = Box(0.0, 0.0, 1.0, 1.0), 0.1
+    sampler = SampledVoronoi(box, dx, 2, 2)  # 9 x 9 cells of 1/9, 40 x 40 samples
+    points = np.array([[4 / 9 + 0.002, 4 / 9 + 0.002], [6 / 9 + 0.001, 0.5375]])
+    x = ti.Vector.field(2, float, 2)
+    kind, phase = ti.field(ti.i32, 2), ti.field(ti.i32, 2)
+    x.from_numpy(points)
+    kind.from_numpy(np.full(2, FLUID, np.int32))
+    phase.from_numpy(np.array([0, 1], np.int32))
+    volume = ti.field(float, 2)
+    areas = sampler.areas(x, kind, phase, 2)
+    assert np.array_equal(areas, sampler.volumes(x, kind, phase, 2, volume))
+    grid = (np.arange(40) + 0.5) / 40
+    samples = np.column_stack([c.ravel() for c in np.meshgrid(grid, grid)])
+    shares = _phase_shares(cdist(samples, points), dx * dx / SAMPLES_PER_DX)
+    corner = np.flatnonzero(np.all(np.isclose(samples, 0.5375), axis=1))
+    assert 0.3 < shares[corner, 1] < 0.5  # the sample the shortcut must not take whole
+    assert np.allclose(areas, shares.sum(axis=0) / 1600, rtol=1e-9, atol=0)
 
 
 def test_phase_shares_are_linear_in_the_distance_from_the_bisector_and_a_partition():
     from scipy.spatial import cKDTree
-
-    from fpm_taichi.flow.diagnostics import _phase_shares
 
     dx, h = 1.0, 0.25
     a, b = np.array([0.0, 0.0]), np.array([1.3, 0.0])  # two particles of two phases

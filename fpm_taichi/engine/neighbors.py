@@ -143,7 +143,70 @@ class Neighborhood(NamedTuple):
     count: object  # count[i]: how many
 
 
-class NeighborList:
+class CellGrid:
+    """Particles ``0 .. n-1`` binned into a grid of cells at least ``size`` wide over
+    ``box`` (steps 1 to 3 of the module doc): after :meth:`bin`, the particles of cell c
+    are ``members[cell_start[c]:cell_start[c + 1]]`` in increasing index, and
+    ``cell_of[i]`` is particle i's cell (c = cy ncx + cx).  Every particle within
+    ``r size`` of a point lies in the (2 r + 1) x (2 r + 1) cells around the point's
+    cell (wrapped in a periodic x).  A periodic box has at least 3 columns, so that the
+    3 x 3 cells around one are distinct."""
+
+    def __init__(self, capacity: int, box: Box, size: float):
+        self.capacity = int(capacity)
+        self.box = box
+        self._owner = current_owner()  # of the tables that grow later (field_pool)
+        self.cell_of = allocate(ti.i32, self.capacity)
+        self.members = allocate(ti.i32, self.capacity)
+        self._first_bad = allocate(ti.i32, ())
+        self._retired = []  # see SlotTable: never free a field in use
+        self._cell_capacity = 0
+        self.set_cell_size(size)
+
+    def set_cell_size(self, size: float):
+        """Cells at least ``size`` wide (call :meth:`bin` next)."""
+        box = self.box
+        # Cells must be wider than size by more than the rounding of the binning
+        # floor((x - x0) * inv_cx), or a pair at distance <= size can land two cells apart.
+        safety = 1.0 + 16.0 * epsilon() * (2.0 + (box.width + box.height) / size)
+        self.ncx = max(1, int(box.width / (size * safety)))
+        self.ncy = max(1, int(box.height / (size * safety)))
+        if box.periodic_x:
+            # 2 columns would be scanned twice (offsets -1 and +1 wrap to the same one);
+            # with 3, every column is adjacent to every other whatever the cell width
+            self.ncx = max(self.ncx, 3)
+        self.ncell = self.ncx * self.ncy
+        self.inv_cx = self.ncx / box.width
+        self.inv_cy = self.ncy / box.height
+        if self.ncell > self._cell_capacity:
+            if self._cell_capacity:
+                self._retired += [self.cell_count, self.cell_start, self._cursor]
+            # a power of two of cells, so that boxes of other sizes share the tables'
+            # shapes (and so the kernels that take them: field_pool)
+            self._cell_capacity = 1 << (self.ncell - 1).bit_length()
+            self.cell_count = allocate(ti.i32, self._cell_capacity, self._owner)
+            self.cell_start = allocate(ti.i32, self._cell_capacity + 1, self._owner)
+            self._cursor = allocate(ti.i32, self._cell_capacity, self._owner)
+
+    def bin(self, x, n: int):
+        """Bin positions ``x[0:n]`` (a vec2 field); a non-finite one raises
+        :class:`NonFinitePosition` naming the particle."""
+        if not 0 <= n <= self.capacity:
+            raise ValueError(f"n must be in [0, {self.capacity}]; got {n}")
+        big = np.iinfo(np.int32).max
+        self._first_bad[None] = big
+        b = self.box
+        _bin(x, n, self.cell_of, self.cell_count, b.x0, b.y0, self.inv_cx, self.inv_cy,
+             self.ncx, self.ncy, int(b.periodic_x), self._first_bad)
+        bad = self._first_bad[None]
+        if bad != big:
+            raise NonFinitePosition(f"particle {bad} has a non-finite position {x[bad]}")
+        _exclusive_scan(self.cell_count, self.cell_start, self._cursor, self.ncell)
+        _scatter_and_sort(n, self.cell_of, self.cell_start, self._cursor, self.members,
+                          self.ncell)
+
+
+class NeighborList(CellGrid):
     """Neighbours within radius ``h`` of up to ``capacity`` particles in ``box``.
 
     After :meth:`build`, ``count[i]`` is the number of neighbours of particle i and
@@ -157,27 +220,20 @@ class NeighborList:
     def __init__(self, capacity: int, box: Box, h: float, width: int = 32):
         if not isinstance(width, int) or width < 1:
             raise ValueError(f"width must be a positive integer; got {width!r}")
-        self.capacity = int(capacity)
-        self.box = box
-        self._owner = current_owner()  # of the tables that grow later (field_pool)
-        self.cell_of = allocate(ti.i32, self.capacity)
-        self.members = allocate(ti.i32, self.capacity)
+        self._check_radius(box, h)
+        super().__init__(capacity, box, h)
+        self.h = float(h)
         self.count = allocate(ti.i32, self.capacity)
         self._max_count = allocate(ti.i32, ())
-        self._first_bad = allocate(ti.i32, ())
         self.width = 0
         self.generation = 0
         self.grown = 0
         self.index = None
-        self._retired = []  # see SlotTable: never free a field in use
-        self._cell_capacity = 0
         self._allocate(width)
-        self.set_radius(h)
         self.n = 0
 
-    def set_radius(self, h: float):
-        """Change the search radius (the cell grid follows; call :meth:`build` next)."""
-        box = self.box
+    @staticmethod
+    def _check_radius(box: Box, h):
         if isinstance(h, bool) or not (isinstance(h, numbers.Real) and math.isfinite(h)
                                        and h > 0):
             raise ValueError(f"h must be a positive finite number; got {h!r}")
@@ -185,28 +241,12 @@ class NeighborList:
             raise ValueError(
                 f"a periodic box must be at least 3 h wide (width {box.width} < 3 h = "
                 f"{3 * h}): a neighbour would be seen through two periodic images")
+
+    def set_radius(self, h: float):
+        """Change the search radius (the cell grid follows; call :meth:`build` next)."""
+        self._check_radius(self.box, h)
         self.h = float(h)
-        # Cells must be wider than h by more than the rounding of the binning
-        # floor((x - x0) * inv_cx), or a pair at distance <= h can land two cells apart.
-        safety = 1.0 + 16.0 * epsilon() * (2.0 + (box.width + box.height) / h)
-        self.ncx = max(1, int(box.width / (h * safety)))
-        self.ncy = max(1, int(box.height / (h * safety)))
-        if box.periodic_x:
-            # 2 columns would be scanned twice (offsets -1 and +1 wrap to the same one);
-            # with 3, every column is adjacent to every other whatever the cell width
-            self.ncx = max(self.ncx, 3)
-        self.ncell = self.ncx * self.ncy
-        self._inv_cx = self.ncx / box.width
-        self._inv_cy = self.ncy / box.height
-        if self.ncell > self._cell_capacity:
-            if self._cell_capacity:
-                self._retired += [self.cell_count, self.cell_start, self._cursor]
-            # a power of two of cells, so that boxes of other sizes share the tables'
-            # shapes (and so the kernels that take them: field_pool)
-            self._cell_capacity = 1 << (self.ncell - 1).bit_length()
-            self.cell_count = allocate(ti.i32, self._cell_capacity, self._owner)
-            self.cell_start = allocate(ti.i32, self._cell_capacity + 1, self._owner)
-            self._cursor = allocate(ti.i32, self._cell_capacity, self._owner)
+        self.set_cell_size(self.h)
 
     def _allocate(self, width: int):
         if self.index is not None:
@@ -222,17 +262,8 @@ class NeighborList:
         self.n = n
         if n == 0:
             return
-        big = np.iinfo(np.int32).max
-        self._first_bad[None] = big
+        self.bin(x, n)
         b = self.box
-        _bin(x, n, self.cell_of, self.cell_count, b.x0, b.y0, self._inv_cx, self._inv_cy,
-             self.ncx, self.ncy, int(b.periodic_x), self._first_bad)
-        bad = self._first_bad[None]
-        if bad != big:
-            raise NonFinitePosition(f"particle {bad} has a non-finite position {x[bad]}")
-        _exclusive_scan(self.cell_count, self.cell_start, self._cursor, self.ncell)
-        _scatter_and_sort(n, self.cell_of, self.cell_start, self._cursor, self.members,
-                          self.ncell)
         while True:
             self._max_count[None] = 0
             _fill(x, n, self.cell_of, self.cell_start, self.members, self.index,
