@@ -261,6 +261,33 @@ def test_flat_filter_and_compensation_are_gaussian_filters_combined():
 
 
 @pytest.mark.skipif(not cs.DEFAULT_SMOOTHING[2], reason="the default has no compensation")
+def test_the_band_average_visits_the_band_only_and_leaves_zero_off_it():
+    """mark_band lists the particles with near_band 1 in increasing index, and a band
+    average (the flat filter and the compensation, both work fields) gives the same
+    values whatever its work fields held before (NaN here) and zero off the band."""
+    from fpm_taichi.engine import runtime
+    from fpm_taichi.flow.projection import FIELD_TREES, Stepper
+
+    c = cs.box_side(12) / 2
+    shape = cs.PerturbedCircle(0.25, cs.EPSILON, 4, c, c)
+    runtime.make_room(FIELD_TREES)
+    stepper = Stepper(cs.curvature_scene(shape, 12, smoothing=("gaussian", 5, False)))
+    stepper.interface_fields()
+    f, n = stepper.fields, stepper.n
+    near = f.near_band.to_numpy()[:n] == 1
+    assert 0 < near.sum() < n
+    assert np.array_equal(f.band_members.to_numpy()[:f.band_size[None]], np.flatnonzero(near))
+    stepper._band_average(f.kappa_raw, f.kappa, 5, True, False, True, 3)
+    kappa = f.kappa.to_numpy()[:n]
+    f.scratch.fill(np.nan)
+    f.band_work.fill(np.nan)
+    stepper._band_average(f.kappa_raw, f.kappa, 5, True, False, True, 3)
+    again = f.kappa.to_numpy()[:n]
+    assert np.array_equal(again, kappa)
+    assert np.all(again[~near] == 0.0) and np.all(np.isfinite(again[near]))
+    assert np.abs(again[near]).min() > 0
+
+
 def test_compensation_gives_back_what_the_raw_curvature_lost(clouds):
     """Mode 4 on the lattice at R/dx = 12 and 18 is below 1 raw and after the filter
     (0.7 and 0.5 at 12); the compensation multiplies it by about

@@ -91,7 +91,10 @@ def _drop(shift):
     """A drop (density ratio 2, sigma 1) in a periodic box with no-slip top and
     bottom, moving with a periodic velocity field; everything is shifted by
     ``shift`` along x (a whole number of spacings, so that the lattice maps onto
-    itself)."""
+    itself).  The solves run to a relative residual of 1e-12, so that two runs whose
+    sums take the particles in another order differ by rounding, not by where each
+    stopped its iterations (at the default 1e-8 the velocities differed by 4.4e-7 of
+    the largest on this VM, by 1.2e-8 on an earlier one)."""
     def velocity(x, y):
         return (0.1 * np.sin(2 * np.pi * (x - shift)) * np.sin(np.pi * y),
                 0.05 * np.cos(2 * np.pi * (x - shift)))
@@ -100,7 +103,7 @@ def _drop(shift):
                  walls=PERIODIC, sigma=1.0, velocity=velocity, h_factor=TIE_FREE_H,
                  phases=(Phase("a", 1.0, 0.1),
                          Phase("b", 2.0, 0.2, region=Circle(0.3 + shift, 0.5, 0.2))),
-                 numerics=Numerics(manage_every=0))
+                 numerics=Numerics(manage_every=0, rtol=1e-12))
 
 
 @pytest.mark.slow  # in CI's smoke run: 24 s of the default suite's time
@@ -110,9 +113,10 @@ def test_a_drop_across_the_periodic_seam_moves_like_the_same_drop_inside():
     across the seam at x = 0.925): after 6 steps every particle's position (shifted
     back, modulo the period), velocity and pressure agree to rounding, amplified by
     the Krylov solves: the sums run over the particles in another order, so not
-    bitwise (measured: positions 5e-12, velocity 1.2e-8 of the largest, pressure
-    2.5e-9).  A seam that a stencil or the pressure rows did not see through would
-    differ by far more (the ties at r = h, above, give 1e-4 after one step)."""
+    bitwise (measured with the solves at 1e-12: positions 8.6e-14, velocity 4.8e-11
+    and pressure 7.4e-12 of the largest).  A seam that a stencil or the pressure rows
+    did not see through would differ by far more (the ties at r = h, above, give 1e-4
+    after one step)."""
     shift = 15 * DX
     a, x0a = advance(_drop(0.0), 6)
     sa, t_a, n_a = a.state.to_numpy(), a.t, a.n
@@ -129,9 +133,9 @@ def test_a_drop_across_the_periodic_seam_moves_like_the_same_drop_inside():
     dx_moved = sb["x"][order] - sa["x"] - [shift, 0.0]
     dx_moved[:, 0] -= np.round(dx_moved[:, 0])
     speed = np.abs(sa["v"]).max()
-    assert np.abs(dx_moved).max() < 1e-10
-    assert np.abs(sb["v"][order] - sa["v"]).max() < 1e-7 * speed
+    assert np.abs(dx_moved).max() < 1e-12
+    assert np.abs(sb["v"][order] - sa["v"]).max() < 1e-9 * speed
     pa, pb = sa["p"] - sa["p"].mean(), sb["p"][order] - sb["p"].mean()
-    assert np.abs(pb - pa).max() < 1e-7 * np.abs(pa).max()
+    assert np.abs(pb - pa).max() < 1e-9 * np.abs(pa).max()
     # the control: without the seam's pairing the fields differ at O(1)
     assert np.abs(sb["v"] - sa["v"]).max() > 0.1 * speed

@@ -63,6 +63,8 @@ class Band(NamedTuple):
     near_band: object  # :func:`mark_band`
     grad_c: object
     normal: object
+    members: object  # the particles with near_band 1, in increasing index (mark_band)
+    size: object     # how many (a 0-d field)
 
 
 @ti.func
@@ -366,10 +368,12 @@ def _band_weight(d, h, alpha, grad_c_j, normal_i, along_normal):
 
 
 @ti.kernel
-def mark_band(nb: ti.template(), n: ti.i32, has_normal: ti.template(),
-              near_band: ti.template()):
+def mark_band(nb: ti.template(), n: ti.i32, band: ti.template()):
     """near_band_i = 1 at the fluid particles that have a normal or a fluid neighbour
-    with one (the particles :func:`band_average` gives a value), 0 elsewhere."""
+    with one (the particles :func:`band_average` gives a value), 0 elsewhere; and the
+    list of those particles in increasing index (one thread: a few nanoseconds a
+    particle), the ones :func:`band_average`'s passes visit."""
+    has_normal = ti.static(band.has_normal)
     for i in range(n):
         near = 0
         if nb.kind[i] == FLUID:
@@ -378,7 +382,26 @@ def mark_band(nb: ti.template(), n: ti.i32, has_normal: ti.template(),
                 j = nb.index[i, k]
                 if nb.kind[j] == FLUID and has_normal[j]:
                     near = 1
-        near_band[i] = near
+        band.near_band[i] = near
+    ti.loop_config(serialize=True)
+    for _ in range(1):
+        size = 0
+        for i in range(n):
+            if band.near_band[i]:
+                band.members[size] = i
+                size += 1
+        band.size[None] = size
+
+
+@ti.kernel
+def start_band_average(n: ti.i32, band: ti.template(), raw: ti.template(),
+                       work: ti.template(), other: ti.template()):
+    """work = raw at the band's particles, 0 elsewhere, and other = 0: the two fields
+    :func:`band_average` alternates between, whose entries off the band its passes
+    leave as they are."""
+    for i in range(n):
+        work[i] = raw[i] if band.near_band[i] else 0.0
+        other[i] = 0.0
 
 
 class BandWeights(NamedTuple):
@@ -515,13 +538,15 @@ def band_average(nb: ti.template(), n: ti.i32, band: ti.template(), a: ti.templa
 
     With ``smooth`` a pass replaces a everywhere; without, only at fluid particles that
     have no normal of their own (the rim of the band), so that every particle whose
-    stencil sees the interface has a value.  Wall particles and the fluid particles
-    away from the band (``near_band`` 0, :func:`mark_band`) get zero, without a look
-    at their neighbours.  ``band`` is the Band of fields the weights read.
+    stencil sees the interface has a value.  A pass visits the band's particles only
+    (``band.members``, :func:`mark_band`): the entries of the wall particles and of the
+    fluid particles away from the band stay as :func:`start_band_average` set them,
+    zero.  ``band`` is the Band of fields the weights read.
     """
     for p in ti.static(range(passes)):
         src, dst = ti.static((a, b) if p % 2 == 0 else (b, a))
-        for i in range(n):
+        for t in range(band.size[None]):
+            i = band.members[t]
             dst[i] = _band_value(nb, i, band, src, weights, smooth, along_normal, h,
                                  alpha, period_x, walls, mirror)
 

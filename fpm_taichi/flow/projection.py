@@ -460,7 +460,9 @@ class Stepper:
         self.density.from_numpy(scene.densities.astype(numpy_dtype(self.density.dtype)))
         self.viscosity.from_numpy(scene.viscosities.astype(numpy_dtype(self.density.dtype)))
 
-        self.fields = _Fields(cap)
+        self.fields = f = _Fields(cap)
+        self._band = interface.Band(f.has_normal, f.near_band, f.grad_c, f.normal,
+                                    f.band_members, f.band_size)
         self._band_slots = SlotTable(self.neighbors, float)  # interface.BandWeights
         self.pressure_form = pressure_form(scene)
         flux_viscous = self.features.viscous and num.viscous_form == "flux"
@@ -679,7 +681,7 @@ class Stepper:
         interface.normals(nb, s.n, f.colour, f.grad_c, num.normal_threshold / self.h,
                           self.h, self.alpha, self.period, self.rcond_min, *self._mirror,
                           f.normal, f.has_normal)
-        interface.mark_band(nb, s.n, f.has_normal, f.near_band)
+        interface.mark_band(nb, s.n, self._band)
         if feat.surface_tension:
             interface.curvature(nb, s.n, f.normal, f.has_normal, f.kappa_raw, self.h,
                                 self.alpha, self.period, self.rcond_min, *self._mirror)
@@ -716,12 +718,12 @@ class Stepper:
         ``Numerics.potential_weight``)."""
         s, f = self.state, self.fields
         nb = self.neighbors.neighborhood(s.x, s.kind)
-        band = interface.Band(f.has_normal, f.near_band, f.grad_c, f.normal)
+        band = self._band
         weights = interface.BandWeights(self._band_slots.field(), f.band_own, f.band_total)
         interface.band_weights(nb, s.n, band, weights, int(along_normal), self.h,
                                self.alpha, self.period, *self._mirror)
         passes = passes if smooth else 1
-        vectors.copy(raw, f.band_work, s.n)
+        interface.start_band_average(s.n, band, raw, f.band_work, f.scratch)
         src, dst = f.band_work, f.scratch
         for block, factor in enumerate(FLAT_FILTER if flat else (1.0,)):
             self._band_passes(nb, band, weights, src, dst, smooth, along_normal, passes)
@@ -947,3 +949,5 @@ class _Fields:
         self.grad_vx, self.grad_vy, self.vstar = vector(), vector(), vector()
         self.has_normal = allocate(ti.i32, cap)
         self.near_band = allocate(ti.i32, cap)  # interface.mark_band
+        self.band_members = allocate(ti.i32, cap)
+        self.band_size = allocate(ti.i32, ())
