@@ -521,7 +521,7 @@ def _band_value(nb: ti.template(), i, band: ti.template(), values: ti.template()
 
 
 @ti.kernel
-def band_average(nb: ti.template(), n: ti.i32, band: ti.template(), a: ti.template(),
+def band_average(nb: ti.template(), band: ti.template(), a: ti.template(),
                  b: ti.template(), weights: ti.template(), smooth: ti.i32,
                  along_normal: ti.i32, h: float, alpha: float, period_x: float,
                  walls: ti.math.vec4, mirror: ti.template(), passes: ti.template()):

@@ -737,7 +737,7 @@ class Stepper:
             vectors.scale_add(out, 1.0 + stages, f.scratch, -float(stages), s.n)
 
     def _band_passes(self, nb, band, weights, src, dst, smooth, along_normal, passes):
-        interface.band_average(nb, self.state.n, band, src, dst, weights, int(smooth),
+        interface.band_average(nb, band, src, dst, weights, int(smooth),
                                int(along_normal), self.h, self.alpha, self.period,
                                *self._mirror, passes)
 
