@@ -222,12 +222,9 @@ def test_on_rows_the_mode_ratio_does_not_depend_on_how_the_lattice_is_turned(clo
 
 
 @pytest.mark.slow  # an option's path with a stepper of its own: kept out of the suite's time
-def test_flat_filter_and_compensation_are_gaussian_filters_combined():
-    """curvature_filter = "flat" with n passes is F = 3 B^n - 3 B^2n + B^3n (to
-    rounding), B^k kappa the Gaussian filter of k passes, and curvature_compensation
-    with s stages is (1 + s) F - s B F, on the mode-4 cloud at R/dx = 12 (one stepper,
-    its band average run for each); each keeps more of mode 4 than the one before:
-    B^n < F < the compensated F."""
+def _mode4_stepper():
+    """A stepper on the mode-4 cloud at R/dx = 12 (5 Gaussian passes) with its interface
+    fields computed, and the shape's centre coordinate."""
     from fpm_taichi.engine import runtime
     from fpm_taichi.flow.projection import FIELD_TREES, Stepper
 
@@ -236,6 +233,16 @@ def test_flat_filter_and_compensation_are_gaussian_filters_combined():
     runtime.make_room(FIELD_TREES)
     stepper = Stepper(cs.curvature_scene(shape, 12, smoothing=("gaussian", 5, False)))
     stepper.interface_fields()
+    return stepper, c
+
+
+def test_flat_filter_and_compensation_are_gaussian_filters_combined():
+    """curvature_filter = "flat" with n passes is F = 3 B^n - 3 B^2n + B^3n (to
+    rounding), B^k kappa the Gaussian filter of k passes, and curvature_compensation
+    with s stages is (1 + s) F - s B F, on the mode-4 cloud at R/dx = 12 (one stepper,
+    its band average run for each); each keeps more of mode 4 than the one before:
+    B^n < F < the compensated F."""
+    stepper, c = _mode4_stepper()
     f, n = stepper.fields, stepper.n
     kappa = {}
     for passes, flat, stages in ((5, False, 0), (6, False, 0), (10, False, 0),
@@ -265,14 +272,7 @@ def test_the_band_average_visits_the_band_only_and_leaves_zero_off_it():
     """mark_band lists the particles with near_band 1 in increasing index, and a band
     average (the flat filter and the compensation, both work fields) gives the same
     values whatever its work fields held before (NaN here) and zero off the band."""
-    from fpm_taichi.engine import runtime
-    from fpm_taichi.flow.projection import FIELD_TREES, Stepper
-
-    c = cs.box_side(12) / 2
-    shape = cs.PerturbedCircle(0.25, cs.EPSILON, 4, c, c)
-    runtime.make_room(FIELD_TREES)
-    stepper = Stepper(cs.curvature_scene(shape, 12, smoothing=("gaussian", 5, False)))
-    stepper.interface_fields()
+    stepper, c = _mode4_stepper()
     f, n = stepper.fields, stepper.n
     near = f.near_band.to_numpy()[:n] == 1
     assert 0 < near.sum() < n

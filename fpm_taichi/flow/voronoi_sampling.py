@@ -94,15 +94,13 @@ def _column(column, ncx, period):
 
 
 @ti.func
-def _nearest_of_each_phase(p, cell_start: ti.template(), members: ti.template(),
+def _nearest_of_each_phase(p, cx, cy, cell_start: ti.template(), members: ti.template(),
                            sorted_x: ti.template(), sorted_phase: ti.template(), ncx, ncy,
-                           inv_cx, inv_cy, x0, y0, nph: ti.template(), size, width, period):
+                           nph: ti.template(), size, width, period):
     """(squared distance, index) of the nearest fluid particle of each phase to the
-    point p, as far as the shares need them: the rings of cells around p's (module doc),
-    cells ``ncx`` x ``ncy`` from (x0, y0), ``inv_cx`` and ``inv_cy`` per unit length;
-    ``sorted_x`` and ``sorted_phase`` are the particles' positions and phases (-1 for a
-    wall) in the order of ``members``."""
-    cx, cy = _cell_of(p, ncx, ncy, inv_cx, inv_cy, x0, y0)
+    point p, as far as the shares need them: the rings of the ``ncx`` x ``ncy`` cells
+    around p's cell (cx, cy) (module doc); ``sorted_x`` and ``sorted_phase`` are the
+    particles' positions and phases (-1 for a wall) in the order of ``members``."""
     square = ti.Vector([FAR] * nph)
     slot = ti.Vector([-1] * nph, dt=ti.i32)
     r = 0
@@ -198,18 +196,18 @@ def _share_samples(nx: ti.i32, ny: ti.i32, sx: float, sy: float,
         sums = ti.Vector([0] * nph, dt=ti.i64)
         for column in range(nx):
             p = ti.Vector([x0 + (column + 0.5) * sx, y0 + (row + 0.5) * sy])
+            cx, cy = _cell_of(p, ncx, ncy, inv_cx, inv_cy, x0, y0)
             pure = -1
             if ti.static(not per_particle):
-                cx, cy = _cell_of(p, ncx, ncy, inv_cx, inv_cy, x0, y0)
                 pure = cell_phase[cy * ncx + cx]
             if pure >= 0:  # the whole sample, as the search would find
                 for k in ti.static(range(nph)):
                     if k == pure:
                         sums[k] += whole
                 continue
-            square, owner = _nearest_of_each_phase(p, cell_start, members, sorted_x,
-                                                   sorted_phase, ncx, ncy, inv_cx, inv_cy,
-                                                   x0, y0, nph, size, width, period)
+            square, owner = _nearest_of_each_phase(p, cx, cy, cell_start, members,
+                                                   sorted_x, sorted_phase, ncx, ncy, nph,
+                                                   size, width, period)
             if square.min() < FAR:  # else no fluid particle at all
                 w = phase_shares(square, width)
                 first = 0
