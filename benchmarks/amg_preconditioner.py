@@ -79,8 +79,9 @@ def _proxy_laplacian(system, radius):
 
     st = system["stepper"]
     A = st.pressure.matrix()
-    return proxy_laplacian(A.index.to_numpy(), A.count.to_numpy(), system["x"], A.n,
-                           radius, system["h"], system["alpha"], st.neighbors.box.period)
+    return proxy_laplacian(A.index.to_numpy(), A.count.to_numpy(), A.start.to_numpy(),
+                           system["x"], A.n, radius, system["h"], system["alpha"],
+                           st.neighbors.box.period)
 
 
 def _package_row(system):

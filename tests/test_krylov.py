@@ -33,7 +33,7 @@ class Tridiagonal(SlotMatrix):
 
     def __init__(self, fields, d, lower, upper, shift=0.0):
         super().__init__(len(d), fields["diag"], fields["off"], fields["index"],
-                         fields["count"], shift)
+                         fields["count"], fields["start"], shift)
         self.d = np.asarray(d, np.float64)
         self.lower, self.upper = float(lower), float(upper)
         self.load()
@@ -50,9 +50,10 @@ class Tridiagonal(SlotMatrix):
         count[rows] = 2
         index[0, 0], off[0, 0], count[0] = 1, self.upper, 1
         index[n - 1, 0], off[n - 1, 0], count[n - 1] = n - 2, self.lower, 1
-        self.index.from_numpy(index)
-        self.off.from_numpy(off)
+        self.index.from_numpy(index.ravel())  # row i's slots at 2 i, 2 i + 1
+        self.off.from_numpy(off.ravel())
         self.count.from_numpy(count)
+        self.start.from_numpy(2 * np.arange(CAP + 1, dtype=np.int32))
         self.diag.from_numpy(pad(self.d))
 
     def dense(self):
@@ -74,9 +75,10 @@ def diagonal_values(n=N):
 @pytest.fixture(scope="module")
 def fields():
     out = {name: ti.field(float, CAP) for name in ("x", "b", "diag")}
-    out["off"] = ti.field(float, (CAP, 2))
-    out["index"] = ti.field(ti.i32, (CAP, 2))
+    out["off"] = ti.field(float, 2 * CAP)
+    out["index"] = ti.field(ti.i32, 2 * CAP)
     out["count"] = ti.field(ti.i32, CAP)
+    out["start"] = ti.field(ti.i32, CAP + 1)
     return out
 
 

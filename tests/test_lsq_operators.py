@@ -23,7 +23,7 @@ import taichi as ti
 from fpm_taichi.engine import clouds
 from fpm_taichi.engine.domain import Box
 from fpm_taichi.engine.lsq import IllConditionedStencil
-from fpm_taichi.engine.neighbors import NeighborList
+from fpm_taichi.engine.neighbors import NeighborList, slot_positions
 from fpm_taichi.engine.operators import DEFAULT_ALPHA, DerivativeOperators
 from fpm_taichi.engine.state import WALL, ParticleState
 
@@ -39,7 +39,7 @@ class Setup:
     def __init__(self, box, h):
         self.box = box
         self.state = ParticleState(CAP)
-        self.nl = NeighborList(CAP, box, h, width=64)
+        self.nl = NeighborList(CAP, box, h, room=64)
         self.ops = DerivativeOperators(self.nl)
         self.f = ti.field(float, CAP)
         self.u = ti.Vector.field(2, float, CAP)
@@ -301,20 +301,21 @@ def test_hessian_stencils_reproduce_second_derivatives(bounded, fit):
     bounded.load(cloud, 3.0 * cloud.dx)
     ops = DerivativeOperators(bounded.nl, fit=fit, hessian=True)
     ops.build(bounded.state.x)
-    n, index, count, coef = ops.stencil_args()
-    second, coef = ops.hessian_table().to_numpy()[:n], coef.to_numpy()[:n]
-    index, count = index.to_numpy()[:n], count.to_numpy()[:n]
-    slot = np.arange(index.shape[1])[None, :] < count[:, None]
+    n, table, coef = ops.stencil_args()
+    count = table.count.to_numpy()[:n]
+    slots = slot_positions(table.start.to_numpy()[:n], count)
+    rows = np.repeat(np.arange(n), count)
+    second, coef = ops.hessian_table().to_numpy()[slots], coef.to_numpy()[slots]
     c = MONOMIALS["combination"]
     f, _, _ = quadratic(c, cloud.x[:, 0], cloud.x[:, 1])
-    diff = np.where(slot, f[np.where(slot, index, 0)] - f[:, None], 0.0)
-    got = np.einsum("ik,ikm->im", diff, second)
+    diff = f[table.index.to_numpy()[slots]] - f[rows]
+    got = np.zeros((n, 3))
+    np.add.at(got, rows, diff[:, None] * second)
     want = np.array([2 * c[3], c[4], 2 * c[5]])
     h = 3.0 * cloud.dx
     assert_rounding(got, np.broadcast_to(want, got.shape), np.abs(f).max(), h, 2,
                     f"second derivatives ({fit} fit)")
-    lap = np.where(slot, second[..., 0] + second[..., 2], 0.0)
-    assert np.abs(lap - np.where(slot, coef[..., 2], 0.0)).max() <= \
-        EXACT_FACTOR * EPS / h ** 2
+    lap = second[:, 0] + second[:, 2]
+    assert np.abs(lap - coef[:, 2]).max() <= EXACT_FACTOR * EPS / h ** 2
     with pytest.raises(RuntimeError, match="hessian"):
         bounded.ops.hessian_table()

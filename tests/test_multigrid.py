@@ -43,27 +43,26 @@ def _lattice(m, spacing=1.0):
 
 
 def _all_pairs_table(x, reach, periodic=True):
-    """(index, count, period): a neighbour table of every pair closer than ``reach``,
-    periodic in x with the period of the caller's lattice (or not: period 0)."""
+    """(index, count, start, period): a compact neighbour table of every pair closer
+    than ``reach``, periodic in x with the period of the caller's lattice (or not:
+    period 0)."""
     from scipy.spatial import cKDTree
 
     period = x[:, 0].max() + x[:, 0].min() if periodic else 0.0
     tree = cKDTree(x, boxsize=[period, 1e9]) if periodic else cKDTree(x)
     lists = tree.query_ball_point(x, reach)
-    width = max(len(nb) for nb in lists)
-    index = np.zeros((len(x), width), np.int32)
-    count = np.zeros(len(x), np.int32)
-    for i, nb in enumerate(lists):
-        nb = [j for j in nb if j != i]
-        index[i, :len(nb)] = nb
-        count[i] = len(nb)
-    return index, count, period
+    lists = [[j for j in nb if j != i] for i, nb in enumerate(lists)]
+    count = np.array([len(nb) for nb in lists], np.int32)
+    start = np.concatenate([[0], np.cumsum(count)]).astype(np.int32)
+    index = np.concatenate(lists).astype(np.int32)
+    return index, count, start, period
 
 
 def test_the_graph_laplacian_is_symmetric_with_rows_summing_to_the_shift():
     x = _lattice(12)
-    index, count, period = _all_pairs_table(x, 3.0)
-    L, degree = multigrid.proxy_laplacian(index, count, x, len(x), 1.5, 3.0, 6.25, period)
+    index, count, start, period = _all_pairs_table(x, 3.0)
+    L, degree = multigrid.proxy_laplacian(index, count, start, x, len(x), 1.5, 3.0, 6.25,
+                                          period)
     assert abs(L - L.T).max() == 0.0
     # L 1 = D 1 - W 1: a difference of terms 1e6 times larger, so relative rounding
     # of about 1e6 eps
@@ -82,7 +81,8 @@ def test_the_graph_laplacian_is_symmetric_with_rows_summing_to_the_shift():
     np.testing.assert_allclose(degree.reshape(12, 12), np.tile(degree.reshape(12, 12)[5],
                                                                 (12, 1)), rtol=1e-12)
     # without the seam the columns at both ends lose the three neighbours across it
-    L_walls, _ = multigrid.proxy_laplacian(index, count, x, len(x), 1.5, 3.0, 6.25, 0.0)
+    L_walls, _ = multigrid.proxy_laplacian(index, count, start, x, len(x), 1.5, 3.0, 6.25,
+                                           0.0)
     walls = (np.diff(L_walls.indptr) - 1).reshape(12, 12)
     np.testing.assert_array_equal(walls[0], per_row[0] - np.r_[2, [3] * 10, 2])
 
@@ -90,17 +90,17 @@ def test_the_graph_laplacian_is_symmetric_with_rows_summing_to_the_shift():
 def test_a_particle_without_a_neighbour_in_reach_is_joined_to_its_whole_stencil():
     x = _lattice(6)
     x[0] = (-1.0, -1.0)  # 2.9 from the nearest particles, inside the stencil's reach 3
-    index, count, _ = _all_pairs_table(x, 3.0, periodic=False)
-    L, _ = multigrid.proxy_laplacian(index, count, x, len(x), 1.5, 3.0, 6.25, 0.0)
+    index, count, start, _ = _all_pairs_table(x, 3.0, periodic=False)
+    L, _ = multigrid.proxy_laplacian(index, count, start, x, len(x), 1.5, 3.0, 6.25, 0.0)
     per_row = np.diff(L.indptr) - 1
     assert count[0] >= 1 and per_row[0] == count[0]  # every stencil neighbour
-    reached = index[0, :count[0]]
+    reached = index[start[0]:start[0] + count[0]]
     dense = L.toarray()
     assert (dense[0, reached] < 0).all() and (dense[reached, 0] < 0).all()  # both ways
     x[0] = (100.0, 100.0)  # a particle with an empty stencil is an error
-    index, count, _ = _all_pairs_table(x, 3.0, periodic=False)
+    index, count, start, _ = _all_pairs_table(x, 3.0, periodic=False)
     with pytest.raises(ValueError, match="particle 0 has no neighbour"):
-        multigrid.proxy_laplacian(index, count, x, len(x), 1.5, 3.0, 6.25, 0.0)
+        multigrid.proxy_laplacian(index, count, start, x, len(x), 1.5, 3.0, 6.25, 0.0)
 
 
 def _numpy_cycle(levels, coarse, scale, r):
@@ -143,8 +143,8 @@ def _host_hierarchy(scene, stepper):
     the host from the stepper's assembled pressure system, as prepare() builds it."""
     A, n = stepper.pressure.matrix(), stepper.n
     L, degree = multigrid.proxy_laplacian(A.index.to_numpy(), A.count.to_numpy(),
-                                          stepper.state.x.to_numpy()[:n], n,
-                                          1.5 * scene.dx, scene.h, scene.numerics.alpha,
+                                          A.start.to_numpy(), stepper.state.x.to_numpy()[:n],
+                                          n, 1.5 * scene.dx, scene.h, scene.numerics.alpha,
                                           0.0)
     diag = A.diag.to_numpy()[:n]
     return (*multigrid.hierarchy(L), diag, degree / diag)

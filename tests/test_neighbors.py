@@ -77,8 +77,9 @@ def box():
 @pytest.fixture(scope="module")
 def nl(box):
     # built with the finest radius first so later set_radius calls reuse the tables;
-    # width 64 leaves room for every cloud below, so growth happens only where tested
-    lst = NeighborList(CAP, box, H_FINE, width=64)
+    # room for 64 a particle leaves room for every cloud below, so growth happens only
+    # where tested
+    lst = NeighborList(CAP, box, H_FINE, room=64)
     lst.set_radius(H)
     return lst
 
@@ -90,7 +91,7 @@ def pbox():
 
 @pytest.fixture(scope="module")
 def pnl(pbox):
-    return NeighborList(CAP, pbox, H, width=64)
+    return NeighborList(CAP, pbox, H, room=64)
 
 
 # -- (a) uniform random clouds ------------------------------------------------------
@@ -167,7 +168,7 @@ def test_cell_borders_diagonal_exact_h(state):
     is 4 h wide, so a 4 x 4 grid has its borders on the 1/16 lattice; border points of
     the grid actually in use are added as well."""
     box = Box(0.0, 0.0, 1.25, 1.25)
-    lst = NeighborList(CAP, box, 0.3125, width=64)
+    lst = NeighborList(CAP, box, 0.3125, room=64)
     g = np.arange(21) / 16.0
     X, Y = np.meshgrid(g, g)
     x = np.concatenate([np.column_stack([X.ravel(), Y.ravel()]),
@@ -325,14 +326,31 @@ def test_order_is_deterministic(state, nl):
                 assert a < b
 
 
-def test_width_grows_automatically(state, box):
-    lst = NeighborList(CAP, box, H, width=4)
+def test_table_grows_automatically(state, box):
+    lst = NeighborList(CAP, box, H, room=4)
     gen0 = lst.generation
     x = np.random.default_rng(19).uniform(0.0, 1.0, (2500, 2))
     build(state, lst, x)
-    assert lst.grown > 0
-    assert lst.generation > gen0
-    assert lst.width >= lst.counts().max() > 4
+    assert lst.grown == 1
+    assert lst.generation == gen0 + 1
+    assert lst.entries >= lst.counts().sum() > 4 * CAP
+    assert_exact(lst, x)
+
+
+def test_a_crowded_particle_does_not_reallocate_the_table(state, box):
+    """The table bounds the total, not a particle's count: a cluster where a few
+    particles have 8 times the room per particle fits without a reallocation (which
+    would compile every kernel that reads the table again)."""
+    lst = NeighborList(CAP, box, H, room=8)
+    rng = np.random.default_rng(31)
+    sparse = rng.uniform(0.0, 1.0, (300, 2))
+    cluster = 0.5 + rng.uniform(-0.2 * H, 0.2 * H, (80, 2))
+    x = np.concatenate([sparse, cluster])
+    gen0 = lst.generation
+    build(state, lst, x)
+    assert lst.counts().max() > 8 * 8
+    assert lst.counts().sum() <= 8 * CAP
+    assert lst.grown == 0 and lst.generation == gen0
     assert_exact(lst, x)
 
 
@@ -378,8 +396,9 @@ def test_bad_radius_raises(nl, h):
 def test_bad_radius_in_constructor(box):
     with pytest.raises(ValueError, match="h must be"):
         NeighborList(16, box, 0.0)
-    with pytest.raises(ValueError, match="width must be"):
-        NeighborList(16, box, 0.1, width=0)
+    for room in (0, -1, 2.5, True):
+        with pytest.raises(ValueError, match="room must be"):
+            NeighborList(16, box, 0.1, room=room)
 
 
 @pytest.mark.parametrize("h", [0.08, H_FINE, 0.13, 0.02, H])

@@ -361,11 +361,11 @@ def kernel_benchmark(sizes, precisions=("f32", "f64"), arch="cpu", h_factor=3.0,
             row["neighbors_ms"] = 1e3 * _timed(lambda: nl.build(st.x, n), repeats,
                                                measure_budget_s)[0]
             counts = nl.counts()
-            row.update(width=nl.width, mean_neighbors=float(counts.mean()),
+            row.update(table_entries=nl.entries, mean_neighbors=float(counts.mean()),
                        max_neighbors=int(counts.max()), min_neighbors=int(counts.min()))
             say(f"{tag} neighbour build {row['neighbors_ms']:.2f} ms "
                 f"(mean {row['mean_neighbors']:.1f}, max {row['max_neighbors']} "
-                f"neighbours, width {nl.width})")
+                f"neighbours, table of {nl.entries} entries)")
             row["derivative_stencil_ms"] = 1e3 * _timed(lambda: dops.build(st.x),
                                                         repeats, measure_budget_s)[0]
             say(f"{tag} derivative stencils {row['derivative_stencil_ms']:.2f} ms")

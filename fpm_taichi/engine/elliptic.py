@@ -52,7 +52,7 @@ from .field_pool import allocate
 from .krylov import KrylovSolver, SlotMatrix, SolveInfo, matvec
 from .lsq import (StencilGuard, cholesky_solve, guarded_factor, moment_matrix, taylor_row,
                   unit, weight)
-from .neighbors import NeighborList, SlotTable
+from .neighbors import NeighborList, SlotTable, neighbour, slot
 from .operators import DEFAULT_ALPHA
 from .runtime import epsilon
 from .vectors import Reducer, add_scalar_slot
@@ -97,7 +97,7 @@ def _assemble_row(i, nb: ti.template(), normal: ti.template(), pb: ti.template()
         rows.rhs[i] = pb.bval[i]
         guard.rcond[i] = 1.0
         for k in range(nb.count[i]):
-            rows.off[i, k] = 0.0
+            rows.off[slot(nb, i, k)] = 0.0
         ti.atomic_add(stats[0], 1)
     else:
         if pb.A[i] != 0.0:
@@ -120,8 +120,8 @@ def _assemble_row(i, nb: ti.template(), normal: ti.template(), pb: ti.template()
         if ok and r_norm > 0.0:
             sol = cholesky_solve(L, unit(0))
             for k in range(c):
-                d = displacement(nb.x[i], nb.x[nb.index[i, k]], period_x)
-                rows.off[i, k] = -weight(d, h, alpha) * taylor_row(d, h).dot(sol)
+                d = displacement(nb.x[i], nb.x[neighbour(nb, i, k)], period_x)
+                rows.off[slot(nb, i, k)] = -weight(d, h, alpha) * taylor_row(d, h).dot(sol)
             rows.factors[i] = ti.Vector([w_pde * r.dot(sol), r_norm, w_neu * q.dot(sol)])
             rows.rhs[i] = _row_rhs(i, rows.factors, pb, h)
         elif r_norm == 0.0:
@@ -162,7 +162,7 @@ def _assemble_like(nb: ti.template(), normal: ti.template(), n: ti.i32, pb: ti.t
             if pb.A[i] != 0.0:
                 ti.atomic_add(stats[1], 1)
             for k in range(nb.count[i]):
-                rows.off[i, k] = ref_rows.off[i, k]
+                rows.off[slot(nb, i, k)] = ref_rows.off[slot(nb, i, k)]
             rows.factors[i] = ref_rows.factors[i]
             guard.rcond[i] = ref_guard.rcond[i]
             rows.rhs[i] = _row_rhs(i, rows.factors, pb, h)
@@ -262,7 +262,7 @@ class EllipticSolver:
 
     def _rows(self) -> Rows:
         """The assembled system's fields (the slot table follows the neighbour list's
-        width)."""
+        reallocations)."""
         return Rows(self.diag, self.off.field(), self.rhs, self.factors)
 
     def matrix(self, null_space_term: bool = True) -> SlotMatrix:
@@ -270,7 +270,8 @@ class EllipticSolver:
         unless ``null_space_term`` is false)."""
         nl = self.neighbors
         shift = 1.0 / self.n if self.constant_null_space and null_space_term else 0.0
-        return SlotMatrix(self.n, self.diag, self.off.field(), nl.index, nl.count, shift)
+        return SlotMatrix(self.n, self.diag, self.off.field(), nl.index, nl.count, nl.start,
+                          shift)
 
     def apply_stencil(self, psi, out):
         """out = (I - beta) psi with the assembled stencils (no null-space term): the

@@ -2,9 +2,10 @@
 sections 4.6 and 4.7).
 
 The matrix is a :class:`SlotMatrix`: one row per particle with its off-diagonal
-entries on the particle's neighbour slots,
+entries on the particle's neighbour slots, laid out as the compact neighbour table
+(:mod:`fpm_taichi.engine.neighbors`: slot k of row i at s = start_i + k),
 
-    (A x)_i = d_i x_i + sum_{k < count_i} a_ik x_{index_ik} + gamma sum_j x_j,
+    (A x)_i = d_i x_i + sum_{k < count_i} a_s x_{index_s} + gamma sum_j x_j,
 
 where the rank-one term gamma 1 1^T (gamma = 0 unless set) removes the constant null
 space of a pure Neumann problem (:mod:`fpm_taichi.engine.elliptic`).  Every solver of the
@@ -47,6 +48,7 @@ from typing import NamedTuple
 import taichi as ti
 
 from .field_pool import allocate
+from .neighbors import slot_positions
 from .runtime import current
 from .vectors import BLOCK, Reducer, blocked_dot, blocked_sum, copy, fill
 
@@ -83,6 +85,7 @@ class MatrixFields(NamedTuple):
     off: object
     index: object
     count: object
+    start: object
 
 
 class BicgWork(NamedTuple):
@@ -111,22 +114,23 @@ class CgWork(NamedTuple):
 
 @dataclass
 class SlotMatrix:
-    """The matrix of the module doc: ``diag`` (d_i), ``off`` (a_ik, shape capacity x
-    width), the neighbour table ``index``/``count`` it is laid on, the size ``n`` and
-    the rank-one coefficient ``shift`` (gamma)."""
+    """The matrix of the module doc: ``diag`` (d_i), ``off`` (a_s, one per slot), the
+    compact table ``index``/``count``/``start`` it is laid on, the size ``n`` and the
+    rank-one coefficient ``shift`` (gamma)."""
 
     n: int
     diag: object
     off: object
     index: object
     count: object
+    start: object
     shift: float = 0.0
 
     @cached_property
     def fields(self) -> MatrixFields:
         """The fields as one kernel argument, built once per matrix (a matvec of every
         Krylov iteration passes it)."""
-        return MatrixFields(self.diag, self.off, self.index, self.count)
+        return MatrixFields(self.diag, self.off, self.index, self.count, self.start)
 
     def to_scipy(self, dtype=None):
         """(CSR copy of the sparse part, without the rank-one term and with explicit
@@ -136,12 +140,10 @@ class SlotMatrix:
 
         n = self.n
         count = self.count.to_numpy()[:n].astype(np.int64)
-        index = self.index.to_numpy()[:n]
-        off = self.off.to_numpy()[:n]
-        slot = np.arange(index.shape[1])[None, :] < count[:, None]
+        slots = slot_positions(self.start.to_numpy()[:n], count)
         rows = np.concatenate([np.arange(n), np.repeat(np.arange(n), count)])
-        cols = np.concatenate([np.arange(n), index[slot].astype(np.int64)])
-        vals = np.concatenate([self.diag.to_numpy()[:n], off[slot]])
+        cols = np.concatenate([np.arange(n), self.index.to_numpy()[slots].astype(np.int64)])
+        vals = np.concatenate([self.diag.to_numpy()[:n], self.off.to_numpy()[slots]])
         dtype = dtype or vals.dtype
         A = sp.csr_matrix((vals.astype(dtype), (rows, cols)), shape=(n, n), dtype=dtype)
         A.sum_duplicates()
@@ -180,10 +182,12 @@ def converged(residual_norm: float, b_norm: float, rtol: float) -> bool:
 # ------------------------------------------------------------------ the matrix
 @ti.func
 def _row(x: ti.template(), i, A: ti.template()):
-    """d_i x_i + sum_k a_ik x_{index_ik} (``A`` the MatrixFields of a SlotMatrix)."""
+    """d_i x_i + sum_k a_s x_{index_s}, s = start_i + k (``A`` the MatrixFields of a
+    SlotMatrix)."""
     value = A.diag[i] * x[i]
+    s = A.start[i]
     for k in range(A.count[i]):
-        value += A.off[i, k] * x[A.index[i, k]]
+        value += A.off[s + k] * x[A.index[s + k]]
     return value
 
 

@@ -39,6 +39,7 @@ import taichi as ti
 
 from .domain import displacement, mirror_image
 from .field_pool import allocate
+from .neighbors import neighbour
 from .state import FLUID
 
 NUNK = 6  # unknowns of the quadratic fit
@@ -103,7 +104,7 @@ def moment_matrix(nb: ti.template(), i, h, alpha, period_x, differences):
     fit, whose unknown 0 is absent, M_00 = 1 keeps the factor regular."""
     M = zeros66()
     for k in range(nb.count[i]):
-        M += moment(displacement(nb.x[i], nb.x[nb.index[i, k]], period_x), h, alpha,
+        M += moment(displacement(nb.x[i], nb.x[neighbour(nb, i, k)], period_x), h, alpha,
                     differences)
     if differences:
         M[0, 0] = 1.0
@@ -236,7 +237,7 @@ def neighbour_or_self(nb: ti.template(), i, k):
     """Slot k of particle i's neighbours, or i itself for k = count[i]."""
     j = i
     if k < nb.count[i]:
-        j = nb.index[i, k]
+        j = neighbour(nb, i, k)
     return j
 
 

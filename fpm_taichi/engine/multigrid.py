@@ -58,6 +58,7 @@ import taichi as ti
 
 from .field_pool import allocate, current_owner
 from .krylov import SlotMatrix
+from .neighbors import slot_positions
 from .state import load_padded, rounded_capacity
 from .vectors import copy
 
@@ -88,16 +89,15 @@ def _seeded_global_rng(seed: int):
         np.random.set_state(state)
 
 
-def proxy_laplacian(index, count, x, n, radius, h, alpha, period):
-    """(L, D diag): the graph Laplacian of the module doc on the pairs (i, index[i, k])
-    of the neighbour slots with r < radius (NumPy arrays; ``period`` 0 or the period in
-    x of the minimum-image distance).  A particle with no neighbour that close (a
+def proxy_laplacian(index, count, start, x, n, radius, h, alpha, period):
+    """(L, D diag): the graph Laplacian of the module doc on the pairs (i, j) of the
+    neighbour slots of a compact table (index, count, start) with r < radius (NumPy
+    arrays; ``period`` 0 or the period in x of the minimum-image distance).  A particle with no neighbour that close (a
     stretched cloud) is joined to every neighbour of its slots instead."""
     import scipy.sparse as sp
 
-    slots = np.arange(index.shape[1])[None, :] < count[:n, None]
     i = np.repeat(np.arange(n), count[:n])
-    j = index[:n][slots].astype(np.int64)
+    j = index[slot_positions(start[:n], count[:n])].astype(np.int64)
     d = x[j] - x[i]
     if period > 0:
         d[:, 0] -= period * np.round(d[:, 0] / period)
@@ -312,8 +312,8 @@ class ProxyMultigrid:
         if n > self.capacity:
             raise ValueError(f"multigrid: {n} unknowns exceed the capacity {self.capacity}")
         L, degree = proxy_laplacian(A.index.to_numpy(), A.count.to_numpy(),
-                                    x.to_numpy()[:n], n, self.radius, self.h, self.alpha,
-                                    self.period)
+                                    A.start.to_numpy(), x.to_numpy()[:n], n, self.radius,
+                                    self.h, self.alpha, self.period)
         diag = A.diag.to_numpy()[:n]
         if np.any(diag == 0):
             raise ZeroDivisionError(f"multigrid: row {int(np.flatnonzero(diag == 0)[0])} "

@@ -17,10 +17,15 @@ Construction, each step O(n):
 4. for each particle scan the 3 x 3 surrounding cells (cell size >= h) and keep the
    particles within h.
 
-There is no silent cap: the table has ``width`` slots per particle, the true count is
-always stored, and when a particle has more neighbours than slots the table is
-reallocated wider and refilled (``grown`` counts how often).  A non-finite position is an
-error naming the particle.  A periodic box needs at least 3 cells across (width >= 3 h)
+The table is compact (compressed rows): a first pass counts each particle's neighbours,
+an exclusive prefix sum of the counts gives each particle's start, and a second pass
+writes neighbour k of particle i at ``start[i] + k``.  There is no cap per particle:
+only the total is bounded, by the entries the table holds (``capacity`` times a room per
+particle, set from the mean count with a quarter to spare), and when the total would
+exceed it the table is reallocated (``grown`` counts how often).  So a particle that
+gains neighbours neither overflows nor widens a table that every kernel is compiled
+for, and loops over the neighbours read consecutive entries.  A non-finite position is
+an error naming the particle.  A periodic box needs at least 3 cells across (width >= 3 h)
 so that no neighbour is seen through two images.
 """
 
@@ -69,21 +74,21 @@ def _bin(x: ti.template(), n: ti.i32, cell_of: ti.template(), cell_count: ti.tem
 
 
 @ti.kernel
-def _exclusive_scan(cell_count: ti.template(), cell_start: ti.template(),
-                    cursor: ti.template(), ncell: ti.i32):
+def _exclusive_scan(counts: ti.template(), starts: ti.template(), n: ti.i32):
+    """starts[c] = sum_{c' < c} counts[c'] for c = 0 .. n (starts[n] is the total)."""
     ti.loop_config(serialize=True)
-    for c in range(ncell):
+    for c in range(n + 1):
         start = 0
         if c > 0:
-            start = cell_start[c - 1] + cell_count[c - 1]
-        cell_start[c] = start
-        cursor[c] = 0
-    cell_start[ncell] = cell_start[ncell - 1] + cell_count[ncell - 1]
+            start = starts[c - 1] + counts[c - 1]
+        starts[c] = start
 
 
 @ti.kernel
 def _scatter_and_sort(n: ti.i32, cell_of: ti.template(), cell_start: ti.template(),
                       cursor: ti.template(), members: ti.template(), ncell: ti.i32):
+    for c in range(ncell):
+        cursor[c] = 0
     for i in range(n):
         c = cell_of[i]
         members[cell_start[c] + ti.atomic_add(cursor[c], 1)] = i
@@ -99,48 +104,95 @@ def _scatter_and_sort(n: ti.i32, cell_of: ti.template(), cell_start: ti.template
             members[b + 1] = key
 
 
+@ti.func
+def _visit(x: ti.template(), i, cell_of: ti.template(), cell_start: ti.template(),
+           members: ti.template(), h2, ncx, ncy, periodic, period_x,
+           index: ti.template(), base, write: ti.template()):
+    """The number of particles j != i within sqrt(h2) of particle i, in the 3 x 3 cells
+    around its own, in cell order; with ``write`` also index[base + k] = the k-th."""
+    c = cell_of[i]
+    cx = c % ncx
+    cy = c // ncx
+    found = 0
+    for oy in range(-1, 2):
+        ny = cy + oy
+        if 0 <= ny < ncy:
+            for ox in range(-1, 2):
+                nx = cx + ox
+                if periodic:
+                    nx = (nx + ncx) % ncx
+                if 0 <= nx < ncx:
+                    cell = ny * ncx + nx
+                    for s in range(cell_start[cell], cell_start[cell + 1]):
+                        j = members[s]
+                        if j != i:
+                            d = displacement(x[i], x[j], period_x)
+                            if d.dot(d) <= h2:
+                                if ti.static(write):
+                                    index[base + found] = j
+                                found += 1
+    return found
+
+
+@ti.kernel
+def _count(x: ti.template(), n: ti.i32, cell_of: ti.template(), cell_start: ti.template(),
+           members: ti.template(), count: ti.template(), h: float, ncx: ti.i32,
+           ncy: ti.i32, periodic: ti.i32, period_x: float):
+    for i in range(n):
+        count[i] = _visit(x, i, cell_of, cell_start, members, h * h, ncx, ncy, periodic,
+                          period_x, count, 0, False)
+
+
 @ti.kernel
 def _fill(x: ti.template(), n: ti.i32, cell_of: ti.template(), cell_start: ti.template(),
-          members: ti.template(), index: ti.template(), count: ti.template(),
-          width: ti.i32, h: float, ncx: ti.i32, ncy: ti.i32, periodic: ti.i32,
-          period_x: float, max_count: ti.template()):
-    h2 = h * h
+          members: ti.template(), index: ti.template(), start: ti.template(), h: float,
+          ncx: ti.i32, ncy: ti.i32, periodic: ti.i32, period_x: float):
     for i in range(n):
-        c = cell_of[i]
-        cx = c % ncx
-        cy = c // ncx
-        found = 0
-        for oy in range(-1, 2):
-            ny = cy + oy
-            if 0 <= ny < ncy:
-                for ox in range(-1, 2):
-                    nx = cx + ox
-                    if periodic:
-                        nx = (nx + ncx) % ncx
-                    if 0 <= nx < ncx:
-                        cell = ny * ncx + nx
-                        for s in range(cell_start[cell], cell_start[cell + 1]):
-                            j = members[s]
-                            if j != i:
-                                d = displacement(x[i], x[j], period_x)
-                                if d.dot(d) <= h2:
-                                    if found < width:
-                                        index[i, found] = j
-                                    found += 1
-        count[i] = found
-        ti.atomic_max(max_count[None], found)
+        _visit(x, i, cell_of, cell_start, members, h * h, ncx, ncy, periodic, period_x,
+               index, start[i], True)
+
+
+@ti.func
+def slot(table: ti.template(), i, k):
+    """Where neighbour k of particle i sits in a compact table (``table`` anything with
+    its ``start``: a Neighborhood, a Table, a MatrixFields) and in every slot field laid
+    on it."""
+    return table.start[i] + k
+
+
+@ti.func
+def neighbour(table: ti.template(), i, k):
+    """Neighbour k of particle i."""
+    return table.index[table.start[i] + k]
+
+
+def slot_positions(start: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """The slots of rows 0 .. len(count) - 1 of a compact table, row after row, as
+    positions in it (NumPy): start[i] + k for k < count[i]."""
+    count = np.asarray(count, np.int64)
+    first = np.cumsum(count) - count
+    return np.repeat(np.asarray(start, np.int64) - first, count) + np.arange(count.sum())
+
+
+class Table(NamedTuple):
+    """A compact neighbour table as one kernel argument (:meth:`NeighborList.table`)."""
+
+    index: object  # index[start[i] + k]: neighbour k of particle i
+    count: object  # count[i]: how many
+    start: object  # start[i]: where particle i's neighbours begin
 
 
 class Neighborhood(NamedTuple):
     """What a neighbour loop reads, as one kernel argument: positions, particle kinds
     (None where a kernel needs none) and the neighbour table of a :class:`NeighborList`
     (:meth:`NeighborList.neighborhood`).  A kernel compiles once per set of fields:
-    take a new one after every build, whose table may have grown."""
+    take a new one after every build, whose table may have been reallocated."""
 
     x: object      # vec2 positions
     kind: object   # FLUID / WALL per particle, or None
-    index: object  # index[i, k]: neighbour k of particle i
+    index: object  # index[start[i] + k]: neighbour k of particle i (see slot)
     count: object  # count[i]: how many
+    start: object  # start[i]: where particle i's neighbours begin
 
 
 class CellGrid:
@@ -201,7 +253,7 @@ class CellGrid:
         bad = self._first_bad[None]
         if bad != big:
             raise NonFinitePosition(f"particle {bad} has a non-finite position {x[bad]}")
-        _exclusive_scan(self.cell_count, self.cell_start, self._cursor, self.ncell)
+        _exclusive_scan(self.cell_count, self.cell_start, self.ncell)
         _scatter_and_sort(n, self.cell_of, self.cell_start, self._cursor, self.members,
                           self.ncell)
 
@@ -210,26 +262,27 @@ class NeighborList(CellGrid):
     """Neighbours within radius ``h`` of up to ``capacity`` particles in ``box``.
 
     After :meth:`build`, ``count[i]`` is the number of neighbours of particle i and
-    ``index[i, k]`` for ``k < count[i]`` are their indices.  ``width`` (slots per
-    particle) grows automatically; ``generation`` increases each time it does, so that
-    per-neighbour tables elsewhere know when to reallocate.  The cell tables are sized
-    for the smallest radius seen: build with the finest ``h`` first when a study
-    changes it.
+    ``index[start[i] + k]`` for ``k < count[i]`` are their indices (module doc).  The
+    table holds ``entries`` in all, ``room`` per particle before the first build; it is
+    reallocated when a build needs more, and ``generation`` increases each time, so that
+    the per-neighbour tables elsewhere (:class:`SlotTable`) know when to follow.  The
+    cell tables are sized for the smallest radius seen: build with the finest ``h``
+    first when a study changes it.
     """
 
-    def __init__(self, capacity: int, box: Box, h: float, width: int = 32):
-        if not isinstance(width, int) or width < 1:
-            raise ValueError(f"width must be a positive integer; got {width!r}")
+    def __init__(self, capacity: int, box: Box, h: float, room: int = 32):
+        if isinstance(room, bool) or not isinstance(room, int) or room < 1:
+            raise ValueError(f"room must be a positive integer; got {room!r}")
         self._check_radius(box, h)
         super().__init__(capacity, box, h)
         self.h = float(h)
         self.count = allocate(ti.i32, self.capacity)
-        self._max_count = allocate(ti.i32, ())
-        self.width = 0
+        self.start = allocate(ti.i32, self.capacity + 1)
+        self.entries = 0
         self.generation = 0
         self.grown = 0
         self.index = None
-        self._allocate(width)
+        self._allocate(self.capacity * room)
         self.n = 0
 
     @staticmethod
@@ -248,11 +301,11 @@ class NeighborList(CellGrid):
         self.h = float(h)
         self.set_cell_size(self.h)
 
-    def _allocate(self, width: int):
+    def _allocate(self, entries: int):
         if self.index is not None:
             self._retired.append(self.index)
-        self.index = allocate(ti.i32, (self.capacity, width), self._owner)
-        self.width = width
+        self.index = allocate(ti.i32, max(1, entries), self._owner)
+        self.entries = max(1, entries)
         self.generation += 1
 
     def build(self, x, n: int):
@@ -264,20 +317,24 @@ class NeighborList(CellGrid):
             return
         self.bin(x, n)
         b = self.box
-        while True:
-            self._max_count[None] = 0
-            _fill(x, n, self.cell_of, self.cell_start, self.members, self.index,
-                  self.count, self.width, self.h, self.ncx, self.ncy, int(b.periodic_x),
-                  b.period, self._max_count)
-            most = self._max_count[None]
-            if most <= self.width:
-                return
-            self._allocate(4 * ((most + 4) // 4))  # room for a few more, multiple of 4
+        args = (self.h, self.ncx, self.ncy, int(b.periodic_x), b.period)
+        _count(x, n, self.cell_of, self.cell_start, self.members, self.count, *args)
+        _exclusive_scan(self.count, self.start, n)
+        total = int(self.start[n])
+        if total > self.entries:
+            # a quarter more than the mean count, for every particle there may be
+            self._allocate(self.capacity * -(-5 * total // (4 * n)))
             self.grown += 1
+        _fill(x, n, self.cell_of, self.cell_start, self.members, self.index, self.start,
+              *args)
+
+    def table(self) -> Table:
+        """The current table (index, count, start) as one kernel argument."""
+        return Table(self.index, self.count, self.start)
 
     def neighborhood(self, x, kind=None) -> Neighborhood:
         """Positions ``x``, kinds ``kind`` and this list's current table, bundled."""
-        return Neighborhood(x, kind, self.index, self.count)
+        return Neighborhood(x, kind, self.index, self.count, self.start)
 
     def counts(self) -> np.ndarray:
         """Neighbour counts of the active particles (NumPy copy)."""
@@ -286,19 +343,22 @@ class NeighborList(CellGrid):
     def to_lists(self) -> list[np.ndarray]:
         """Neighbour indices per particle as NumPy arrays, in the stored order."""
         index = self.index.to_numpy()
-        return [index[i, :c].copy() for i, c in enumerate(self.counts())]
+        start = self.start.to_numpy()
+        return [index[s:s + c].copy() for s, c in zip(start, self.counts())]
 
 
 class SlotTable:
-    """A field with one value per neighbour slot, shape (capacity, width).
+    """A field with one value per entry of a :class:`NeighborList`'s compact table:
+    the value of neighbour k of particle i is at ``slot(nb, i, k)``.
 
     With ``components`` = m > 1 it is laid out for a system that couples m unknowns
-    per particle (row r = c n + i for component c of particle i): shape
-    (m capacity, m width + m - 1), a slot per neighbour and component, and one per
-    other component of the particle itself.
+    per particle (row r = c n + i for component c of particle i), with m values per
+    neighbour and m - 1 for the particle's other components: row (c, i) holds
+    m count_i + m - 1 values from ``c block + m start[i] + (m - 1) i``, ``block`` =
+    m entries + (m - 1) capacity (:attr:`block`).
 
-    It follows its :class:`NeighborList`: when the list grows wider, the next call to
-    :meth:`field` reallocates (contents are then undefined until rewritten).
+    It follows its :class:`NeighborList`: when the list's table is reallocated, the next
+    call to :meth:`field` reallocates (contents are then undefined until rewritten).
 
     Replaced fields are kept alive, not destroyed: Taichi keys a compiled kernel by the
     address of each field argument, and a new field allocated where a freed one lived
@@ -315,13 +375,17 @@ class SlotTable:
         self._field = None
         self._retired = []
 
+    @property
+    def block(self) -> int:
+        """The values per component (the row starts' stride between components)."""
+        nl, m = self.neighbors, self.components
+        return m * nl.entries + (m - 1) * nl.capacity
+
     def field(self):
         nl = self.neighbors
         if self._generation != nl.generation:
             if self._field is not None:
                 self._retired.append(self._field)
-            m = self.components
-            self._field = allocate(self.dtype, (m * nl.capacity, m * nl.width + m - 1),
-                                   self._owner)
+            self._field = allocate(self.dtype, self.components * self.block, self._owner)
             self._generation = nl.generation
         return self._field

@@ -30,7 +30,7 @@ import taichi as ti
 from .domain import displacement
 from .lsq import (StencilGuard, cholesky_solve, fit_row, guarded_factor, moment_matrix, unit,
                   weight)
-from .neighbors import NeighborList, SlotTable
+from .neighbors import NeighborList, SlotTable, neighbour, slot
 from .runtime import epsilon
 
 DEFAULT_ALPHA = 6.25
@@ -55,46 +55,50 @@ def _build(nb: ti.template(), n: ti.i32, coef: ti.template(), h: float, alpha: f
                 sxy = cholesky_solve(L, unit(4))
                 syy = cholesky_solve(L, unit(5))
             for k in range(c):
-                d = displacement(nb.x[i], nb.x[nb.index[i, k]], period_x)
+                d = displacement(nb.x[i], nb.x[neighbour(nb, i, k)], period_x)
                 m = fit_row(d, h, differences)
                 w = weight(d, h, alpha)
-                coef[i, k] = ti.Vector([w * m.dot(sx) / h, w * m.dot(sy) / h,
-                                        w * m.dot(sl) / (h * h)])
+                s = slot(nb, i, k)
+                coef[s] = ti.Vector([w * m.dot(sx) / h, w * m.dot(sy) / h,
+                                     w * m.dot(sl) / (h * h)])
                 if ti.static(hessian):
-                    second[i, k] = ti.Vector([w * m.dot(sxx), w * m.dot(sxy),
-                                              w * m.dot(syy)]) / (h * h)
+                    second[s] = ti.Vector([w * m.dot(sxx), w * m.dot(sxy),
+                                           w * m.dot(syy)]) / (h * h)
 
 
 @ti.kernel
-def _gradient(f: ti.template(), n: ti.i32, index: ti.template(), count: ti.template(),
-              coef: ti.template(), out: ti.template()):
+def _gradient(f: ti.template(), n: ti.i32, table: ti.template(), coef: ti.template(),
+              out: ti.template()):
     for i in range(n):
         g = ti.Vector([0.0, 0.0])
-        for k in range(count[i]):
-            df = f[index[i, k]] - f[i]
-            g += df * ti.Vector([coef[i, k][0], coef[i, k][1]])
+        for k in range(table.count[i]):
+            s = slot(table, i, k)
+            df = f[table.index[s]] - f[i]
+            g += df * ti.Vector([coef[s][0], coef[s][1]])
         out[i] = g
 
 
 @ti.kernel
-def _divergence(u: ti.template(), n: ti.i32, index: ti.template(), count: ti.template(),
-                coef: ti.template(), out: ti.template()):
+def _divergence(u: ti.template(), n: ti.i32, table: ti.template(), coef: ti.template(),
+                out: ti.template()):
     for i in range(n):
-        s = 0.0
-        for k in range(count[i]):
-            du = u[index[i, k]] - u[i]
-            s += coef[i, k][0] * du[0] + coef[i, k][1] * du[1]
-        out[i] = s
+        value = 0.0
+        for k in range(table.count[i]):
+            s = slot(table, i, k)
+            du = u[table.index[s]] - u[i]
+            value += coef[s][0] * du[0] + coef[s][1] * du[1]
+        out[i] = value
 
 
 @ti.kernel
-def _laplacian(f: ti.template(), n: ti.i32, index: ti.template(), count: ti.template(),
-               coef: ti.template(), out: ti.template()):
+def _laplacian(f: ti.template(), n: ti.i32, table: ti.template(), coef: ti.template(),
+               out: ti.template()):
     for i in range(n):
-        s = 0.0
-        for k in range(count[i]):
-            s += coef[i, k][2] * (f[index[i, k]] - f[i])
-        out[i] = s
+        value = 0.0
+        for k in range(table.count[i]):
+            s = slot(table, i, k)
+            value += coef[s][2] * (f[table.index[s]] - f[i])
+        out[i] = value
 
 
 class DerivativeOperators:
@@ -136,10 +140,9 @@ class DerivativeOperators:
         self.guard.raise_if_bad(x, nl.count, "derivative stencil", self.rcond_min)
 
     def stencil_args(self):
-        """(n, neighbour index, neighbour count, stencil table): what a kernel needs to
-        apply the stencils; the table holds (c^x_ij, c^y_ij, c^lap_ij) per slot."""
-        nl = self.neighbors
-        return self.n, nl.index, nl.count, self._coef.field()
+        """(n, neighbour Table, stencils): what a kernel needs to apply the stencils;
+        the stencils hold (c^x_ij, c^y_ij, c^lap_ij) per slot."""
+        return self.n, self.neighbors.table(), self._coef.field()
 
     def hessian_table(self):
         """The table of (c^xx_ij, c^xy_ij, c^yy_ij) per slot (only with ``hessian``)."""

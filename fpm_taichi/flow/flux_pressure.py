@@ -67,7 +67,7 @@ from ..engine.domain import NO_WALLS, displacement
 from ..engine.field_pool import allocate
 from ..engine.krylov import KrylovSolver, SlotMatrix, SolveInfo
 from ..engine.lsq import IllConditionedStencil, shepard_weight
-from ..engine.neighbors import SlotTable
+from ..engine.neighbors import SlotTable, slot
 from ..engine.operators import DerivativeOperators
 from ..engine.state import FLUID
 from ..engine.vectors import Reducer, add_scalar_slot
@@ -81,17 +81,17 @@ def pair_coefficient(rho: ti.template(), i, j):
 
 
 @ti.kernel
-def _gradient_k(f: ti.template(), n: ti.i32, index: ti.template(), count: ti.template(),
-                coef: ti.template(), kind: ti.template(), rho: ti.template(),
-                out: ti.template()):
+def _gradient_k(f: ti.template(), n: ti.i32, table: ti.template(), coef: ti.template(),
+                kind: ti.template(), rho: ti.template(), out: ti.template()):
     """out_i = G_k(f)_i at fluid particles, zero at walls."""
     for i in range(n):
         g = ti.Vector([0.0, 0.0])
         if kind[i] == FLUID:
-            for k in range(count[i]):
-                j = index[i, k]
+            for k in range(table.count[i]):
+                s = slot(table, i, k)
+                j = table.index[s]
                 g += pair_coefficient(rho, i, j) * (f[j] - f[i]) \
-                    * ti.Vector([coef[i, k][0], coef[i, k][1]])
+                    * ti.Vector([coef[s][0], coef[s][1]])
         out[i] = g
 
 
@@ -105,11 +105,12 @@ def _assemble_rows(n: ti.i32, n_walls: ti.i32, nb: ti.template(), coef: ti.templ
         d = 0.0
         if i < n_walls:
             d = 1.0
-            fluid_average_row(nb, i, h, alpha, period_x, True, off, i)
+            fluid_average_row(nb, i, h, alpha, period_x, True, off, nb.start[i])
         else:
             for k in range(nb.count[i]):
-                w = -pair_coefficient(rho, i, nb.index[i, k]) * coef[i, k][2]
-                off[i, k] = w
+                s = slot(nb, i, k)
+                w = -pair_coefficient(rho, i, nb.index[s]) * coef[s][2]
+                off[s] = w
                 d -= w
             if not d > 0.0:
                 ti.atomic_min(first_bad[None], i)
@@ -154,15 +155,15 @@ def _rhs(n: ti.i32, n_walls: ti.i32, dt: float, div_vstar: ti.template(),
 
 
 @ti.kernel
-def _laplacian_k(f: ti.template(), n: ti.i32, index: ti.template(),
-                 count: ti.template(), coef: ti.template(), rho: ti.template(),
-                 out: ti.template()):
+def _laplacian_k(f: ti.template(), n: ti.i32, table: ti.template(), coef: ti.template(),
+                 rho: ti.template(), out: ti.template()):
     """out_i = L_k(f)_i."""
     for i in range(n):
         value = 0.0
-        for k in range(count[i]):
-            j = index[i, k]
-            value += pair_coefficient(rho, i, j) * coef[i, k][2] * (f[j] - f[i])
+        for k in range(table.count[i]):
+            s = slot(table, i, k)
+            j = table.index[s]
+            value += pair_coefficient(rho, i, j) * coef[s][2] * (f[j] - f[i])
         out[i] = value
 
 
@@ -214,7 +215,7 @@ class FluxPressure:
     def assemble(self, rho, x, kind, normal):
         """The rows for densities ``rho``, positions ``x``, kinds and wall normals."""
         self.rho, self.x, self.kind, self.normal = rho, x, kind, normal
-        n, _, _, coef = self.ops.stencil_args()
+        n, _, coef = self.ops.stencil_args()
         nl = self.ops.neighbors
         nb = nl.neighborhood(x, kind)
         none = 2**31 - 1
@@ -243,9 +244,8 @@ class FluxPressure:
             self.gradient_k(colour, self.kind, self.grad_c)
         _rhs(n, self.n_walls, dt, div_vstar, coef_s, self.lap_c, int(use_source),
              g_body[0], g_body[1], self.normal, self.rho, self.wall_offset, self.rhs)
-        _, index, count, _ = self.ops.stencil_args()
-        matrix = SlotMatrix(n, self.diag, self.off.field(), index, count,
-                            self.mean_diagonal / n)
+        _, table, _ = self.ops.stencil_args()
+        matrix = SlotMatrix(n, self.diag, self.off.field(), *table, self.mean_diagonal / n)
         info = self.krylov.solve(matrix, self.rhs, self.psi, rtol=rtol)
         self.reducer.sum(self.psi, n, self.scalars, 1)
         add_scalar_slot(self.psi, self.scalars, 1, -1.0 / n, n)

@@ -100,7 +100,7 @@ import taichi as ti
 from ..engine.clouds import FREE
 from ..engine.field_pool import allocate
 from ..engine.krylov import KrylovSolver, SlotMatrix, SolveInfo
-from ..engine.neighbors import SlotTable
+from ..engine.neighbors import SlotTable, slot
 from ..engine.operators import DerivativeOperators
 from .interface import fluid_average_row
 from .scene import PAIR_VISCOSITIES, TRANSPOSE_FORMS
@@ -124,16 +124,17 @@ def pair_viscosity(mu: ti.template(), i, j, mean: ti.template()):
 
 
 @ti.kernel
-def _fluid_rows(n: ti.i32, n_walls: ti.i32, index: ti.template(), count: ti.template(),
-                coef: ti.template(), mu: ti.template(), rho: ti.template(), dt: float,
-                mean: ti.template(), diag: ti.template(), off: ti.template()):
+def _fluid_rows(n: ti.i32, n_walls: ti.i32, table: ti.template(), coef: ti.template(),
+                mu: ti.template(), rho: ti.template(), dt: float, mean: ti.template(),
+                diag: ti.template(), off: ti.template()):
     """The fluid rows (module doc), the same for both components."""
     for i in range(n_walls, n):
         d = 1.0
         scale = dt / rho[i]
-        for k in range(count[i]):
-            w = scale * pair_viscosity(mu, i, index[i, k], mean) * coef[i, k][2]
-            off[i, k] = -w
+        for k in range(table.count[i]):
+            s = slot(table, i, k)
+            w = scale * pair_viscosity(mu, i, table.index[s], mean) * coef[s][2]
+            off[s] = -w
             d += w
         diag[i] = d
 
@@ -144,7 +145,8 @@ def _wall_rows(n_walls: ti.i32, nb: ti.template(), fixed: ti.template(),
                diag: ti.template(), off: ti.template()):
     """The wall rows of one component (module doc)."""
     for i in range(n_walls):
-        fluid_average_row(nb, i, h, alpha, period_x, fixed[i][component] == FREE, off, i)
+        fluid_average_row(nb, i, h, alpha, period_x, fixed[i][component] == FREE, off,
+                          nb.start[i])
         diag[i] = 1.0
 
 
@@ -193,41 +195,47 @@ def _phase_viscosity(n: ti.i32, phase: ti.template(), viscosity: ti.template(),
 def _coupled_rows(n: ti.i32, n_walls: ti.i32, nb: ti.template(), coef: ti.template(),
                   second: ti.template(), mu: ti.template(), rho: ti.template(), dt: float,
                   mean: ti.template(), fixed: ti.template(), h: float, alpha: float,
-                  period_x: float, rows: ti.template()):
+                  period_x: float, block: ti.i32, rows: ti.template()):
     """The rows of the coupled system (module doc) into the MatrixFields ``rows``: row
     r = k n + i holds component k of particle i; slots m < c_i: v_k at neighbour m,
-    c_i + m: the other component there, 2 c_i: the other component of i itself."""
+    c_i + m: the other component there, 2 c_i: the other component of i itself.  Row r
+    starts at k block + 2 start_i + i (the layout of a two-component SlotTable)."""
     for r in range(2 * n):
         i = r % n
         k = r // n
         other = (1 - k) * n
         c = nb.count[i]
+        first = k * block + 2 * nb.start[i] + i
         rows.count[r] = 2 * c + 1
+        rows.start[r] = first
         for m in range(c):
-            rows.index[r, m] = nb.index[i, m] + k * n
-            rows.index[r, c + m] = nb.index[i, m] + other
-            rows.off[r, c + m] = 0.0
-        rows.index[r, 2 * c] = i + other
-        rows.off[r, 2 * c] = 0.0
+            j = nb.index[slot(nb, i, m)]
+            rows.index[first + m] = j + k * n
+            rows.index[first + c + m] = j + other
+            rows.off[first + c + m] = 0.0
+        rows.index[first + 2 * c] = i + other
+        rows.off[first + 2 * c] = 0.0
         if i < n_walls:
-            fluid_average_row(nb, i, h, alpha, period_x, fixed[i][k] == FREE, rows.off, r)
+            fluid_average_row(nb, i, h, alpha, period_x, fixed[i][k] == FREE, rows.off,
+                              first)
             rows.diag[r] = 1.0
         else:
             scale = dt / rho[i]
             d = 1.0
             own_other = 0.0
             for m in range(c):
-                mu_ij = pair_viscosity(mu, i, nb.index[i, m], mean)
-                s2 = second[i, m]
-                same = scale * (mu_ij * coef[i, m][2]
+                s = slot(nb, i, m)
+                mu_ij = pair_viscosity(mu, i, nb.index[s], mean)
+                s2 = second[s]
+                same = scale * (mu_ij * coef[s][2]
                                 + (2.0 * mu_ij) * (s2[0] * (1 - k) + s2[2] * k))
                 cross = scale * (2.0 * mu_ij) * s2[1]
-                rows.off[r, m] = -same
-                rows.off[r, c + m] = -cross
+                rows.off[first + m] = -same
+                rows.off[first + c + m] = -cross
                 d += same
                 own_other += cross
             rows.diag[r] = d
-            rows.off[r, 2 * c] = own_other
+            rows.off[first + 2 * c] = own_other
 
 
 @ti.kernel
@@ -283,6 +291,7 @@ class FluxViscous:
             self.coupled_rhs = allocate(float, 2 * cap)
             self.coupled_diag = allocate(float, 2 * cap)
             self.coupled_count = allocate(ti.i32, 2 * cap)
+            self.coupled_start = allocate(ti.i32, 2 * cap)
             self.coupled_index = SlotTable(neighbors, ti.i32, components=2)
             self.coupled_off = SlotTable(neighbors, float, components=2)
             self.coupled_krylov = KrylovSolver(2 * cap)
@@ -310,12 +319,12 @@ class FluxViscous:
 
     def _solve_components(self, dt, rho, mu, x, kind, vx, vy, force, use_transpose, rtol):
         """Two systems of n unknowns, with the explicit transpose term T."""
-        n, index, count, coef = self.ops.stencil_args()
+        n, table, coef = self.ops.stencil_args()
         nl = self.ops.neighbors
         if use_transpose:
             for comp, grad in zip((vx, vy), self.grad):
                 self.ops.gradient(comp, grad)
-        _fluid_rows(n, self.n_walls, index, count, coef, mu, rho, dt, self.mean, self.diag,
+        _fluid_rows(n, self.n_walls, table, coef, mu, rho, dt, self.mean, self.diag,
                     self.off.field())
         infos = {}
         for k, (comp, psi) in enumerate(zip((vx, vy), self.psi)):
@@ -326,7 +335,7 @@ class FluxViscous:
                  int(use_transpose), self.fixed, k, 0, self.rhs, psi)
             _wall_rows(self.n_walls, nl.neighborhood(x, kind), self.fixed, k, nl.h,
                        self.ops.alpha, nl.box.period, self.diag, self.off.field())
-            matrix = SlotMatrix(n, self.diag, self.off.field(), index, count)
+            matrix = SlotMatrix(n, self.diag, self.off.field(), *table)
             info: SolveInfo = self.krylov.solve(matrix, self.rhs, psi, rtol=rtol)
             infos["viscous_" + "xy"[k]] = info
         return infos
@@ -334,13 +343,15 @@ class FluxViscous:
     def coupled_matrix(self, dt: float, rho, mu, x, kind) -> SlotMatrix:
         """The matrix of the coupled system (module doc) for the current stencils, with
         the pair viscosities from ``mu`` as given."""
-        n, _, _, coef = self.ops.stencil_args()
+        n, _, coef = self.ops.stencil_args()
         nl = self.ops.neighbors
         matrix = SlotMatrix(2 * n, self.coupled_diag, self.coupled_off.field(),
-                            self.coupled_index.field(), self.coupled_count)
+                            self.coupled_index.field(), self.coupled_count,
+                            self.coupled_start)
         _coupled_rows(n, self.n_walls, nl.neighborhood(x, kind), coef,
                       self.ops.hessian_table(), mu, rho, float(dt), self.mean, self.fixed,
-                      nl.h, self.ops.alpha, nl.box.period, matrix.fields)
+                      nl.h, self.ops.alpha, nl.box.period, self.coupled_off.block,
+                      matrix.fields)
         return matrix
 
     def _solve_coupled(self, dt, rho, mu, x, kind, vx, vy, force, rtol):

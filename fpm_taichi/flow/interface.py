@@ -34,6 +34,7 @@ import taichi as ti
 
 from ..engine.domain import (NO_WALLS, displacement, image_allowed, images_near,
                              mirror_image, mirror_point, reflect, wall_distance)
+from ..engine.neighbors import neighbour, slot
 from ..engine.lsq import (cholesky_solve, factor, moment, neighbour_or_self, shepard_weight,
                           taylor_row, unit, weight, zeros66)
 from ..engine.state import FLUID
@@ -156,22 +157,22 @@ def fluid_average(nb: ti.template(), i, values: ti.template(), h, alpha, period_
 
 @ti.func
 def fluid_average_row(nb: ti.template(), i, h, alpha, period_x, active, off: ti.template(),
-                      row):
+                      first):
     """The row of ``a_i - fluid_average(a)_i`` at a wall particle i as matrix entries:
-    off[row, k] = -w_ij / sum_j w_ij over its fluid neighbours j (zero where there is
-    none, or where ``active`` is false, leaving the unit row a_i); ``row`` is i, or the
-    row of one of i's components in a coupled system."""
+    off[first + k] = -w_ij / sum_j w_ij over its fluid neighbours j (zero where there is
+    none, or where ``active`` is false, leaving the unit row a_i); ``first`` is the
+    row's first slot: start_i, or that of one of i's components in a coupled system."""
     sw = 0.0
     for k in range(nb.count[i]):
         w = 0.0
         if active:
             _, w, _ = shepard_weight(nb, i, k, nb.x[i], 0, NO_WALLS, h, alpha, period_x,
                                      False)
-        off[row, k] = w
+        off[first + k] = w
         sw += w
     for k in range(nb.count[i]):
         if sw > 0.0:
-            off[row, k] = -off[row, k] / sw
+            off[first + k] = -off[first + k] / sw
 
 
 @ti.kernel
@@ -317,7 +318,7 @@ def curvature(nb: ti.template(), n: ti.i32, normal: ti.template(),
             M = zeros66()
             rows = 0
             for k in range(nb.count[i]):
-                j = nb.index[i, k]
+                j = neighbour(nb, i, k)
                 if has_normal[j] and nb.kind[j] == FLUID:
                     M += moment(displacement(nb.x[i], nb.x[j], period_x), h, alpha, 0)
                     rows += 1
@@ -331,7 +332,7 @@ def curvature(nb: ti.template(), n: ti.i32, normal: ti.template(),
                 sy = cholesky_solve(L, unit(2))
                 div = 0.0
                 for k in range(nb.count[i]):
-                    j = nb.index[i, k]
+                    j = neighbour(nb, i, k)
                     if has_normal[j] and nb.kind[j] == FLUID:
                         d = displacement(nb.x[i], nb.x[j], period_x)
                         m = taylor_row(d, h)
@@ -379,7 +380,7 @@ def mark_band(nb: ti.template(), n: ti.i32, band: ti.template()):
         if nb.kind[i] == FLUID:
             near = has_normal[i]
             for k in range(nb.count[i]):
-                j = nb.index[i, k]
+                j = neighbour(nb, i, k)
                 if nb.kind[j] == FLUID and has_normal[j]:
                     near = 1
         band.near_band[i] = near
@@ -476,14 +477,14 @@ def band_weights(nb: ti.template(), n: ti.i32, band: ti.template(),
                     own *= grad_c[i].norm()
                 sw = own
             for k in range(nb.count[i]):
-                j = nb.index[i, k]
+                j = neighbour(nb, i, k)
                 w = 0.0
                 if _is_band(nb, has_normal, j):
                     d = displacement(nb.x[i], nb.x[j], period_x)
                     w = _band_weight(d, h, alpha, grad_c[j], normal[i],
                                      along_normal * has_normal[i])
                     sw += w
-                weights.slots[i, k] = w
+                weights.slots[slot(nb, i, k)] = w
             if ti.static(mirror):
                 sw, _ = _add_images(nb, i, has_normal, grad_c, normal[i],
                                     along_normal * has_normal[i], weights.own, False, h,
@@ -507,9 +508,9 @@ def _band_value(nb: ti.template(), i, band: ti.template(), values: ti.template()
             if has_normal[i]:
                 sk = weights.own[i] * values[i]
             for k in range(nb.count[i]):
-                j = nb.index[i, k]
+                j = neighbour(nb, i, k)
                 if _is_band(nb, has_normal, j):
-                    sk += weights.slots[i, k] * values[j]
+                    sk += weights.slots[slot(nb, i, k)] * values[j]
             if ti.static(mirror):
                 _, sk = _add_images(nb, i, has_normal, grad_c, normal[i],
                                     along_normal * has_normal[i], values, True, h,

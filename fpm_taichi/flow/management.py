@@ -31,6 +31,7 @@ import taichi as ti
 from ..engine.domain import NO_WALLS, Box, displacement
 from ..engine.field_pool import allocate
 from ..engine.lsq import shepard_weight
+from ..engine.neighbors import neighbour
 from ..engine.state import FLUID, ParticleState
 
 DIRECTIONS = 6
@@ -123,7 +124,7 @@ def _find_holes(nb: ti.template(), v: ti.template(), p: ti.template(),
                 c[0] = x0 + (c[0] - x0) - period * ti.floor((c[0] - x0) / period)
             if ok:
                 for k in range(nb.count[i]):
-                    d = displacement(c, nb.x[nb.index[i, k]], period)
+                    d = displacement(c, nb.x[neighbour(nb, i, k)], period)
                     if d.dot(d) < r * r:
                         ok = False
             if ok:
@@ -155,14 +156,14 @@ def _find_holes(nb: ti.template(), v: ti.template(), p: ti.template(),
 
 @ti.kernel
 def _find_crowded(x: ti.template(), kind: ti.template(), phase: ti.template(), n: ti.i32,
-                  index: ti.template(), count: ti.template(), r: float, period: float,
-                  found: ti.template(), pair: ti.template(), cap: ti.i32):
+                  table: ti.template(), r: float, period: float, found: ti.template(),
+                  pair: ti.template(), cap: ti.i32):
     for i in range(n):
         if kind[i] == FLUID:
             best = -1
             best_d2 = r * r
-            for k in range(count[i]):
-                j = index[i, k]
+            for k in range(table.count[i]):
+                j = neighbour(table, i, k)
                 if j > i and kind[j] == FLUID and phase[j] == phase[i]:
                     d = displacement(x[i], x[j], period)
                     if d.dot(d) < best_d2:
@@ -210,8 +211,8 @@ class ParticleManager:
                     box.x1, box.y1, int(box.periodic_x), margin, self.candidates, self.cap)
         holes = min(int(self.found[None]), self.cap)
         self.found[None] = 0
-        _find_crowded(state.x, state.kind, state.phase, state.n, nl.index, nl.count,
-                      self.merge_r, box.period, self.found, self.pair, self.cap)
+        _find_crowded(state.x, state.kind, state.phase, state.n, nl.table(), self.merge_r,
+                      box.period, self.found, self.pair, self.cap)
         crowded = min(int(self.found[None]), self.cap)
         if not holes and not crowded:
             return 0, 0
