@@ -6,6 +6,7 @@ import pytest
 from fpm_taichi.engine.clouds import jittered_box
 from fpm_taichi.engine.elliptic import EllipticSolver
 from fpm_taichi.engine.neighbors import NeighborList
+from fpm_taichi.engine.operators import DerivativeOperators
 from fpm_taichi.engine.state import ParticleState
 from fpm_taichi.studies.verify import PROBLEMS, UNIT_SQUARE, load_problem, fitted_order, \
     run_poisson_verification
@@ -111,6 +112,49 @@ def test_two_runs_are_bitwise_identical():
     a, b = first["problems"]["variable"], second["problems"]["variable"]
     assert a["l2_error"] == b["l2_error"] and a["max_error"] == b["max_error"]
     assert a["iterations"] == b["iterations"] and a["residual"] == b["residual"]
+
+
+def _rows(solver, n):
+    return [a.to_numpy()[:n].copy() for a in (solver.diag, solver.off.field(), solver.rhs,
+                                              solver.factors)]
+
+
+@pytest.mark.parametrize("name", ["variable", "mixed"])
+def test_rows_from_the_stencils_moments_are_the_same_bits(setup_32, name):
+    """assemble(moments=ops) starts each row's fit from the moment matrices that the
+    full-fit stencils summed, instead of summing them again: the same rows, bit for bit
+    (Dirichlet, Neumann and interior rows, with A and B terms in "variable")."""
+    cloud, state, neighbors, solver = setup_32
+    load_problem(solver, PROBLEMS[name], cloud, cloud.n)
+    solver.assemble(state.x, state.normal)
+    summed = _rows(solver, cloud.n)
+    ops = DerivativeOperators(neighbors, solver.alpha)
+    ops.build(state.x)
+    solver.assemble(state.x, state.normal, moments=ops)
+    for a, b in zip(summed, _rows(solver, cloud.n)):
+        np.testing.assert_array_equal(a, b)
+    # the control: the rows are built from the stored moments (doubled, they give
+    # other rows)
+    ops.moments.from_numpy(2.0 * ops.moments.to_numpy())
+    solver.assemble(state.x, state.normal, moments=ops)
+    assert not np.array_equal(summed[1], _rows(solver, cloud.n)[1])
+
+
+def test_moments_of_another_build_or_fit_are_refused(setup_32):
+    cloud, state, neighbors, solver = setup_32
+    load_problem(solver, PROBLEMS["dirichlet"], cloud, cloud.n)
+    ops = DerivativeOperators(neighbors, solver.alpha)
+    ops.build(state.x)
+    neighbors.build(state.x, cloud.n)  # a new build: the moments are stale
+    with pytest.raises(ValueError, match="latest build"):
+        solver.assemble(state.x, state.normal, moments=ops)
+    ops.build(state.x)
+    for wrong in (DerivativeOperators(neighbors, solver.alpha, fit="difference"),
+                  DerivativeOperators(neighbors, 2.0 * solver.alpha)):
+        wrong.build(state.x)
+        with pytest.raises(ValueError, match="full-fit"):
+            solver.assemble(state.x, state.normal, moments=wrong)
+    solver.assemble(state.x, state.normal, moments=ops)  # the right ones are taken
 
 
 def test_bad_parameters_are_rejected(setup_32):

@@ -51,9 +51,9 @@ from .domain import displacement
 from .field_pool import allocate
 from .krylov import KrylovSolver, SlotMatrix, SolveInfo, matvec
 from .lsq import (StencilGuard, cholesky_solve, guarded_factor, moment_matrix, taylor_row,
-                  unit, weight)
+                  unit, weight, zeros66)
 from .neighbors import NeighborList, SlotTable, neighbour, slot
-from .operators import DEFAULT_ALPHA
+from .operators import DEFAULT_ALPHA, DerivativeOperators
 from .runtime import epsilon
 from .vectors import Reducer, add_scalar_slot
 
@@ -89,9 +89,11 @@ class Rows(NamedTuple):
 @ti.func
 def _assemble_row(i, nb: ti.template(), normal: ti.template(), pb: ti.template(),
                   rows: ti.template(), h, alpha, period_x, w_pde, w_neu, rcond_min,
-                  guard: ti.template(), stats: ti.template()):
+                  guard: ti.template(), stats: ti.template(), stored: ti.template(),
+                  moments: ti.template()):
     """Row i of the system (module doc) into ``rows``, for the problem ``pb`` on the
-    Neighborhood ``nb``."""
+    Neighborhood ``nb``; with ``stored`` (compile-time) the fit's sum_j w_j m_j m_j^T
+    is read from ``moments`` instead of summed again."""
     rows.diag[i] = 1.0
     if pb.bc[i] == DIRICHLET:
         rows.rhs[i] = pb.bval[i]
@@ -103,7 +105,11 @@ def _assemble_row(i, nb: ti.template(), normal: ti.template(), pb: ti.template()
         if pb.A[i] != 0.0:
             ti.atomic_add(stats[1], 1)
         c = nb.count[i]
-        M = moment_matrix(nb, i, h, alpha, period_x, 0)
+        M = zeros66()
+        if ti.static(stored):
+            M = moments[i]
+        else:
+            M = moment_matrix(nb, i, h, alpha, period_x, 0)
         r = ti.Vector([pb.A[i], pb.B[i][0] / h, pb.B[i][1] / h, pb.C[i] / (h * h), 0.0,
                        pb.C[i] / (h * h)], dt=float)
         r_norm = r.norm()
@@ -140,17 +146,19 @@ def _row_rhs(i, factors: ti.template(), pb: ti.template(), h):
 @ti.kernel
 def _assemble(nb: ti.template(), normal: ti.template(), n: ti.i32, pb: ti.template(),
               rows: ti.template(), h: float, alpha: float, period_x: float, w_pde: float,
-              w_neu: float, rcond_min: float, guard: ti.template(), stats: ti.template()):
+              w_neu: float, rcond_min: float, guard: ti.template(), stats: ti.template(),
+              stored: ti.template(), moments: ti.template()):
     for i in range(n):
         _assemble_row(i, nb, normal, pb, rows, h, alpha, period_x, w_pde, w_neu,
-                      rcond_min, guard, stats)
+                      rcond_min, guard, stats, stored, moments)
 
 
 @ti.kernel
 def _assemble_like(nb: ti.template(), normal: ti.template(), n: ti.i32, pb: ti.template(),
                    rows: ti.template(), h: float, alpha: float, period_x: float,
                    w_pde: float, w_neu: float, rcond_min: float, guard: ti.template(),
-                   stats: ti.template(), ref_pb: ti.template(), ref_rows: ti.template(),
+                   stats: ti.template(), stored: ti.template(), moments: ti.template(),
+                   ref_pb: ti.template(), ref_rows: ti.template(),
                    ref_guard: ti.template()):
     """As :func:`_assemble`, copying from a solver assembled at the same positions each
     non-Dirichlet row whose A, B, C and boundary type are the same there; only the
@@ -168,7 +176,7 @@ def _assemble_like(nb: ti.template(), normal: ti.template(), n: ti.i32, pb: ti.t
             rows.rhs[i] = _row_rhs(i, rows.factors, pb, h)
         else:
             _assemble_row(i, nb, normal, pb, rows, h, alpha, period_x, w_pde, w_neu,
-                          rcond_min, guard, stats)
+                          rcond_min, guard, stats, stored, moments)
 
 
 class EllipticSolver:
@@ -226,7 +234,8 @@ class EllipticSolver:
         self.constant_null_space = False
         self.n = 0
 
-    def assemble(self, x, normal, like: "EllipticSolver | None" = None):
+    def assemble(self, x, normal, like: "EllipticSolver | None" = None,
+                 moments: DerivativeOperators | None = None):
         """Build the stencils beta and right-hand side c for positions ``x``.
 
         ``like``: a solver on the same neighbour list and weights, assembled at the
@@ -234,14 +243,25 @@ class EllipticSolver:
         agree (the two velocity components of the viscous step), bit for bit what a
         fresh assembly gives, and only the right-hand side is recomputed there.  The
         solver itself may be ``like``: its rows stay, and only f and g are new (the
-        further pressure passes)."""
+        further pressure passes).
+
+        ``moments``: full-fit :class:`DerivativeOperators` with the same weight, built
+        on this neighbour list's latest build; its moment matrices M = sum_j w_j m_j
+        m_j^T are where each row's fit starts (bit for bit the sum a row would form)."""
         nl = self.neighbors
+        stored = moments is not None
+        if stored and (moments.moments is None or moments.neighbors is not nl
+                       or moments.alpha != self.alpha or moments.built_on != nl.builds):
+            raise ValueError("assemble(moments=...) needs full-fit DerivativeOperators "
+                             "with the same alpha, built on this neighbour list's latest "
+                             "build")
         self.n = nl.n
         self.guard.reset()
         self._stats.fill(0)
         args = (nl.neighborhood(x), normal, nl.n, self.problem, self._rows(), nl.h,
                 self.alpha, nl.box.period, self.pde_weight, self.neumann_weight,
-                self.rcond_min, self.guard.fields, self._stats)
+                self.rcond_min, self.guard.fields, self._stats, stored,
+                moments.moments if stored else self.diag)
         if like is None:
             _assemble(*args)
         else:

@@ -14,12 +14,13 @@ Construction, each step O(n):
    cells: microseconds, and the CPU backend has no parallel scan);
 3. scatter every particle into its cell's range, then sort each (short) range by particle
    index, which makes the order independent of thread scheduling;
-4. for each particle scan the 3 x 3 surrounding cells (cell size >= h) and keep the
-   particles within h.
+4. for each particle scan the 3 x 3 surrounding cells (cell size >= h) and count the
+   particles within h; an exclusive prefix sum of the counts gives each particle's start;
+   scan again and write them from there.
 
-The table is compact (compressed rows): a first pass counts each particle's neighbours,
-an exclusive prefix sum of the counts gives each particle's start, and a second pass
-writes neighbour k of particle i at ``start[i] + k``.  There is no cap per particle:
+The table is compact (compressed rows): neighbour k of particle i is at
+``start[i] + k`` (:func:`slot`), and every per-neighbour field is laid out the same
+(:class:`SlotTable`).  There is no cap per particle:
 only the total is bounded, by the entries the table holds (``capacity`` times a room per
 particle, set from the mean count with a quarter to spare), and when the total would
 exceed it the table is reallocated (``grown`` counts how often).  So a particle that
@@ -163,7 +164,7 @@ def slot(table: ti.template(), i, k):
 @ti.func
 def neighbour(table: ti.template(), i, k):
     """Neighbour k of particle i."""
-    return table.index[table.start[i] + k]
+    return table.index[slot(table, i, k)]
 
 
 def slot_positions(start: np.ndarray, count: np.ndarray) -> np.ndarray:
@@ -281,6 +282,7 @@ class NeighborList(CellGrid):
         self.entries = 0
         self.generation = 0
         self.grown = 0
+        self.builds = 0  # how many builds: what a table computed from it was built on
         self.index = None
         self._allocate(self.capacity * room)
         self.n = 0
@@ -313,6 +315,7 @@ class NeighborList(CellGrid):
         if not 0 <= n <= self.capacity:
             raise ValueError(f"n must be in [0, {self.capacity}]; got {n}")
         self.n = n
+        self.builds += 1
         if n == 0:
             return
         self.bin(x, n)

@@ -28,6 +28,7 @@ stencils reproduce every quadratic too.
 import taichi as ti
 
 from .domain import displacement
+from .field_pool import allocate
 from .lsq import (StencilGuard, cholesky_solve, fit_row, guarded_factor, moment_matrix, unit,
                   weight)
 from .neighbors import NeighborList, SlotTable, neighbour, slot
@@ -40,11 +41,14 @@ FITS = ("full", "difference")
 @ti.kernel
 def _build(nb: ti.template(), n: ti.i32, coef: ti.template(), h: float, alpha: float,
            period_x: float, differences: ti.i32, rcond_min: float, guard: ti.template(),
-           hessian: ti.template(), second: ti.template()):
+           hessian: ti.template(), second: ti.template(), keep: ti.template(),
+           moments: ti.template()):
     for i in range(n):
         c = nb.count[i]
-        L, ok = guarded_factor(guard, i, moment_matrix(nb, i, h, alpha, period_x,
-                                                       differences), c, rcond_min)
+        M = moment_matrix(nb, i, h, alpha, period_x, differences)
+        if ti.static(keep):
+            moments[i] = M
+        L, ok = guarded_factor(guard, i, M, c, rcond_min)
         if ok:
             sx = cholesky_solve(L, unit(1))
             sy = cholesky_solve(L, unit(2))
@@ -124,6 +128,11 @@ class DerivativeOperators:
         self._coef = SlotTable(neighbors, ti.types.vector(3, float))
         self.hessian = bool(hessian)
         self._second = SlotTable(neighbors, ti.types.vector(3, float)) if hessian else None
+        # the full fit's M = sum_j w_j m_j m_j^T per particle: the FPM elliptic rows
+        # start from the same matrix (EllipticSolver.assemble(moments=...))
+        self.moments = (allocate(ti.types.matrix(6, 6, float), neighbors.capacity)
+                        if fit == "full" else None)
+        self.built_on = None  # the neighbour build the stencils and moments are for
         self.guard = StencilGuard(neighbors.capacity)
         self.n = 0
 
@@ -134,9 +143,11 @@ class DerivativeOperators:
         self.guard.reset()
         coef = self._coef.field()
         second = self._second.field() if self.hessian else coef
+        keep = self.moments is not None
         _build(nl.neighborhood(x), nl.n, coef, nl.h, self.alpha, nl.box.period,
                int(self.fit == "difference"), self.rcond_min, self.guard.fields,
-               self.hessian, second)
+               self.hessian, second, keep, self.moments if keep else coef)
+        self.built_on = nl.builds
         self.guard.raise_if_bad(x, nl.count, "derivative stencil", self.rcond_min)
 
     def stencil_args(self):

@@ -760,8 +760,10 @@ class Stepper:
             _viscous_problem(s.n, self.n_walls, self._dt, f.rho, f.mu, f.grad_mu, comp,
                              f.force, f.grad_vx, f.grad_vy, k, self.fixed, solver.problem,
                              solver.psi)
-            # the second component's rows are the first's except at some walls
-            solver.assemble(s.x, s.normal, like=self.viscous[0] if k else None)
+            # the second component's rows are the first's except at some walls; every
+            # row's fit starts from the stencils' moment matrices
+            solver.assemble(s.x, s.normal, like=self.viscous[0] if k else None,
+                            moments=ops)
             self._solves["viscous_" + "xy"[k]] = solver.solve(rtol=self.scene.numerics.rtol)
 
     def _viscous_flux(self):
@@ -802,7 +804,7 @@ class Stepper:
         _pressure_problem(s.n, self.n_walls, self._dt, gx, gy, f.rho, f.grad_rho,
                           int(self.features.variable_density), f.scratch, s.normal,
                           solver.problem)
-        solver.assemble(s.x, s.normal)
+        solver.assemble(s.x, s.normal, moments=ops)
         if self.features.interface_force:
             solver.apply_stencil(self._force_colour[0], f.scratch)
             interface.add_interface_source(s.n, f.coef, f.scratch, solver.rhs)
@@ -907,8 +909,9 @@ class Stepper:
                 _pressure_problem(s.n, self.n_walls, self._dt, 0.0, 0.0, f.rho,
                                   f.grad_rho, int(self.features.variable_density),
                                   f.scratch, s.normal, solver.problem)
-                solver.assemble(s.x, s.normal, like=solver)  # the first pass's rows,
-                info = self._solve_fpm_rows(first_pass=False)  # a new right-hand side
+                # the first pass's rows, a new right-hand side
+                solver.assemble(s.x, s.normal, like=solver, moments=self.ops)
+                info = self._solve_fpm_rows(first_pass=False)
                 self.ops.gradient(q, f.grad_p)
                 _correct(s.n, self.n_walls, self._dt, f.vstar, f.rho, f.grad_p, f.fs, 0,
                          s.v)
