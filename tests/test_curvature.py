@@ -288,6 +288,28 @@ def test_the_band_average_visits_the_band_only_and_leaves_zero_off_it():
     assert np.abs(again[near]).min() > 0
 
 
+def test_a_band_pass_reads_the_band_neighbours_only_in_their_order():
+    """band_weights lists, for each particle near the band, its fluid neighbours that
+    have a normal, in the neighbour table's order, from the particle's first slot on
+    (what a pass sums over), and nothing for the others."""
+    from fpm_taichi.engine.state import FLUID
+
+    stepper, _ = _mode4_stepper()
+    f, n, nl = stepper.fields, stepper.n, stepper.neighbors
+    stepper._band_average(f.kappa_raw, f.kappa, 1, True, False)  # sets the weights
+    kind = stepper.state.kind.to_numpy()[:n]
+    near = (f.near_band.to_numpy()[:n] == 1) & (kind == FLUID)
+    band = (f.has_normal.to_numpy()[:n] == 1) & (kind == FLUID)
+    start, count = nl.start.to_numpy(), f.band_count.to_numpy()[:n]
+    index = stepper._band_index.field().to_numpy()
+    weight = stepper._band_slots.field().to_numpy()
+    for i, js in enumerate(nl.to_lists()):
+        want = [j for j in js if band[j]] if near[i] else []
+        assert list(index[start[i]:start[i] + count[i]]) == want, i
+        assert np.all(weight[start[i]:start[i] + count[i]] >= 0.0)
+    assert count[near].sum() > 0 and count[~near].sum() == 0
+
+
 def test_compensation_gives_back_what_the_raw_curvature_lost(clouds):
     """Mode 4 on the lattice at R/dx = 12 and 18 is below 1 raw and after the filter
     (0.7 and 0.5 at 12); the compensation multiplies it by about

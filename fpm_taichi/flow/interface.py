@@ -410,7 +410,9 @@ class BandWeights(NamedTuple):
     pass of :func:`band_average` (the positions, |grad c~| and the normals do not change
     between passes)."""
 
-    slots: object  # W_ij of neighbour slot k of i (a SlotTable field)
+    slots: object  # W_ij of i's band neighbours, from slot(nb, i, 0) on (a SlotTable)
+    index: object  # j of those, in the neighbour order (a SlotTable of ints)
+    count: object  # how many band neighbours i has
     own: object    # W_ii = |grad c~_i| (0 without a normal)
     total: object  # sum_j W_ij over i, its neighbours and their mirror images
 
@@ -447,8 +449,9 @@ def band_weights(nb: ti.template(), n: ti.i32, band: ti.template(),
                  weights: ti.template(), along_normal: ti.i32, h: float, alpha: float,
                  period_x: float, walls: ti.math.vec4, mirror: ti.template()):
     """The weights W_ij of :func:`band_average` at the particles near the band:
-    W_ij = w_ij |grad c~_j| over the fluid neighbours j that have a normal (0 in the
-    other slots), W_ii = |grad c~_i| if i has one, and their sum, which with ``mirror``
+    W_ij = w_ij |grad c~_j| over the fluid neighbours j that have a normal (listed
+    with their j, in the neighbour order, in the first slots of i: a pass reads only
+    those), W_ii = |grad c~_i| if i has one, and their sum, which with ``mirror``
     (compile-time) takes in the mirror images within h of a wall too.
 
     ``along_normal`` (the potential's average; ``Numerics.potential_weight``) is 0 for
@@ -470,25 +473,29 @@ def band_weights(nb: ti.template(), n: ti.i32, band: ti.template(),
     for i in range(n):
         own = 0.0
         sw = 0.0
+        listed = 0
         if nb.kind[i] == FLUID and band.near_band[i]:
             if has_normal[i]:
                 own = grad_c[i].norm()
                 if along_normal == 2:
                     own *= grad_c[i].norm()
                 sw = own
+            first = slot(nb, i, 0)
             for k in range(nb.count[i]):
                 j = neighbour(nb, i, k)
-                w = 0.0
                 if _is_band(nb, has_normal, j):
                     d = displacement(nb.x[i], nb.x[j], period_x)
                     w = _band_weight(d, h, alpha, grad_c[j], normal[i],
                                      along_normal * has_normal[i])
                     sw += w
-                weights.slots[slot(nb, i, k)] = w
+                    weights.slots[first + listed] = w
+                    weights.index[first + listed] = j
+                    listed += 1
             if ti.static(mirror):
                 sw, _ = _add_images(nb, i, has_normal, grad_c, normal[i],
                                     along_normal * has_normal[i], weights.own, False, h,
                                     alpha, period_x, walls, sw > 0.0, sw, 0.0)
+        weights.count[i] = listed
         weights.own[i] = own
         weights.total[i] = sw
 
@@ -507,10 +514,9 @@ def _band_value(nb: ti.template(), i, band: ti.template(), values: ti.template()
             sk = 0.0
             if has_normal[i]:
                 sk = weights.own[i] * values[i]
-            for k in range(nb.count[i]):
-                j = neighbour(nb, i, k)
-                if _is_band(nb, has_normal, j):
-                    sk += weights.slots[slot(nb, i, k)] * values[j]
+            first = slot(nb, i, 0)
+            for q in range(weights.count[i]):
+                sk += weights.slots[first + q] * values[weights.index[first + q]]
             if ti.static(mirror):
                 _, sk = _add_images(nb, i, has_normal, grad_c, normal[i],
                                     along_normal * has_normal[i], values, True, h,

@@ -463,7 +463,9 @@ class Stepper:
         self.fields = f = _Fields(cap)
         self._band = interface.Band(f.has_normal, f.near_band, f.grad_c, f.normal,
                                     f.band_members, f.band_size)
-        self._band_slots = SlotTable(self.neighbors, float)  # interface.BandWeights
+        # interface.BandWeights: the band neighbours' weights and indices
+        self._band_slots = SlotTable(self.neighbors, float)
+        self._band_index = SlotTable(self.neighbors, ti.i32)
         self.pressure_form = pressure_form(scene)
         flux_viscous = self.features.viscous and num.viscous_form == "flux"
         implicit_transpose = flux_viscous and num.viscous_transpose == "implicit"
@@ -719,7 +721,8 @@ class Stepper:
         s, f = self.state, self.fields
         nb = self.neighbors.neighborhood(s.x, s.kind)
         band = self._band
-        weights = interface.BandWeights(self._band_slots.field(), f.band_own, f.band_total)
+        weights = interface.BandWeights(self._band_slots.field(), self._band_index.field(),
+                                        f.band_count, f.band_own, f.band_total)
         interface.band_weights(nb, s.n, band, weights, int(along_normal), self.h,
                                self.alpha, self.period, *self._mirror)
         passes = passes if smooth else 1
@@ -946,6 +949,7 @@ class _Fields:
         self.vx, self.vy, self.scratch = scalar(), scalar(), scalar()
         self.band_work = scalar()  # the band averages' second work field
         self.band_own, self.band_total = scalar(), scalar()  # interface.BandWeights
+        self.band_count = allocate(ti.i32, cap)
         self.grad_c, self.normal, self.fs, self.force = vector(), vector(), vector(), \
             vector()
         self.grad_mu, self.grad_rho, self.grad_p = vector(), vector(), vector()
