@@ -128,7 +128,7 @@ def test_rows_from_the_stencils_moments_are_the_same_bits(setup_32, name):
     load_problem(solver, PROBLEMS[name], cloud, cloud.n)
     solver.assemble(state.x, state.normal)
     summed = _rows(solver, cloud.n)
-    ops = DerivativeOperators(neighbors, solver.alpha)
+    ops = DerivativeOperators(neighbors, solver.alpha, moments=True)
     ops.build(state.x)
     solver.assemble(state.x, state.normal, moments=ops)
     for a, b in zip(summed, _rows(solver, cloud.n)):
@@ -140,20 +140,22 @@ def test_rows_from_the_stencils_moments_are_the_same_bits(setup_32, name):
     assert not np.array_equal(summed[1], _rows(solver, cloud.n)[1])
 
 
-def test_moments_of_another_build_or_fit_are_refused(setup_32):
+def test_moments_of_another_build_or_weight_are_refused(setup_32):
     cloud, state, neighbors, solver = setup_32
     load_problem(solver, PROBLEMS["dirichlet"], cloud, cloud.n)
-    ops = DerivativeOperators(neighbors, solver.alpha)
+    ops = DerivativeOperators(neighbors, solver.alpha, moments=True)
     ops.build(state.x)
     neighbors.build(state.x, cloud.n)  # a new build: the moments are stale
     with pytest.raises(ValueError, match="latest build"):
         solver.assemble(state.x, state.normal, moments=ops)
     ops.build(state.x)
-    for wrong in (DerivativeOperators(neighbors, solver.alpha, fit="difference"),
-                  DerivativeOperators(neighbors, 2.0 * solver.alpha)):
+    for wrong in (DerivativeOperators(neighbors, solver.alpha),  # keeps none
+                  DerivativeOperators(neighbors, 2.0 * solver.alpha, moments=True)):
         wrong.build(state.x)
-        with pytest.raises(ValueError, match="full-fit"):
+        with pytest.raises(ValueError, match="keep their moments"):
             solver.assemble(state.x, state.normal, moments=wrong)
+    with pytest.raises(ValueError, match="fit='full'"):
+        DerivativeOperators(neighbors, solver.alpha, fit="difference", moments=True)
     solver.assemble(state.x, state.normal, moments=ops)  # the right ones are taken
 
 

@@ -245,16 +245,17 @@ class EllipticSolver:
         solver itself may be ``like``: its rows stay, and only f and g are new (the
         further pressure passes).
 
-        ``moments``: full-fit :class:`DerivativeOperators` with the same weight, built
-        on this neighbour list's latest build; its moment matrices M = sum_j w_j m_j
-        m_j^T are where each row's fit starts (bit for bit the sum a row would form)."""
+        ``moments``: :class:`DerivativeOperators` that keep their moment matrices
+        (``moments=True``), with the same weight, built on this neighbour list's latest
+        build; M = sum_j w_j m_j m_j^T is where each row's fit starts (bit for bit the
+        sum a row would form)."""
         nl = self.neighbors
         stored = moments is not None
         if stored and (moments.moments is None or moments.neighbors is not nl
                        or moments.alpha != self.alpha or moments.built_on != nl.builds):
-            raise ValueError("assemble(moments=...) needs full-fit DerivativeOperators "
-                             "with the same alpha, built on this neighbour list's latest "
-                             "build")
+            raise ValueError("assemble(moments=...) needs DerivativeOperators that keep "
+                             "their moments, with the same alpha, built on this neighbour "
+                             "list's latest build")
         self.n = nl.n
         self.guard.reset()
         self._stats.fill(0)

@@ -112,15 +112,19 @@ class DerivativeOperators:
     positions), then apply the operators to any fields of the same particles.
     ``rcond_min`` defaults to ``100 * eps`` of the running precision; ``fit`` is
     ``"full"`` or ``"difference"`` (module doc); ``hessian`` adds the stencils of
-    the second derivatives (:meth:`hessian_table`).
+    the second derivatives (:meth:`hessian_table`); ``moments`` (full fit only) keeps
+    each particle's M = sum_j w_j m_j m_j^T in ``moments`` for the FPM elliptic rows.
     """
 
     def __init__(self, neighbors: NeighborList, alpha: float = DEFAULT_ALPHA,
-                 rcond_min: float | None = None, fit: str = "full", hessian: bool = False):
+                 rcond_min: float | None = None, fit: str = "full", hessian: bool = False,
+                 moments: bool = False):
         if not alpha > 0:
             raise ValueError(f"alpha must be positive; got {alpha!r}")
         if fit not in FITS:
             raise ValueError(f"fit must be one of {', '.join(FITS)}; got {fit!r}")
+        if moments and fit != "full":
+            raise ValueError("moments=True needs fit='full' (the FPM rows' matrix)")
         self.fit = fit
         self.neighbors = neighbors
         self.alpha = float(alpha)
@@ -128,10 +132,11 @@ class DerivativeOperators:
         self._coef = SlotTable(neighbors, ti.types.vector(3, float))
         self.hessian = bool(hessian)
         self._second = SlotTable(neighbors, ti.types.vector(3, float)) if hessian else None
-        # the full fit's M = sum_j w_j m_j m_j^T per particle: the FPM elliptic rows
-        # start from the same matrix (EllipticSolver.assemble(moments=...))
+        # with ``moments``, the full fit's M = sum_j w_j m_j m_j^T per particle, kept:
+        # the FPM elliptic rows start from the same matrix
+        # (EllipticSolver.assemble(moments=...))
         self.moments = (allocate(ti.types.matrix(6, 6, float), neighbors.capacity)
-                        if fit == "full" else None)
+                        if moments else None)
         self.built_on = None  # the neighbour build the stencils and moments are for
         self.guard = StencilGuard(neighbors.capacity)
         self.n = 0

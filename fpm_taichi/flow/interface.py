@@ -34,9 +34,9 @@ import taichi as ti
 
 from ..engine.domain import (NO_WALLS, displacement, image_allowed, images_near,
                              mirror_image, mirror_point, reflect, wall_distance)
-from ..engine.neighbors import neighbour, slot
 from ..engine.lsq import (cholesky_solve, factor, moment, neighbour_or_self, shepard_weight,
                           taylor_row, unit, weight, zeros66)
+from ..engine.neighbors import neighbour, slot
 from ..engine.state import FLUID
 
 

@@ -430,7 +430,9 @@ class Stepper:
         self.alpha = num.alpha
         self.period = box.period
         self.neighbors = NeighborList(cap, box, self.h)
-        self.ops = DerivativeOperators(self.neighbors, num.alpha)
+        fpm_rows = pressure_form(scene) == "fpm" or (self.features.viscous
+                                                    and num.viscous_form == "fpm")
+        self.ops = DerivativeOperators(self.neighbors, num.alpha, moments=fpm_rows)
         self.rcond_min = 100.0 * epsilon()
 
         comp = wall_components(particles.side[: self.n_walls], scene.walls)
