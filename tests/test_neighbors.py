@@ -411,3 +411,23 @@ def test_set_radius_then_rebuild(state, nl, h):
     assert 1.0 / nl.ncx >= h and 1.0 / nl.ncy >= h  # cells at least h wide
     assert_exact(nl, x)
     nl.set_radius(H)
+
+
+def test_the_blocked_prefix_sum_matches_numpy_across_block_edges():
+    """exclusive_scan (the cells' and the table's starts) on counts of every size around
+    the block edges: the last block filled partly or wholly."""
+    import taichi as ti
+
+    from fpm_taichi.engine.neighbors import SCAN_BLOCK, exclusive_scan, scan_blocks
+
+    top = 5 * SCAN_BLOCK + 3
+    counts = ti.field(ti.i32, top)
+    starts = ti.field(ti.i32, top + 1)
+    blocks = ti.field(ti.i32, scan_blocks(top))
+    values = np.random.default_rng(41).integers(0, 60, top).astype(np.int32)
+    counts.from_numpy(values)
+    for n in (0, 1, SCAN_BLOCK - 1, SCAN_BLOCK, SCAN_BLOCK + 1, 3 * SCAN_BLOCK, top):
+        starts.fill(-1)
+        exclusive_scan(counts, starts, blocks, n)
+        want = np.concatenate([[0], np.cumsum(values[:n])])
+        np.testing.assert_array_equal(starts.to_numpy()[:n + 1], want)

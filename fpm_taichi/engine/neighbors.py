@@ -10,8 +10,9 @@ Construction, each step O(n):
 1. bin: cell c(i) = floor((x_i - origin) / cell_size) (wrapped in periodic x, clamped to
    the grid otherwise, so particles slightly outside the box are still found), and an
    atomic count per cell;
-2. exclusive prefix sum of the counts gives each cell's start (a serial loop over the
-   cells: microseconds, and the CPU backend has no parallel scan);
+2. exclusive prefix sum of the counts gives each cell's start (:func:`exclusive_scan`:
+   blocks of 1024 summed in parallel, a serial scan of the block sums, then each
+   block's running sum in parallel; Taichi's own scan does not run on the CPU);
 3. scatter every particle into its cell's range, then sort each (short) range by particle
    index, which makes the order independent of thread scheduling;
 4. for each particle scan the 3 x 3 surrounding cells (cell size >= h) and count the
@@ -74,15 +75,40 @@ def _bin(x: ti.template(), n: ti.i32, cell_of: ti.template(), cell_count: ti.tem
         ti.atomic_add(cell_count[cell], 1)
 
 
+SCAN_BLOCK = 1024  # entries per block of the prefix sum
+
+
+def scan_blocks(n: int) -> int:
+    """The block sums an :func:`exclusive_scan` of n entries needs room for."""
+    return (n + SCAN_BLOCK - 1) // SCAN_BLOCK + 1
+
+
 @ti.kernel
-def _exclusive_scan(counts: ti.template(), starts: ti.template(), n: ti.i32):
-    """starts[c] = sum_{c' < c} counts[c'] for c = 0 .. n (starts[n] is the total)."""
+def exclusive_scan(counts: ti.template(), starts: ti.template(), blocks: ti.template(),
+                   n: ti.i32):
+    """starts[c] = sum_{c' < c} counts[c'] for c = 0 .. n (starts[n] is the total), in
+    blocks of SCAN_BLOCK entries: each block's sum (in parallel), an exclusive scan of the
+    block sums (serial, n / SCAN_BLOCK entries), then each block's own running sum from
+    its start (in parallel).  Integer sums, so the result does not depend on the
+    order.  ``blocks`` holds at least :func:`scan_blocks` (n) entries."""
+    nblocks = (n + SCAN_BLOCK - 1) // SCAN_BLOCK
+    for b in range(nblocks):
+        total = 0
+        for c in range(b * SCAN_BLOCK, ti.min(n, (b + 1) * SCAN_BLOCK)):
+            total += counts[c]
+        blocks[b + 1] = total
     ti.loop_config(serialize=True)
-    for c in range(n + 1):
-        start = 0
-        if c > 0:
-            start = starts[c - 1] + counts[c - 1]
-        starts[c] = start
+    for b in range(nblocks + 1):
+        if b == 0:
+            blocks[0] = 0
+        else:
+            blocks[b] += blocks[b - 1]
+    for b in range(nblocks):
+        run = blocks[b]
+        for c in range(b * SCAN_BLOCK, ti.min(n, (b + 1) * SCAN_BLOCK)):
+            starts[c] = run
+            run += counts[c]
+    starts[n] = blocks[nblocks]
 
 
 @ti.kernel
@@ -233,13 +259,16 @@ class CellGrid:
         self.inv_cy = self.ncy / box.height
         if self.ncell > self._cell_capacity:
             if self._cell_capacity:
-                self._retired += [self.cell_count, self.cell_start, self._cursor]
+                self._retired += [self.cell_count, self.cell_start, self._cursor,
+                                  self._cell_blocks]
             # a power of two of cells, so that boxes of other sizes share the tables'
             # shapes (and so the kernels that take them: field_pool)
             self._cell_capacity = 1 << (self.ncell - 1).bit_length()
             self.cell_count = allocate(ti.i32, self._cell_capacity, self._owner)
             self.cell_start = allocate(ti.i32, self._cell_capacity + 1, self._owner)
             self._cursor = allocate(ti.i32, self._cell_capacity, self._owner)
+            self._cell_blocks = allocate(ti.i32, scan_blocks(self._cell_capacity),
+                                         self._owner)
 
     def bin(self, x, n: int):
         """Bin positions ``x[0:n]`` (a vec2 field); a non-finite one raises
@@ -254,7 +283,7 @@ class CellGrid:
         bad = self._first_bad[None]
         if bad != big:
             raise NonFinitePosition(f"particle {bad} has a non-finite position {x[bad]}")
-        _exclusive_scan(self.cell_count, self.cell_start, self.ncell)
+        exclusive_scan(self.cell_count, self.cell_start, self._cell_blocks, self.ncell)
         _scatter_and_sort(n, self.cell_of, self.cell_start, self._cursor, self.members,
                           self.ncell)
 
@@ -279,6 +308,7 @@ class NeighborList(CellGrid):
         self.h = float(h)
         self.count = allocate(ti.i32, self.capacity)
         self.start = allocate(ti.i32, self.capacity + 1)
+        self._blocks = allocate(ti.i32, scan_blocks(self.capacity))
         self.entries = 0
         self.generation = 0
         self.grown = 0
@@ -322,7 +352,7 @@ class NeighborList(CellGrid):
         b = self.box
         args = (self.h, self.ncx, self.ncy, int(b.periodic_x), b.period)
         _count(x, n, self.cell_of, self.cell_start, self.members, self.count, *args)
-        _exclusive_scan(self.count, self.start, n)
+        exclusive_scan(self.count, self.start, self._blocks, n)
         total = int(self.start[n])
         if total > self.entries:
             # a quarter more than the mean count, for every particle there may be
