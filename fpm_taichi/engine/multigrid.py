@@ -92,8 +92,9 @@ def _seeded_global_rng(seed: int):
 def proxy_laplacian(index, count, start, x, n, radius, h, alpha, period):
     """(L, D diag): the graph Laplacian of the module doc on the pairs (i, j) of the
     neighbour slots of a compact table (index, count, start) with r < radius (NumPy
-    arrays; ``period`` 0 or the period in x of the minimum-image distance).  A particle with no neighbour that close (a
-    stretched cloud) is joined to every neighbour of its slots instead."""
+    arrays; ``period`` 0 or the period in x of the minimum-image distance).  A particle
+    with no neighbour that close (a stretched cloud) is joined to every neighbour of its
+    slots instead."""
     import scipy.sparse as sp
 
     i = np.repeat(np.arange(n), count[:n])
