@@ -291,8 +291,7 @@ class EllipticSolver:
         unless ``null_space_term`` is false)."""
         nl = self.neighbors
         shift = 1.0 / self.n if self.constant_null_space and null_space_term else 0.0
-        return SlotMatrix(self.n, self.diag, self.off.field(), nl.index, nl.count, nl.start,
-                          shift)
+        return SlotMatrix(self.n, self.diag, self.off.field(), *nl.table(), shift)
 
     def apply_stencil(self, psi, out):
         """out = (I - beta) psi with the assembled stencils (no null-space term): the

@@ -105,7 +105,7 @@ def _assemble_rows(n: ti.i32, n_walls: ti.i32, nb: ti.template(), coef: ti.templ
         d = 0.0
         if i < n_walls:
             d = 1.0
-            fluid_average_row(nb, i, h, alpha, period_x, True, off, nb.start[i])
+            fluid_average_row(nb, i, h, alpha, period_x, True, off, slot(nb, i, 0))
         else:
             for k in range(nb.count[i]):
                 s = slot(nb, i, k)

@@ -146,7 +146,7 @@ def _wall_rows(n_walls: ti.i32, nb: ti.template(), fixed: ti.template(),
     """The wall rows of one component (module doc)."""
     for i in range(n_walls):
         fluid_average_row(nb, i, h, alpha, period_x, fixed[i][component] == FREE, off,
-                          nb.start[i])
+                          slot(nb, i, 0))
         diag[i] = 1.0
 
 
