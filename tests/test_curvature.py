@@ -221,7 +221,6 @@ def test_on_rows_the_mode_ratio_does_not_depend_on_how_the_lattice_is_turned(clo
     assert abs(ratio["lattice", math.pi / 8] - ratio["lattice", 0.0]) > 0.1
 
 
-@pytest.mark.slow  # an option's path with a stepper of its own: kept out of the suite's time
 def _mode4_stepper():
     """A stepper on the mode-4 cloud at R/dx = 12 (5 Gaussian passes) with its interface
     fields computed, and the shape's centre coordinate."""
@@ -236,6 +235,7 @@ def _mode4_stepper():
     return stepper, c
 
 
+@pytest.mark.slow  # an option's path with a stepper of its own: kept out of the suite's time
 def test_flat_filter_and_compensation_are_gaussian_filters_combined():
     """curvature_filter = "flat" with n passes is F = 3 B^n - 3 B^2n + B^3n (to
     rounding), B^k kappa the Gaussian filter of k passes, and curvature_compensation
@@ -267,7 +267,6 @@ def test_flat_filter_and_compensation_are_gaussian_filters_combined():
         > amplitude(B[5]) > 0
 
 
-@pytest.mark.skipif(not cs.DEFAULT_SMOOTHING[2], reason="the default has no compensation")
 def test_the_band_average_visits_the_band_only_and_leaves_zero_off_it():
     """mark_band lists the particles with near_band 1 in increasing index, and a band
     average (the flat filter and the compensation, both work fields) gives the same
@@ -310,6 +309,7 @@ def test_a_band_pass_reads_the_band_neighbours_only_in_their_order():
     assert count[near].sum() > 0 and count[~near].sum() == 0
 
 
+@pytest.mark.skipif(not cs.DEFAULT_SMOOTHING[2], reason="the default has no compensation")
 def test_compensation_gives_back_what_the_raw_curvature_lost(clouds):
     """Mode 4 on the lattice at R/dx = 12 and 18 is below 1 raw and after the filter
     (0.7 and 0.5 at 12); the compensation multiplies it by about

@@ -100,7 +100,7 @@ import taichi as ti
 from ..engine.clouds import FREE
 from ..engine.field_pool import allocate
 from ..engine.krylov import KrylovSolver, SlotMatrix, SolveInfo
-from ..engine.neighbors import SlotTable, slot
+from ..engine.neighbors import SlotTable, neighbour, slot
 from ..engine.operators import DerivativeOperators
 from .interface import fluid_average_row
 from .scene import PAIR_VISCOSITIES, TRANSPOSE_FORMS
@@ -209,7 +209,7 @@ def _coupled_rows(n: ti.i32, n_walls: ti.i32, nb: ti.template(), coef: ti.templa
         rows.count[r] = 2 * c + 1
         rows.start[r] = first
         for m in range(c):
-            j = nb.index[slot(nb, i, m)]
+            j = neighbour(nb, i, m)
             rows.index[first + m] = j + k * n
             rows.index[first + c + m] = j + other
             rows.off[first + c + m] = 0.0

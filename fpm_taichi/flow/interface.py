@@ -380,8 +380,7 @@ def mark_band(nb: ti.template(), n: ti.i32, band: ti.template()):
         if nb.kind[i] == FLUID:
             near = has_normal[i]
             for k in range(nb.count[i]):
-                j = neighbour(nb, i, k)
-                if nb.kind[j] == FLUID and has_normal[j]:
+                if _is_band(nb, has_normal, neighbour(nb, i, k)):
                     near = 1
         band.near_band[i] = near
     ti.loop_config(serialize=True)

@@ -430,9 +430,12 @@ class Stepper:
         self.alpha = num.alpha
         self.period = box.period
         self.neighbors = NeighborList(cap, box, self.h)
-        fpm_rows = pressure_form(scene) == "fpm" or (self.features.viscous
-                                                    and num.viscous_form == "fpm")
-        self.ops = DerivativeOperators(self.neighbors, num.alpha, moments=fpm_rows)
+        self.pressure_form = pressure_form(scene)
+        flux_viscous = self.features.viscous and num.viscous_form == "flux"
+        fpm_viscous = self.features.viscous and not flux_viscous
+        # the FPM rows (either solve) start from the stencils' moment matrices
+        self.ops = DerivativeOperators(self.neighbors, num.alpha,
+                                       moments=self.pressure_form == "fpm" or fpm_viscous)
         self.rcond_min = 100.0 * epsilon()
 
         comp = wall_components(particles.side[: self.n_walls], scene.walls)
@@ -468,8 +471,6 @@ class Stepper:
         # interface.BandWeights: the band neighbours' weights and indices
         self._band_slots = SlotTable(self.neighbors, float)
         self._band_index = SlotTable(self.neighbors, ti.i32)
-        self.pressure_form = pressure_form(scene)
-        flux_viscous = self.features.viscous and num.viscous_form == "flux"
         implicit_transpose = flux_viscous and num.viscous_transpose == "implicit"
         self.flux = FluxPressure(self.neighbors, num.alpha, self.n_walls,
                                  hessian=implicit_transpose) \
@@ -481,8 +482,7 @@ class Stepper:
             if self.pressure_preconditioner == "multigrid" else None
         self.viscous = [EllipticSolver(self.neighbors, num.alpha,
                                        pde_weight=num.viscous_pde_weight)
-                        for _ in range(2)] \
-            if self.features.viscous and not flux_viscous else []
+                        for _ in range(2)] if fpm_viscous else []
         # one set of difference-fit stencils when both steps are in flux form
         self.flux_viscous = FluxViscous(self.neighbors, num.alpha, self.n_walls,
                                         self.fixed,
