@@ -287,6 +287,26 @@ def test_the_band_average_visits_the_band_only_and_leaves_zero_off_it():
     assert np.abs(again[near]).min() > 0
 
 
+def test_passes_in_launches_of_six_give_what_one_pass_at_a_time_gives():
+    """A band average of n passes, run interface.PASSES_PER_LAUNCH (6) to a launch and
+    the rest in one more, equals n one-pass averages in a row bit for bit, for n below,
+    at and past one launch's passes (7 and 13 end with a launch of one, the result in
+    the other work field), and each pass changes the curvature."""
+    from fpm_taichi.flow import interface
+
+    assert interface.PASSES_PER_LAUNCH == 6
+    stepper, _ = _mode4_stepper()
+    f, n = stepper.fields, stepper.n
+    chained = {}
+    for k in range(1, 14):
+        stepper._band_average(f.kappa_raw if k == 1 else f.kappa, f.kappa, 1, True, False)
+        chained[k] = f.kappa.to_numpy()[:n]
+    for passes in (5, 6, 7, 12, 13):
+        stepper._band_average(f.kappa_raw, f.kappa, passes, True, False)
+        assert np.array_equal(f.kappa.to_numpy()[:n], chained[passes]), passes
+        assert not np.array_equal(chained[passes], chained[passes - 1]), passes
+
+
 def test_a_band_pass_reads_the_band_neighbours_only_in_their_order():
     """band_weights lists, for each particle near the band, its fluid neighbours that
     have a normal, in the neighbour table's order, from the particle's first slot on

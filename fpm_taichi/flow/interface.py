@@ -526,16 +526,24 @@ def _band_value(nb: ti.template(), i, band: ti.template(), values: ti.template()
     return value
 
 
-@ti.kernel
-def band_average(nb: ti.template(), band: ti.template(), a: ti.template(),
-                 b: ti.template(), weights: ti.template(), smooth: ti.i32,
-                 along_normal: ti.i32, h: float, alpha: float, period_x: float,
-                 walls: ti.math.vec4, mirror: ti.template(), passes: ti.template()):
+# passes of a band average per kernel launch (band_average): the passes of a launch are
+# unrolled at compile time, and unrolling costs compile time superlinearly (measured, the
+# 2-core VM: 1 pass 0.15 s, 6 passes 1.1 s, 12 passes 5.6 s, 30 passes 19.6 s), while a
+# launch of 6 passes runs as fast per pass as one of 30 (docs/benchmarks.md, "The band
+# average's passes in launches of six")
+PASSES_PER_LAUNCH = 6
+
+
+def band_average(nb, band, a, b, weights, smooth: int, along_normal: int, h: float,
+                 alpha: float, period_x: float, walls, mirror, passes: int):
     """``passes`` passes a^_i = sum_j W_ij a_j / sum_j W_ij over the fluid neighbours j
     (and i) that have a normal, with the weights of :func:`band_weights`, from ``a``
-    into ``b``, the next from ``b`` into ``a``, and so on (one launch: the passes are
-    unrolled at compile time); the result is in ``b`` after an odd number of passes, in
-    ``a`` after an even one.  The band field (curvature, potential) starts in ``a``.
+    into ``b``, the next from ``b`` into ``a``, and so on; the result is in ``b`` after
+    an odd number of passes, in ``a`` after an even one.  The band field (curvature,
+    potential) starts in ``a``.  The passes run :data:`PASSES_PER_LAUNCH` to a launch
+    (each launch an even number of them, so each starts from ``a``), the rest in one
+    launch: the kernel is compiled for those two counts only.
+
     Wall particles take no part: their zero would pull the band's values towards zero
     near every wall, more with every pass.  With ``mirror`` (compile-time), within h of
     a wall, the mirror images of those neighbours (and of i) take part too, with their
@@ -549,6 +557,19 @@ def band_average(nb: ti.template(), band: ti.template(), a: ti.template(),
     fluid particles away from the band stay as :func:`start_band_average` set them,
     zero.  ``band`` is the Band of fields the weights read.
     """
+    full, rest = divmod(passes, PASSES_PER_LAUNCH)
+    for count in [PASSES_PER_LAUNCH] * full + ([rest] if rest else []):
+        _band_passes(nb, band, a, b, weights, smooth, along_normal, h, alpha, period_x,
+                     walls, mirror, count)
+
+
+@ti.kernel
+def _band_passes(nb: ti.template(), band: ti.template(), a: ti.template(),
+                 b: ti.template(), weights: ti.template(), smooth: ti.i32,
+                 along_normal: ti.i32, h: float, alpha: float, period_x: float,
+                 walls: ti.math.vec4, mirror: ti.template(), passes: ti.template()):
+    """``passes`` passes of :func:`band_average` in one launch, unrolled at compile
+    time: a into b, then b into a, ..."""
     for p in ti.static(range(passes)):
         src, dst = ti.static((a, b) if p % 2 == 0 else (b, a))
         for t in range(band.size[None]):

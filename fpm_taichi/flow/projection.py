@@ -714,9 +714,9 @@ class Stepper:
         ``Numerics.curvature_filter``); with ``stages`` s > 0, then
         out = (1 + s (1 - B)) F raw, one pass more (``Numerics.curvature_compensation``).
         The weights are set once (``interface.band_weights``); the n passes of a block
-        run in one launch (``interface.band_average`` unrolls them), alternating
-        between two work fields, the same for every band field, so that the kernel is
-        compiled for those two (src, dst) pairs and the counts of passes in use only.
+        run a few to a launch (``interface.band_average``), alternating between two
+        work fields, the same for every band field, so that the kernel is compiled for
+        those two (src, dst) pairs and two counts of passes per launch only.
         ``along_normal`` is 0 (the plain weight) or the weight towards the normal of
         ``interface.band_weights`` (1: |grad c~|, 2: its square;
         ``Numerics.potential_weight``)."""
