@@ -3,8 +3,9 @@
     python benchmarks/step_before_after.py --before REV [--sizes 12,24,48] [--steps 6]
 
 ``REV`` is any git revision of this repository; it is exported with ``git archive``
-into a temporary folder, and the working tree (or ``--after DIR``) is the "after".  Each version steps the
-static drop of ``fpm-taichi bench step --scene laplace`` (radius 0.25, sigma 1,
+into a temporary folder, and the working tree (or ``--after DIR``) is the "after"
+(revisions before v0.10, whose modules were not yet in subpackages, work too).  Each
+version steps the static drop of ``fpm-taichi bench step --scene laplace`` (radius 0.25, sigma 1,
 density ratio 10, mu 0.1; size = particles per radius) in a child process of its own,
 with its own Taichi kernel cache, using only the API both share (``laplace_scene``,
 ``Stepper``, ``step``); the table gives ms/step for both and their ratio.  Not part of
@@ -23,11 +24,17 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 CHILD = """
-import json, sys, time
+import inspect, json, os, sys, time
 import fpm_taichi as ft
 ft.init("cpu", "f64")
-from fpm_taichi.flow.projection import Stepper
-from fpm_taichi.studies.scenes.laplace import laplace_scene
+# the layout by the tree's folders, not by a failed import: an editable install of the
+# other version would answer for a module this tree lacks
+if os.path.isdir(os.path.join(os.path.dirname(ft.__file__), "flow")):
+    from fpm_taichi.flow.projection import Stepper
+    from fpm_taichi.studies.scenes.laplace import laplace_scene
+else:  # the flat layout before v0.10 (issue 10's baseline, 8ce3a21)
+    from fpm_taichi.projection import Stepper
+    from fpm_taichi.scenes.laplace import laplace_scene
 size, steps, warmup = (int(a) for a in sys.argv[1:4])
 st = Stepper(laplace_scene(radius=0.25, sigma=1.0, density_ratio=10.0, viscosity=0.1,
                            dx=0.25 / size))
@@ -38,7 +45,7 @@ start = time.perf_counter()
 for _ in range(steps):
     iterations.append(st.step().solves["pressure"].iterations)
 seconds = time.perf_counter() - start
-print(json.dumps({"package": ft.__file__, "particles": st.n,
+print(json.dumps({"package": inspect.getfile(Stepper), "particles": st.n,
                   "ms_per_step": 1e3 * seconds / steps,
                   "pressure_iterations": sum(iterations) / steps}))
 """

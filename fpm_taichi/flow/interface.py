@@ -559,15 +559,15 @@ def band_average(nb, band, a, b, weights, smooth: int, along_normal: int, h: flo
     """
     full, rest = divmod(passes, PASSES_PER_LAUNCH)
     for count in [PASSES_PER_LAUNCH] * full + ([rest] if rest else []):
-        _band_passes(nb, band, a, b, weights, smooth, along_normal, h, alpha, period_x,
-                     walls, mirror, count)
+        band_pass_launch(nb, band, a, b, weights, smooth, along_normal, h, alpha,
+                         period_x, walls, mirror, count)
 
 
 @ti.kernel
-def _band_passes(nb: ti.template(), band: ti.template(), a: ti.template(),
-                 b: ti.template(), weights: ti.template(), smooth: ti.i32,
-                 along_normal: ti.i32, h: float, alpha: float, period_x: float,
-                 walls: ti.math.vec4, mirror: ti.template(), passes: ti.template()):
+def band_pass_launch(nb: ti.template(), band: ti.template(), a: ti.template(),
+                     b: ti.template(), weights: ti.template(), smooth: ti.i32,
+                     along_normal: ti.i32, h: float, alpha: float, period_x: float,
+                     walls: ti.math.vec4, mirror: ti.template(), passes: ti.template()):
     """``passes`` passes of :func:`band_average` in one launch, unrolled at compile
     time: a into b, then b into a, ..."""
     for p in ti.static(range(passes)):
