@@ -5,11 +5,12 @@
 ``REV`` is any git revision of this repository; it is exported with ``git archive``
 into a temporary folder, and the working tree (or ``--after DIR``) is the "after"
 (revisions before v0.10, whose modules were not yet in subpackages, work too).  Each
-version steps the static drop of ``fpm-taichi bench step --scene laplace`` (radius 0.25, sigma 1,
-density ratio 10, mu 0.1; size = particles per radius) in a child process of its own,
-with its own Taichi kernel cache, using only the API both share (``laplace_scene``,
-``Stepper``, ``step``); the table gives ms/step for both and their ratio.  Not part of
-the package: the step benchmark itself is ``fpm-taichi bench step``.
+version steps the static drop of ``fpm-taichi bench step --scene laplace`` (radius
+0.25, sigma 1, density ratio 10, mu 0.1; size = particles per radius) in a child
+process of its own, with its own Taichi kernel cache, using only the API both share
+(``laplace_scene``, ``Stepper``, ``step``); the table gives ms/step for both and their
+ratio.  Not part of the package: the step benchmark itself is ``fpm-taichi bench
+step``.
 """
 
 import argparse

@@ -526,11 +526,12 @@ def _band_value(nb: ti.template(), i, band: ti.template(), values: ti.template()
     return value
 
 
-# passes of a band average per kernel launch (band_average): the passes of a launch are
-# unrolled at compile time, and unrolling costs compile time superlinearly (measured, the
-# 2-core VM: 1 pass 0.15 s, 6 passes 1.1 s, 12 passes 5.6 s, 30 passes 19.6 s), while a
-# launch of 6 passes runs as fast per pass as one of 30 (docs/benchmarks.md, "The band
-# average's passes in launches of six")
+# passes of a band average per kernel launch (band_average), an even number: the passes
+# of a launch are unrolled at compile time, and the compilation grows faster than their
+# count (the 2-core VM, mirror walls: 1 pass 0.17 s, 6 passes 1.1 s, 12 passes 3.9 s,
+# 30 passes 19.9 s), while a launch of 6 passes runs as fast per pass as one of 30
+# (benchmarks/band_pass_launches.py; docs/benchmarks.md, "The band average's passes in
+# launches of six")
 PASSES_PER_LAUNCH = 6
 
 
@@ -541,8 +542,8 @@ def band_average(nb, band, a, b, weights, smooth: int, along_normal: int, h: flo
     into ``b``, the next from ``b`` into ``a``, and so on; the result is in ``b`` after
     an odd number of passes, in ``a`` after an even one.  The band field (curvature,
     potential) starts in ``a``.  The passes run :data:`PASSES_PER_LAUNCH` to a launch
-    (each launch an even number of them, so each starts from ``a``), the rest in one
-    launch: the kernel is compiled for those two counts only.
+    (an even number, so that every launch starts from ``a``) and the rest in one more:
+    the kernel is compiled for those two counts only.
 
     Wall particles take no part: their zero would pull the band's values towards zero
     near every wall, more with every pass.  With ``mirror`` (compile-time), within h of
