@@ -40,9 +40,7 @@ def main(argv=None):
         in_step = {interface.PASSES_PER_LAUNCH, 12 % interface.PASSES_PER_LAUNCH}
         s, f = stepper.state, stepper.fields
         nb = stepper.neighbors.neighborhood(s.x, s.kind)
-        weights = interface.BandWeights(stepper._band_slots.field(),
-                                        stepper._band_index.field(), f.band_count,
-                                        f.band_own, f.band_total)
+        weights = stepper._band_weight_fields()
 
         def launch(k):
             interface.band_pass_launch(nb, stepper._band, f.band_work, f.scratch, weights,

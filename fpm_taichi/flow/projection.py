@@ -723,8 +723,7 @@ class Stepper:
         s, f = self.state, self.fields
         nb = self.neighbors.neighborhood(s.x, s.kind)
         band = self._band
-        weights = interface.BandWeights(self._band_slots.field(), self._band_index.field(),
-                                        f.band_count, f.band_own, f.band_total)
+        weights = self._band_weight_fields()
         interface.band_weights(nb, s.n, band, weights, int(along_normal), self.h,
                                self.alpha, self.period, *self._mirror)
         passes = passes if smooth else 1
@@ -740,6 +739,13 @@ class Stepper:
             self._band_passes(nb, band, weights, f.band_work, f.scratch, smooth,
                               along_normal, 1)
             vectors.scale_add(out, 1.0 + stages, f.scratch, -float(stages), s.n)
+
+    def _band_weight_fields(self) -> interface.BandWeights:
+        """The fields of the band averages' weights (the slot tables' current fields:
+        they are reallocated when the neighbour table grows)."""
+        f = self.fields
+        return interface.BandWeights(self._band_slots.field(), self._band_index.field(),
+                                     f.band_count, f.band_own, f.band_total)
 
     def _band_passes(self, nb, band, weights, src, dst, smooth, along_normal, passes):
         interface.band_average(nb, band, src, dst, weights, int(smooth),
