@@ -12,14 +12,16 @@ step, (I - beta) psi = c with its rank-one null-space term, is copied to SciPy
 * PyAMG smoothed aggregation built on the FPM matrix itself (``symmetry=
   "nonsymmetric"``), as the preconditioner of SciPy's restarted GMRES;
 * PyAMG smoothed aggregation built on a symmetric proxy: the graph Laplacian
-  L = D - W of the neighbour pairs, w_ij = exp(-alpha r^2 / h^2) / r^2
-  symmetrised, D its degrees (times 1 + 1e-6, so that L is definite)
-  (:func:`fpm_taichi.engine.multigrid.proxy_laplacian`).  Since the FPM rows have unit
-  diagonal and rows that sum to zero, I - beta ~ D^-1 L, and the preconditioner is
-  M^-1 r = L^-1 (D r), one V-cycle for L^-1.  Two proxies: every pair of the stencil
-  (r < h), and the nearest ring (r < 1.5 dx) that the package uses;
-* the package's own multigrid preconditioner (the ring proxy, its V-cycle on the
-  device) inside its BiCGSTAB, from a zero start like the others.
+  L = D - W of near pairs, w_ij = exp(-alpha r^2 / h^2) / r^2 (times
+  2 / (rho_i + rho_j) in the package's proxy) symmetrised, D its degrees (times
+  1 + 1e-6, so that L is definite) (:func:`fpm_taichi.engine.multigrid.proxy_laplacian`).
+  Since the FPM rows have unit diagonal and rows that sum to zero, I - beta ~ D^-1 L,
+  and the preconditioner is M^-1 r = L^-1 (D r), one V-cycle for L^-1.  Three graphs:
+  every pair of the stencil (r < h); the nearest ring (r < 1.5 dx) for every particle,
+  the package's graph up to v0.25; the package's graph since v0.26 (a fluid particle's
+  nearest in each of 8 sectors, a wall particle's ring) with the density weights;
+* the package's own multigrid preconditioner (its proxy, its V-cycle on the device)
+  inside its BiCGSTAB, from a zero start like the others.
 
 It prints setup time, time per V-cycle, iterations and solve time for each, with the
 machine; docs/benchmarks.md has the measured table.
@@ -74,32 +76,36 @@ def _gmres(system, preconditioner):
     return calls[0], seconds, residual
 
 
-def _proxy_laplacian(system, radius):
+def _proxy_laplacian(system, ring, sector_from, weighted):
+    """The proxy on the drop's pairs: a particle from ``sector_from`` on takes its
+    nearest in each sector, one below it its pairs closer than ``ring``; with the
+    density weights if ``weighted``."""
     from fpm_taichi.engine.multigrid import proxy_laplacian
 
     st = system["stepper"]
     A = st.pressure.matrix()
+    rho = st.fields.rho.to_numpy()[:A.n] if weighted else None
     return proxy_laplacian(A.index.to_numpy(), A.count.to_numpy(), A.start.to_numpy(),
-                           system["x"], A.n, radius, system["h"], system["alpha"],
-                           st.neighbors.box.period)
+                           system["x"], A.n, system["h"], system["alpha"],
+                           st.neighbors.box.period, ring, sector_from, rho)
 
 
 def _package_row(system):
     from fpm_taichi.engine.multigrid import ProxyMultigrid
-    from fpm_taichi.flow.projection import MULTIGRID_CHECK_EVERY, MULTIGRID_RADIUS
+    from fpm_taichi.flow.projection import MULTIGRID_CHECK_EVERY, MULTIGRID_WALL_RING
 
     st, es = system["stepper"], system["stepper"].pressure
-    mg = ProxyMultigrid(st.capacity, MULTIGRID_RADIUS * system["dx"], system["h"],
-                        system["alpha"], st.neighbors.box.period)
+    mg = ProxyMultigrid(st.capacity, MULTIGRID_WALL_RING * system["dx"], system["h"],
+                        system["alpha"], st.neighbors.box.period, st.n_walls)
     for _ in range(2):  # the second build and solve: kernels compiled
         mg.invalidate()
         start = time.perf_counter()
-        mg.prepare(es.matrix(), st.state.x)
+        mg.prepare(es.matrix(), st.state.x, st.fields.rho)
         setup_s = time.perf_counter() - start
         es.psi.fill(0.0)
         info = es.solve(rtol=system["rtol"], preconditioner=mg,
                         check_every=MULTIGRID_CHECK_EVERY)
-    print(f"  package multigrid (ring proxy, device V-cycle) in BiCGSTAB: levels "
+    print(f"  package multigrid (its proxy, device V-cycle) in BiCGSTAB: levels "
           f"{mg.level_sizes}, setup {1e3 * setup_s:.0f} ms, iterations {info.iterations}, "
           f"solve {1e3 * info.seconds:.0f} ms, residual {info.residual:.1e}")
 
@@ -141,9 +147,13 @@ def main(argv=None):
         start = time.perf_counter()
         direct = pyamg.smoothed_aggregation_solver(system["A"], symmetry="nonsymmetric")
         _amg_row("SA on the FPM matrix", direct, time.perf_counter() - start, system)
-        for name, radius in (("every stencil pair", system["h"]),
-                             ("the nearest ring", 1.5 * system["dx"])):
-            L, degree = _proxy_laplacian(system, radius)
+        n = system["A"].shape[0]
+        for name, ring, sector_from, weighted in (
+                ("every stencil pair", system["h"], n, False),
+                ("the nearest ring", 1.5 * system["dx"], n, False),
+                ("the package's graph, density-weighted", 1.5 * system["dx"],
+                 system["stepper"].n_walls, True)):
+            L, degree = _proxy_laplacian(system, ring, sector_from, weighted)
             start = time.perf_counter()
             proxy = pyamg.smoothed_aggregation_solver(L, symmetry="symmetric")
             _amg_row(f"SA on the proxy Laplacian of {name}", proxy,

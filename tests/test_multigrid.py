@@ -1,8 +1,10 @@
 """The multigrid preconditioner of the pressure solve (fpm_taichi.engine.multigrid).
 
 * the graph Laplacian: symmetric, its rows summing to the 1e-6 shift, on the lattice
-  the ring r <= sqrt(2) dx, the periodic seam joined like the interior, a particle far
-  from the others joined to its whole stencil;
+  the ring r <= sqrt(2) dx with its weights, the periodic seam joined like the
+  interior; a cloud stretched across the ring joined in every direction (the ring
+  alone leaves a chain per column); wall particles joined within their ring only, one
+  far from the others to its whole stencil; the density weights;
 * the device V-cycle against a NumPy transcription of the module doc's cycle on the
   same hierarchy, and after follow() (a particle merged away, one inserted);
 * the pressure systems of the static drop: multigrid-preconditioned BiCGSTAB reaches
@@ -25,6 +27,7 @@ import pytest
 pytest.importorskip("pyamg")
 
 from fpm_taichi.engine import multigrid  # noqa: E402
+from fpm_taichi.flow.projection import MULTIGRID_WALL_RING  # noqa: E402
 from fpm_taichi.flow.scene import MULTIGRID_ABOVE, pressure_preconditioner  # noqa: E402
 
 
@@ -58,22 +61,33 @@ def _all_pairs_table(x, reach, periodic=True):
     return index, count, start, period
 
 
+def _proxy(x, index, count, start, period, sector_from=0, ring=1.5, rho=None):
+    """The proxy Laplacian with the tests' h = 3 and alpha = 6.25."""
+    return multigrid.proxy_laplacian(index, count, start, x, len(x), 3.0, 6.25, period,
+                                     ring, sector_from, rho)
+
+
 def test_the_graph_laplacian_is_symmetric_with_rows_summing_to_the_shift():
     x = _lattice(12)
     index, count, start, period = _all_pairs_table(x, 3.0)
-    L, degree = multigrid.proxy_laplacian(index, count, start, x, len(x), 1.5, 3.0, 6.25,
-                                          period)
+    L, degree = _proxy(x, index, count, start, period)
     assert abs(L - L.T).max() == 0.0
     # L 1 = D 1 - W 1: a difference of terms 1e6 times larger, so relative rounding
     # of about 1e6 eps
     np.testing.assert_allclose(L @ np.ones(len(x)),
                                degree * multigrid.DIAGONAL_SHIFT / (1 + multigrid.DIAGONAL_SHIFT),
                                rtol=1e-8)
-    # inside the lattice: the ring r <= sqrt(2) (radius 1.5), joined both ways
+    # inside the lattice the nearest in each sector is the ring r <= sqrt(2), joined
+    # both ways, with the weights exp(-alpha r^2 / h^2) / r^2
     dense = L.toarray()
     inner = 5 * 12 + 5
-    ring = np.flatnonzero(np.hypot(*(x - x[inner]).T) < 1.5)
+    r = np.hypot(*(x - x[inner]).T)
+    ring = np.flatnonzero(r < 1.5)
     np.testing.assert_array_equal(np.flatnonzero(dense[inner]), ring)
+    others = ring[ring != inner]
+    np.testing.assert_allclose(-dense[inner, others],
+                               np.exp(-6.25 * r[others] ** 2 / 9.0) / r[others] ** 2,
+                               rtol=1e-14)
     # periodic in x: every column of the lattice (fixed x) is joined like every other,
     # the seam's too
     per_row = (np.diff(L.indptr) - 1).reshape(12, 12)
@@ -81,17 +95,68 @@ def test_the_graph_laplacian_is_symmetric_with_rows_summing_to_the_shift():
     np.testing.assert_allclose(degree.reshape(12, 12), np.tile(degree.reshape(12, 12)[5],
                                                                 (12, 1)), rtol=1e-12)
     # without the seam the columns at both ends lose the three neighbours across it
-    L_walls, _ = multigrid.proxy_laplacian(index, count, start, x, len(x), 1.5, 3.0, 6.25,
-                                           0.0)
+    L_walls, _ = _proxy(x, index, count, start, 0.0)
     walls = (np.diff(L_walls.indptr) - 1).reshape(12, 12)
     np.testing.assert_array_equal(walls[0], per_row[0] - np.r_[2, [3] * 10, 2])
 
 
-def test_a_particle_without_a_neighbour_in_reach_is_joined_to_its_whole_stencil():
+def test_a_cloud_stretched_across_the_ring_stays_joined_in_every_direction():
+    """Columns 1.6 apart of particles 0.6 apart (the rising bubble's cloud beside its
+    side walls at t = 1, in dx): the ring r < 1.5 joins each column only to itself, a
+    chain per column; the nearest in each sector joins every particle to the columns
+    beside it, and the graph is one piece."""
+    from scipy.sparse.csgraph import connected_components
+
+    gx, gy = np.arange(8) * 1.6, np.arange(20) * 0.6
+    x = np.stack(np.meshgrid(gx, gy, indexing="ij"), axis=-1).reshape(-1, 2)
+    index, count, start, _ = _all_pairs_table(x, 3.0, periodic=False)
+    ring_only, _ = _proxy(x, index, count, start, 0.0, sector_from=len(x))
+    assert connected_components(ring_only, directed=False)[0] == len(gx)
+    L, _ = _proxy(x, index, count, start, 0.0)
+    assert connected_components(L, directed=False)[0] == 1
+    dense = L.toarray()
+    inner = 3 * len(gy) + 10  # column 3, row 10
+    for step in (-1, 1):  # the particles 1.6 to the left and to the right
+        assert dense[inner, inner + step * len(gy)] < 0
+
+
+def test_wall_particles_are_joined_within_the_ring_only():
+    """Walls first: a row of wall particles 1.58 below a lattice, offset by half a
+    spacing (the static drop's walls): a pair with a wall particle is one closer than
+    the ring, so the wall row is joined to itself but not to the fluid (which the
+    sectors would do), and with a ring of 1.6 it is joined to the fluid too."""
+    fluid = _lattice(8)
+    walls = np.stack([np.arange(8) + 1.0, np.full(8, 0.5 - 1.5)], axis=1)
+    x = np.concatenate([walls, fluid])
+    index, count, start, _ = _all_pairs_table(x, 3.0, periodic=False)
+    L, _ = _proxy(x, index, count, start, 0.0, sector_from=len(walls))
+    dense = L.toarray()
+    assert (dense[:8, 8:] == 0).all() and (dense[8:, :8] == 0).all()
+    assert (np.diag(dense[:8, :8], 1) < 0).all()
+    wider, _ = _proxy(x, index, count, start, 0.0, sector_from=len(walls), ring=1.6)
+    assert (wider.toarray()[:8, 8:] < 0).sum() >= 14  # two fluid particles each, ends one
+
+
+def test_the_density_weight_is_two_over_the_sum_of_the_densities():
+    """The proxy of the variable-density operator div(grad p / rho): each weight times
+    2 / (rho_i + rho_j), the face density the arithmetic mean."""
+    x = _lattice(10)
+    index, count, start, period = _all_pairs_table(x, 3.0)
+    rho = np.where(x[:, 0] < 5.0, 1.0, 10.0)
+    plain, _ = _proxy(x, index, count, start, period)
+    weighted, degree = _proxy(x, index, count, start, period, rho=rho)
+    W0, W1 = (-(M - np.diag(M.diagonal())) for M in (plain.toarray(), weighted.toarray()))
+    face = 2.0 / (rho[:, None] + rho[None, :])
+    np.testing.assert_allclose(W1, W0 * face, rtol=1e-14, atol=0)
+    np.testing.assert_allclose(degree, (1 + multigrid.DIAGONAL_SHIFT) * W1.sum(axis=1),
+                               rtol=1e-14)
+
+
+def test_a_wall_particle_without_a_neighbour_in_its_ring_is_joined_to_its_whole_stencil():
     x = _lattice(6)
     x[0] = (-1.0, -1.0)  # 2.9 from the nearest particles, inside the stencil's reach 3
     index, count, start, _ = _all_pairs_table(x, 3.0, periodic=False)
-    L, _ = multigrid.proxy_laplacian(index, count, start, x, len(x), 1.5, 3.0, 6.25, 0.0)
+    L, _ = _proxy(x, index, count, start, 0.0, sector_from=1)  # particle 0 a wall
     per_row = np.diff(L.indptr) - 1
     assert count[0] >= 1 and per_row[0] == count[0]  # every stencil neighbour
     reached = index[start[0]:start[0] + count[0]]
@@ -100,7 +165,7 @@ def test_a_particle_without_a_neighbour_in_reach_is_joined_to_its_whole_stencil(
     x[0] = (100.0, 100.0)  # a particle with an empty stencil is an error
     index, count, start, _ = _all_pairs_table(x, 3.0, periodic=False)
     with pytest.raises(ValueError, match="particle 0 has no neighbour"):
-        multigrid.proxy_laplacian(index, count, start, x, len(x), 1.5, 3.0, 6.25, 0.0)
+        _proxy(x, index, count, start, 0.0, sector_from=1)
 
 
 def _numpy_cycle(levels, coarse, scale, r):
@@ -131,10 +196,13 @@ def drop_system():
 
 
 def _prepared(scene, stepper):
+    """A preconditioner for the stepper's pressure system, built as the stepper builds
+    its own (walls first, the density weights)."""
     es = stepper.pressure
-    mg = multigrid.ProxyMultigrid(stepper.capacity, 1.5 * scene.dx, scene.h,
-                                  scene.numerics.alpha, stepper.neighbors.box.period)
-    mg.prepare(es.matrix(), stepper.state.x)
+    mg = multigrid.ProxyMultigrid(stepper.capacity, MULTIGRID_WALL_RING * scene.dx,
+                                  scene.h, scene.numerics.alpha,
+                                  stepper.neighbors.box.period, stepper.n_walls)
+    mg.prepare(es.matrix(), stepper.state.x, stepper.fields.rho)
     return mg
 
 
@@ -144,8 +212,9 @@ def _host_hierarchy(scene, stepper):
     A, n = stepper.pressure.matrix(), stepper.n
     L, degree = multigrid.proxy_laplacian(A.index.to_numpy(), A.count.to_numpy(),
                                           A.start.to_numpy(), stepper.state.x.to_numpy()[:n],
-                                          n, 1.5 * scene.dx, scene.h, scene.numerics.alpha,
-                                          0.0)
+                                          n, scene.h, scene.numerics.alpha, 0.0,
+                                          MULTIGRID_WALL_RING * scene.dx, stepper.n_walls,
+                                          stepper.fields.rho.to_numpy()[:n])
     diag = A.diag.to_numpy()[:n]
     return (*multigrid.hierarchy(L), diag, degree / diag)
 
@@ -299,7 +368,7 @@ def test_follow_maps_the_cycle_onto_the_changed_particles(drop_system):
     mg.follow(np.arange(n - 1))
     np.testing.assert_array_equal(mg.built_of, origin[:-1])
     mg.invalidate()
-    mg.prepare(stepper.pressure.matrix(), stepper.state.x)
+    mg.prepare(stepper.pressure.matrix(), stepper.state.x, stepper.fields.rho)
     assert mg.builds == 2 and mg.built_of is None
 
 

@@ -3,24 +3,38 @@
 The FPM pressure matrix A (nonsymmetric, rows that sum to zero) is preconditioned with
 one V-cycle of smoothed-aggregation multigrid built not on A itself, on which it does not
 converge (docs/benchmarks.md), but on a symmetric stand-in with the same smooth modes:
-the graph Laplacian of each particle's nearest neighbours,
+a graph Laplacian of the variable-density operator div(grad q / rho) that A discretises
+(row i scaled by rho_i),
 
-    L = D - W,   w_ij = exp(-alpha r_ij^2 / h^2) / r_ij^2   for r_ij < radius,
+    L = D - W,   w_ij = exp(-alpha r_ij^2 / h^2) / r_ij^2 * 2 / (rho_i + rho_j),
     D = (1 + 1e-6) diag(sum_j w_ij)                         (definite: walls are Neumann),
 
-with W symmetrised, so that A ~ diag(A) D^-1 L and
+on a sparse graph of near pairs (:func:`proxy_pairs`), with W symmetrised, so that
+A ~ diag(A) D^-1 L and
 
     M^-1 r = V(L) (D diag(A)^-1 r),
 
-V(L) one V-cycle for L^-1.  Only the nearest ring enters (``radius`` 1.5 dx: about 8
-neighbours, where a row of A has about 26): a cycle is cheaper, and the aggregates
-coarsen the cloud about 9-fold per level, which measured fewer iterations than the full
-stencil (docs/benchmarks.md, "Multigrid for the pressure solve").  Tried and not kept:
-each particle's 8 nearest instead of a radius.  On the rising bubble at dx = 1/40, whose
-cloud management and the moving interface make irregular, the iterations over its
-first 60 steps grew from 28 to about 40 instead of about 60, but on the static drop at
-R/dx = 48 they were 28 instead of 22 (the same graph inside the lattice: the difference
-is at the walls).
+V(L) one V-cycle for L^-1.  The 1 / r^2 is the finite-difference weight of a second
+difference; 2 / (rho_i + rho_j) the harmonic mean of 1 / rho, the flux form's pair
+coefficient (fpm_taichi.flow.flux_pressure.pair_coefficient).  The graph:
+
+* a fluid particle is joined to its nearest neighbour in each of 8 sectors of 45
+  degrees, centred on the axes and the diagonals: on the lattice that is the ring
+  r <= sqrt(2) dx (8 neighbours, where a row of A has about 26);
+* a wall particle (the walls come first) is joined to the particles closer than its
+  ring, 1.5 dx (Stepper's MULTIGRID_WALL_RING).
+
+Why not fewer, more or other pairs (docs/benchmarks.md, "Multigrid for the pressure
+solve"): the whole stencil coarsens the cloud 30-fold per level and took more
+iterations; the ring r < 1.5 dx for every particle (v0.14 to v0.25) falls apart where
+the flow stretches the cloud: beside the rising bubble's side walls at dx = 1/80 the
+particles stand 1.58 dx apart across and 0.63 dx apart along the wall at t = 1, the
+ring holds only the particles along it, and the graph there is a chain per column that
+knows nothing of the pressure's coupling across (132 iterations at t = 1 against 34 at
+the start; with the sectors 58, with the density weights too 52).  The sectors for
+the walls' pairs as well cost the static drop iterations (24 against 18 at R/dx = 48,
+host GMRES); the density weights take 10 to 21 % off the bubble's iterations and 23 to
+31 % off the drop's.
 
 The hierarchy (aggregates, smoothed prolongators P_l, coarse operators L_{l+1} =
 P_l^T L_l P_l) is built on the host by PyAMG when a solve needed more than
@@ -64,6 +78,7 @@ from .vectors import copy
 
 MAX_COARSE = 300  # unknowns of the coarsest level (solved with a dense inverse)
 DIAGONAL_SHIFT = 1e-6  # D's factor 1 + 1e-6: L definite on a cloud with only walls
+SECTORS = 8  # a fluid particle's graph: its nearest neighbour in each 45-degree sector
 REBUILD_GROWTH = 1.5  # rebuild when a solve takes this many times the first's iterations
 SEED = 20261220  # NumPy's global generator during PyAMG's set-up (module doc)
 
@@ -89,14 +104,20 @@ def _seeded_global_rng(seed: int):
         np.random.set_state(state)
 
 
-def proxy_laplacian(index, count, start, x, n, radius, h, alpha, period):
-    """(L, D diag): the graph Laplacian of the module doc on the pairs (i, j) of the
-    neighbour slots of a compact table (index, count, start) with r < radius (NumPy
-    arrays; ``period`` 0 or the period in x of the minimum-image distance).  A particle
-    with no neighbour that close (a stretched cloud) is joined to every neighbour of its
-    slots instead."""
-    import scipy.sparse as sp
+def proxy_pairs(index, count, start, x, n, period, ring, sector_from):
+    """(i, j, r^2) of the proxy's graph (module doc) among the neighbour slots of a
+    compact table (index, count, start) (NumPy arrays; ``period`` 0 or the period in x
+    of the minimum-image distance):
 
+    * between two particles from ``sector_from`` on (the fluid's): each one's nearest
+      neighbour in each of :data:`SECTORS` sectors of direction, centred on the axes
+      and the diagonals (ties: the first slot);
+    * with a particle below ``sector_from`` (a wall's): every pair closer than
+      ``ring``; a wall particle with no pair that close (and a particle with no pair at
+      all) is joined to every neighbour of its slots instead.
+
+    Each pair appears once per particle that chose it (i, j); the Laplacian
+    symmetrises."""
     i = np.repeat(np.arange(n), count[:n])
     j = index[slot_positions(start[:n], count[:n])].astype(np.int64)
     d = x[j] - x[i]
@@ -104,11 +125,31 @@ def proxy_laplacian(index, count, start, x, n, radius, h, alpha, period):
         d[:, 0] -= period * np.round(d[:, 0] / period)
     r2 = (d ** 2).sum(axis=1)
     other = j != i
-    keep = (r2 < radius ** 2) & other
+    fluid = (i >= sector_from) & (j >= sector_from) & other
+    keep = ~fluid & other & (r2 < ring ** 2)
+    sector = np.floor(np.arctan2(d[:, 1], d[:, 0]) * (SECTORS / (2 * np.pi)) + 0.5)
+    key = np.where(fluid, i * SECTORS + sector.astype(np.int64) % SECTORS, -1)
+    order = np.lexsort((r2, key))  # stable: equal distances keep their slot order
+    nearest = np.ones(len(order), dtype=bool)
+    nearest[1:] = key[order][1:] != key[order][:-1]
+    keep[order[nearest & (key[order] >= 0)]] = True
     isolated = np.bincount(i[keep], minlength=n) == 0
     keep |= other & isolated[i]
-    i, j, r2 = i[keep], j[keep], r2[keep]
-    W = sp.csr_matrix((np.exp(-alpha * r2 / h ** 2) / r2, (i, j)), shape=(n, n))
+    return i[keep], j[keep], r2[keep]
+
+
+def proxy_laplacian(index, count, start, x, n, h, alpha, period, ring, sector_from=0,
+                    rho=None):
+    """(L, D diag): the graph Laplacian of the module doc on the pairs of
+    :func:`proxy_pairs`, with the density weight 2 / (rho_i + rho_j) where ``rho`` (the
+    particles' densities) is given."""
+    import scipy.sparse as sp
+
+    i, j, r2 = proxy_pairs(index, count, start, x, n, period, ring, sector_from)
+    w = np.exp(-alpha * r2 / h ** 2) / r2
+    if rho is not None:
+        w *= 2.0 / (rho[i] + rho[j])
+    W = sp.csr_matrix((w, (i, j)), shape=(n, n))
     W = 0.5 * (W + W.T)
     degree = (1.0 + DIAGONAL_SHIFT) * np.asarray(W.sum(axis=1)).ravel()
     if np.any(degree <= 0):
@@ -248,13 +289,17 @@ class ProxyMultigrid:
     iterations, :meth:`follow` when particle management changed the particles.
     """
 
-    def __init__(self, capacity: int, radius: float, h: float, alpha: float,
-                 period: float = 0.0):
-        if not (radius > 0 and h > 0 and alpha > 0):
-            raise ValueError(f"multigrid: radius, h and alpha must be positive; got "
-                             f"{radius!r}, {h!r}, {alpha!r}")
+    def __init__(self, capacity: int, ring: float, h: float, alpha: float,
+                 period: float = 0.0, n_walls: int = 0):
+        if not (ring > 0 and h > 0 and alpha > 0):
+            raise ValueError(f"multigrid: ring, h and alpha must be positive; got "
+                             f"{ring!r}, {h!r}, {alpha!r}")
+        if not (isinstance(n_walls, (int, np.integer)) and 0 <= n_walls <= capacity):
+            raise ValueError(f"multigrid: n_walls must be an integer in [0, capacity "
+                             f"{capacity}]; got {n_walls!r}")
         self.capacity = int(capacity)
-        self.radius, self.h, self.alpha, self.period = radius, h, alpha, period
+        self.ring, self.h, self.alpha, self.period = ring, h, alpha, period
+        self.n_walls = int(n_walls)  # the wall particles come first (proxy_pairs)
         self._owner = current_owner()  # of the fields allocated at a later build
         self.scale = allocate(float, self.capacity)
         self._sizes = {}  # flat field name -> allocated length
@@ -302,10 +347,10 @@ class ProxyMultigrid:
         elif iterations > REBUILD_GROWTH * self._first_iterations:
             self._stale = True
 
-    def prepare(self, A: SlotMatrix, x):
+    def prepare(self, A: SlotMatrix, x, rho=None):
         """Rebuild the hierarchy for the matrix ``A`` (its neighbour slots and
-        diagonal) and positions ``x`` if it is stale (or A's size is not the
-        particles')."""
+        diagonal), positions ``x`` and densities ``rho`` (a field, or None: no density
+        weight) if it is stale (or A's size is not the particles')."""
         self._diag = A.diag
         if not self._stale and A.n == self.size:
             return
@@ -313,8 +358,10 @@ class ProxyMultigrid:
         if n > self.capacity:
             raise ValueError(f"multigrid: {n} unknowns exceed the capacity {self.capacity}")
         L, degree = proxy_laplacian(A.index.to_numpy(), A.count.to_numpy(),
-                                    A.start.to_numpy(), x.to_numpy()[:n], n, self.radius,
-                                    self.h, self.alpha, self.period)
+                                    A.start.to_numpy(), x.to_numpy()[:n], n, self.h,
+                                    self.alpha, self.period, self.ring,
+                                    min(self.n_walls, n),
+                                    None if rho is None else rho.to_numpy()[:n])
         diag = A.diag.to_numpy()[:n]
         if np.any(diag == 0):
             raise ZeroDivisionError(f"multigrid: row {int(np.flatnonzero(diag == 0)[0])} "

@@ -383,10 +383,11 @@ class StepReport:
 # Laplace drop and the rising bubble, 13 for the bubble in flux form), with a margin for
 # the tables that grow later: runtime.check_room
 FIELD_TREES = 24
-# the multigrid preconditioner's graph joins particles closer than this many dx (the
-# nearest ring, about 8 neighbours: fpm_taichi.engine.multigrid), and its solves check
-# the residual after every iteration (each costs two V-cycles)
-MULTIGRID_RADIUS = 1.5
+# the multigrid preconditioner's graph joins a wall particle to the particles closer
+# than this many dx (its nearest ring; a fluid particle to its nearest in each sector:
+# fpm_taichi.engine.multigrid), and its solves check the residual after every
+# iteration (each costs two V-cycles)
+MULTIGRID_WALL_RING = 1.5
 MULTIGRID_CHECK_EVERY = 1
 FLAT_FILTER = (3.0, -3.0, 1.0)  # kappa^ = 3 B^n kappa - 3 B^2n kappa + B^3n kappa
 
@@ -478,7 +479,8 @@ class Stepper:
         self.pressure = None if self.flux else EllipticSolver(self.neighbors, num.alpha)
         self.pressure_preconditioner = pressure_preconditioner(scene, self.n)
         self.pressure_multigrid = ProxyMultigrid(
-            cap, MULTIGRID_RADIUS * scene.dx, self.h, num.alpha, box.period) \
+            cap, MULTIGRID_WALL_RING * scene.dx, self.h, num.alpha, box.period,
+            self.n_walls) \
             if self.pressure_preconditioner == "multigrid" else None
         self.viscous = [EllipticSolver(self.neighbors, num.alpha,
                                        pde_weight=num.viscous_pde_weight)
@@ -827,7 +829,7 @@ class Stepper:
         solver, multigrid = self.pressure, self.pressure_multigrid
         if multigrid is None:
             return solver.solve(rtol=self.scene.numerics.rtol)
-        multigrid.prepare(solver.matrix(), self.state.x)
+        multigrid.prepare(solver.matrix(), self.state.x, self.fields.rho)
         info = solver.solve(rtol=self.scene.numerics.rtol, preconditioner=multigrid,
                             check_every=MULTIGRID_CHECK_EVERY)
         if first_pass:

@@ -51,11 +51,12 @@ FORCE_WEIGHTS = ("volume", "density")  # Numerics.force_weight
 SEEDINGS = ("lattice", "fitted")  # Numerics.seeding
 PRECONDITIONERS = ("auto", "jacobi", "multigrid")  # Numerics.pressure_preconditioner
 MAX_PRESSURE_PASSES = 4  # Numerics.pressure_passes
-# "auto" takes multigrid from this many particles (docs/benchmarks.md, "Multigrid for the
-# pressure solve": a step of the static drop 1.2-1.5x faster at 37,632 particles, which
-# builds its hierarchy once, 2-2.4x at 148,992); below, Jacobi's serial iterations, and
-# every validation case keeps the algorithm it was validated with
-MULTIGRID_ABOVE = 80_000
+# "auto" takes multigrid from this many particles, where the Krylov iterations leave the
+# serial kernels (krylov.SERIAL_BELOW_CPU) (docs/benchmarks.md, "Multigrid for the
+# pressure solve": since v0.26 the whole rising bubble at 52,160 particles 1.67x
+# faster, a step of Rayleigh-Taylor at 66,816 3.4x, of the static drop at 37,632 1.2x;
+# the rising bubble at 13,280 solves faster with Jacobi's serial iterations)
+MULTIGRID_ABOVE = 40_000
 MAX_PARTICLES = 1e8  # more than one device holds: a dx beyond it is a typing error
 
 
@@ -152,7 +153,8 @@ class Numerics:
         at every ratio (docs/validation.md, "Large density ratios").
     pressure_preconditioner : the pressure solve's preconditioner: "jacobi" (the
         matrix-free default, any size and form), "multigrid" (one V-cycle of smoothed
-        aggregation on the cloud's nearest-neighbour graph Laplacian, set up by PyAMG:
+        aggregation on a density-weighted graph Laplacian of the cloud's nearest
+        neighbours, set up by PyAMG:
         :mod:`fpm_taichi.engine.multigrid`; FPM pressure form only), or "auto":
         multigrid for the FPM form from ``MULTIGRID_ABOVE`` particles when PyAMG is
         installed, Jacobi otherwise.
