@@ -282,7 +282,10 @@ class _Csr(NamedTuple):
 
 
 class ProxyMultigrid:
-    """The preconditioner of the module doc for systems of up to ``capacity`` unknowns.
+    """The preconditioner of the module doc for systems of up to ``capacity`` unknowns,
+    on clouds whose first ``n_walls`` particles are walls (joined to the particles
+    closer than ``ring``; the others to their nearest in each sector: proxy_pairs),
+    ``h``, ``alpha`` and ``period`` those of the neighbour list.
 
     Call :meth:`prepare` before each solve (it rebuilds the hierarchy when due),
     :meth:`apply` inside the Krylov iterations, :meth:`record` with each solve's
