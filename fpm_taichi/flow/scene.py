@@ -54,8 +54,9 @@ MAX_PRESSURE_PASSES = 4  # Numerics.pressure_passes
 # "auto" takes multigrid from this many particles, where the Krylov iterations leave the
 # serial kernels (krylov.SERIAL_BELOW_CPU) (docs/benchmarks.md, "Multigrid for the
 # pressure solve": since v0.26 the whole rising bubble at 52,160 particles 1.67x
-# faster, a step of Rayleigh-Taylor at 66,816 3.4x, of the static drop at 37,632 1.2x;
-# the rising bubble at 13,280 solves faster with Jacobi's serial iterations)
+# faster, a step of Rayleigh-Taylor at 66,816 3.3-3.4x, of the static drop at 37,632
+# 1.3-1.6x; the whole rising bubble at 29,520 particles 1.06x and at 13,280 1.44x
+# faster with Jacobi's serial iterations)
 MULTIGRID_ABOVE = 40_000
 MAX_PARTICLES = 1e8  # more than one device holds: a dx beyond it is a typing error
 
