@@ -91,12 +91,10 @@ def _proxy_laplacian(system, ring, sector_from, weighted):
 
 
 def _package_row(system):
-    from fpm_taichi.engine.multigrid import ProxyMultigrid
-    from fpm_taichi.flow.projection import MULTIGRID_CHECK_EVERY, MULTIGRID_WALL_RING
+    from fpm_taichi.flow.projection import MULTIGRID_CHECK_EVERY
 
     st, es = system["stepper"], system["stepper"].pressure
-    mg = ProxyMultigrid(st.capacity, MULTIGRID_WALL_RING * system["dx"], system["h"],
-                        system["alpha"], st.neighbors.box.period, st.n_walls)
+    mg = st.new_pressure_multigrid()
     for _ in range(2):  # the second build and solve: kernels compiled
         mg.invalidate()
         start = time.perf_counter()

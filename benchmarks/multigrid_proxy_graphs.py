@@ -39,12 +39,7 @@ def _solve(stepper, preconditioner=None):
 
 def _graph_row(stepper, walls_first: int, weighted: bool):
     """(iterations, set-up s, solve s) of the multigrid cycle on one proxy."""
-    from fpm_taichi.engine.multigrid import ProxyMultigrid
-    from fpm_taichi.flow.projection import MULTIGRID_WALL_RING
-
-    scene = stepper.scene
-    mg = ProxyMultigrid(stepper.capacity, MULTIGRID_WALL_RING * scene.dx, scene.h,
-                        scene.numerics.alpha, stepper.neighbors.box.period, walls_first)
+    mg = stepper.new_pressure_multigrid(walls_first)
     for _ in range(2):
         mg.invalidate()
         start = time.perf_counter()

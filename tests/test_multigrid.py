@@ -195,14 +195,11 @@ def drop_system():
     return scene, stepper
 
 
-def _prepared(scene, stepper):
+def _prepared(stepper):
     """A preconditioner for the stepper's pressure system, built as the stepper builds
     its own (walls first, the density weights)."""
-    es = stepper.pressure
-    mg = multigrid.ProxyMultigrid(stepper.capacity, MULTIGRID_WALL_RING * scene.dx,
-                                  scene.h, scene.numerics.alpha,
-                                  stepper.neighbors.box.period, stepper.n_walls)
-    mg.prepare(es.matrix(), stepper.state.x, stepper.fields.rho)
+    mg = stepper.new_pressure_multigrid()
+    mg.prepare(stepper.pressure.matrix(), stepper.state.x, stepper.fields.rho)
     return mg
 
 
@@ -233,7 +230,7 @@ def _applied(mg, stepper, r):
 
 def test_the_device_cycle_is_the_numpy_cycle(drop_system):
     scene, stepper = drop_system
-    mg = _prepared(scene, stepper)
+    mg = _prepared(stepper)
     assert len(mg.level_sizes) >= 2 and mg.level_sizes[-1] <= multigrid.MAX_COARSE
     levels, coarse, sizes, _, scale = _host_hierarchy(scene, stepper)
     assert sizes == mg.level_sizes
@@ -253,7 +250,7 @@ def test_a_build_is_repeatable_and_leaves_numpy_s_generator_alone(drop_system):
     np.random.seed(5)
     outputs = []
     for _ in range(2):
-        mg = _prepared(scene, stepper)
+        mg = _prepared(stepper)
         mg.apply(stepper.pressure.rhs, stepper.pressure.psi, n)
         outputs.append(stepper.pressure.psi.to_numpy()[:n].copy())
     np.testing.assert_array_equal(outputs[0], outputs[1])
@@ -265,7 +262,7 @@ def _solve_both(scene, stepper):
     assembled pressure system, each from a zero start."""
     es = stepper.pressure
     results = []
-    for pre in (None, _prepared(scene, stepper)):
+    for pre in (None, _prepared(stepper)):
         es.psi.fill(0.0)
         info = es.solve(rtol=scene.numerics.rtol, preconditioner=pre,
                         check_every=10 if pre is None else 1)
@@ -351,7 +348,7 @@ def test_a_stepper_with_multigrid_steps_the_drop_as_with_jacobi():
 def test_follow_maps_the_cycle_onto_the_changed_particles(drop_system):
     scene, stepper = drop_system
     n = stepper.n
-    mg = _prepared(scene, stepper)
+    mg = _prepared(stepper)
     levels, coarse, _, diag, scale = _host_hierarchy(scene, stepper)
     # particle 1500 merged away, one inserted at the end: n particles again
     origin = np.concatenate([np.delete(np.arange(n), 1500), [-1]])

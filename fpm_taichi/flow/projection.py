@@ -478,9 +478,7 @@ class Stepper:
             if self.pressure_form == "flux" else None
         self.pressure = None if self.flux else EllipticSolver(self.neighbors, num.alpha)
         self.pressure_preconditioner = pressure_preconditioner(scene, self.n)
-        self.pressure_multigrid = ProxyMultigrid(
-            cap, MULTIGRID_WALL_RING * scene.dx, self.h, num.alpha, box.period,
-            self.n_walls) \
+        self.pressure_multigrid = self.new_pressure_multigrid() \
             if self.pressure_preconditioner == "multigrid" else None
         self.viscous = [EllipticSolver(self.neighbors, num.alpha,
                                        pde_weight=num.viscous_pde_weight)
@@ -822,6 +820,17 @@ class Stepper:
             solver.apply_stencil(self._force_colour[0], f.scratch)
             interface.add_interface_source(s.n, f.coef, f.scratch, solver.rhs)
         self._solves["pressure"] = self._solve_fpm_rows(first_pass=True)
+
+    def new_pressure_multigrid(self, walls_first: int | None = None) -> ProxyMultigrid:
+        """A multigrid preconditioner for this stepper's pressure systems, made as the
+        stepper makes its own: its capacity, h, alpha and period, the first
+        ``walls_first`` particles (default: the walls) joined to the particles closer
+        than MULTIGRID_WALL_RING dx, the others to their nearest in each sector
+        (``walls_first`` = the capacity: every particle within its ring, the graph up
+        to v0.25)."""
+        return ProxyMultigrid(self.capacity, MULTIGRID_WALL_RING * self.scene.dx, self.h,
+                              self.scene.numerics.alpha, self.period,
+                              self.n_walls if walls_first is None else walls_first)
 
     def _solve_fpm_rows(self, first_pass: bool):
         """Solve the assembled FPM pressure system, with the multigrid preconditioner
