@@ -307,6 +307,30 @@ def test_passes_in_launches_of_six_give_what_one_pass_at_a_time_gives():
         assert not np.array_equal(chained[passes], chained[passes - 1]), passes
 
 
+def test_band_passes_on_one_thread_give_the_parallel_passes_values(monkeypatch):
+    """A band smaller than interface.SERIAL_BAND_BELOW_CPU runs its passes on one
+    thread on the CPU (and one of that many members or more in parallel), and the
+    flat filter with its compensation gives the same curvature either way, bit for
+    bit."""
+    from fpm_taichi.flow import interface
+
+    stepper, _ = _mode4_stepper()
+    f, n, band = stepper.fields, stepper.n, stepper._band
+    size = band.size[None]
+    assert stepper._serial_band is True  # interface_fields() listed a small band
+    monkeypatch.setattr(interface, "SERIAL_BAND_BELOW_CPU", size)
+    assert interface.serial_band(band) is False
+    monkeypatch.setattr(interface, "SERIAL_BAND_BELOW_CPU", size + 1)
+    assert interface.serial_band(band) is True
+    kappa = {}
+    for serial in (True, False):
+        stepper._serial_band = serial
+        stepper._band_average(f.kappa_raw, f.kappa, 5, True, False, True, 3)
+        kappa[serial] = f.kappa.to_numpy()[:n]
+    assert np.array_equal(kappa[True], kappa[False])
+    assert np.count_nonzero(kappa[True]) > 0
+
+
 def test_a_band_pass_reads_the_band_neighbours_only_in_their_order():
     """band_weights lists, for each particle near the band, its fluid neighbours that
     have a normal, in the neighbour table's order, from the particle's first slot on

@@ -82,9 +82,11 @@ def fields():
     return out
 
 
-@pytest.fixture(scope="module")
-def solver():
-    return KrylovSolver(CAP)
+@pytest.fixture(scope="module", params=[0, 10 ** 9], ids=["parallel", "serial"])
+def solver(request):
+    """A solver that runs every step on the parallel kernels, or (the CPU's path
+    below SERIAL_BELOW_CPU) its start, iterations and true residual on one thread."""
+    return KrylovSolver(CAP, serial_below=request.param)
 
 
 @pytest.fixture(scope="module")

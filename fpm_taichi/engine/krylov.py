@@ -21,10 +21,12 @@ order, :mod:`fpm_taichi.engine.vectors`):
   it: a BiCGSTAB iteration is two matrix applications and three more kernel launches,
   a CG iteration one and one;
 * **serial**: ``check_every`` whole iterations in one kernel launch whose loops run on
-  one thread.  On the CPU a parallel loop costs a thread-pool dispatch (about 0.1 ms
-  measured on the 2-core machine, whatever its length: docs/benchmarks.md), which
-  dominates below tens of thousands of unknowns; :func:`serial_below` gives the size
-  under which the serial way is used (never on a GPU).
+  one thread, and the steps around them (the Jacobi inverse with ||b||, the start of
+  each cycle, the true residual) one launch each.  On the CPU a parallel loop costs a
+  thread-pool dispatch (about 0.1 ms measured on the 2-core machine, whatever its
+  length: docs/benchmarks.md), which dominates below tens of thousands of unknowns;
+  :func:`serial_below` gives the size under which the serial way is used (never on a
+  GPU).
 
 Stopping rule (one function, :func:`converged`): ||b - A x||_2 <= rtol ||b||_2.  The
 recurrence residual decides when to stop iterating; the true residual is then computed
@@ -258,22 +260,106 @@ def _residual(b: ti.template(), ax: ti.template(), r: ti.template(), n: ti.i32):
         r[i] = b[i] - ax[i]
 
 
+@ti.func
+def _invert_entry(d: ti.template(), inv: ti.template(), i, first_zero: ti.template()):
+    """inv_i = 1 / d_i; a zero d_i gives 1 and lowers first_zero to i."""
+    if d[i] != 0.0:
+        inv[i] = 1.0 / d[i]
+    else:
+        inv[i] = 1.0
+        ti.atomic_min(first_zero[None], i)
+
+
 @ti.kernel
 def _invert(d: ti.template(), inv: ti.template(), n: ti.i32, first_zero: ti.template()):
     for i in range(n):
-        if d[i] != 0.0:
-            inv[i] = 1.0 / d[i]
-        else:
-            inv[i] = 1.0
-            ti.atomic_min(first_zero[None], i)
+        _invert_entry(d, inv, i, first_zero)
 
 
-@ti.kernel
-def _bicg_reset(s: ti.template()):
+@ti.func
+def _invert_serial(d: ti.template(), inv: ti.template(), n, first_zero: ti.template()):
+    for i in range(n):
+        _invert_entry(d, inv, i, first_zero)
+
+
+@ti.func
+def _bicg_reset_scalars(s: ti.template()):
     s[RHO_OLD] = 1.0
     s[ALPHA] = 1.0
     s[OMEGA] = 1.0
     s[FLAG] = 0.0
+
+
+@ti.kernel
+def _bicg_reset(s: ti.template()):
+    _bicg_reset_scalars(s)
+
+
+# ------------------------------------------------------------------ serial starts
+# below serial_below the steps around the iterations (the Jacobi inverse, ||b||, the
+# first and the true residual) run on one thread too: one launch each instead of up to
+# ten, with the parallel kernels' sums in their block order
+@ti.kernel
+def _prepare_serial(A: ti.template(), b: ti.template(), inv: ti.template(), n: ti.i32,
+                    first_zero: ti.template(), s: ti.template()):
+    """On one thread what :func:`_invert` and ||b||^2 into s[BB] compute in parallel."""
+    ti.loop_config(serialize=True)
+    for _ in range(1):
+        _invert_serial(A.diag, inv, n, first_zero)
+        s[BB] = _dot_serial(b, b, n)
+
+
+@ti.func
+def _residual_serial(b: ti.template(), x: ti.template(), ax: ti.template(),
+                     r: ti.template(), n, A: ti.template(), shift, s: ti.template()):
+    """r = b - A x (A x into ``ax``) and s[RR] = ||r||^2, as the parallel kernels
+    compute them (inside a serial loop)."""
+    _matvec_serial(x, ax, n, A, shift)
+    for i in range(n):
+        r[i] = b[i] - ax[i]
+    s[RR] = _dot_serial(r, r, n)
+
+
+@ti.kernel
+def _true_residual_serial(b: ti.template(), x: ti.template(), ax: ti.template(),
+                          r: ti.template(), n: ti.i32, A: ti.template(), shift: float,
+                          s: ti.template()):
+    """r = b - A x and s[RR] = ||r||^2 in one launch on one thread."""
+    ti.loop_config(serialize=True)
+    for _ in range(1):
+        _residual_serial(b, x, ax, r, n, A, shift, s)
+
+
+@ti.kernel
+def _bicg_start_serial(b: ti.template(), x: ti.template(), ax: ti.template(),
+                       w: ti.template(), n: ti.i32, A: ti.template(), shift: float,
+                       s: ti.template()):
+    """BiCGSTAB's start on one thread: r = b - A x, r0 = r, p = v = 0, the scalars
+    reset, s[RR] = ||r||^2 (``w`` the BicgWork)."""
+    ti.loop_config(serialize=True)
+    for _ in range(1):
+        _residual_serial(b, x, ax, w.r, n, A, shift, s)
+        for i in range(n):
+            w.r0[i] = w.r[i]
+            w.p[i] = 0.0
+            w.v[i] = 0.0
+        _bicg_reset_scalars(s)
+
+
+@ti.kernel
+def _cg_start_serial(b: ti.template(), x: ti.template(), ax: ti.template(),
+                     w: ti.template(), n: ti.i32, A: ti.template(), shift: float,
+                     s: ti.template()):
+    """CG's start on one thread: r = b - A x, s[RR] = ||r||^2, then
+    :func:`_cg_start`'s z = M^-1 r, p = z, rz = (r, z) (``w`` the CgWork)."""
+    ti.loop_config(serialize=True)
+    for _ in range(1):
+        _residual_serial(b, x, ax, w.r, n, A, shift, s)
+        s[FLAG] = 0.0
+        for i in range(n):
+            w.z[i] = w.inv[i] * w.r[i]
+            w.p[i] = w.z[i]
+        s[RZ] = _dot_serial(w.r, w.z, n)
 
 
 # ------------------------------------------------------------------ BiCGSTAB steps
@@ -475,24 +561,40 @@ class KrylovSolver:
     # -- helpers ---------------------------------------------------------------------
     def _norm(self, a, n, slot=RR) -> float:
         self.reducer.dot(a, a, n, self.s, slot)
+        return self._read_norm(slot)
+
+    def _read_norm(self, slot=RR) -> float:
+        """sqrt(s[slot]), the square norm a kernel left there."""
         return math.sqrt(max(self.s[slot], 0.0))
 
-    def _jacobi(self, A: SlotMatrix):
-        """inv_diag = 1 / diag(A); a zero diagonal is an error."""
+    def _prepare(self, A: SlotMatrix, b, serial: bool) -> float:
+        """inv_diag = 1 / diag(A) (a zero diagonal is an error), and ||b||; with
+        ``serial`` in one launch on one thread."""
         big = 2**31 - 1
         self._first_zero[None] = big
-        _invert(A.diag, self.inv_diag, A.n, self._first_zero)
+        if serial:
+            _prepare_serial(A.fields, b, self.inv_diag, A.n, self._first_zero, self.s)
+        else:
+            _invert(A.diag, self.inv_diag, A.n, self._first_zero)
+            self.reducer.dot(b, b, A.n, self.s, BB)
         if self._first_zero[None] != big:
             raise ZeroDivisionError(
                 f"Jacobi preconditioner: row {self._first_zero[None]} has a zero diagonal")
+        return self._read_norm(BB)
 
     def _apply(self, A, x, y):
         matvec(A, x, y, self.reducer)
 
-    def _true_residual(self, A, b, x, b_norm):
-        self._apply(A, x, self.tmp)
-        _residual(b, self.tmp, self.r, A.n)
-        return self._norm(self.r, A.n) / b_norm if b_norm > 0 else self._norm(self.r, A.n)
+    def _true_residual(self, A, b, x, b_norm, serial):
+        """||b - A x|| / ||b|| (||b - A x|| if b = 0), leaving r = b - A x."""
+        if serial:
+            _true_residual_serial(b, x, self.tmp, self.r, A.n, A.fields, A.shift, self.s)
+        else:
+            self._apply(A, x, self.tmp)
+            _residual(b, self.tmp, self.r, A.n)
+            self.reducer.dot(self.r, self.r, A.n, self.s, RR)
+        norm = self._read_norm()
+        return norm / b_norm if b_norm > 0 else norm
 
     def is_serial(self, n: int, preconditioned: bool = False) -> bool:
         """Whether a system of n unknowns runs the serial iterations (never with a
@@ -524,8 +626,8 @@ class KrylovSolver:
         if maxiter < 1:
             raise ValueError(f"maxiter must be >= 1; got {maxiter!r}")
         start = time.perf_counter()
-        self._jacobi(A)
-        b_norm = self._norm(b, A.n, BB)
+        serial = self.is_serial(A.n, preconditioner is not None)
+        b_norm = self._prepare(A, b, serial)
         if b_norm == 0.0:
             fill(x, 0.0, A.n)
             return SolveInfo(method, True, 0, 0.0, "converged", 0,
@@ -534,9 +636,10 @@ class KrylovSolver:
             if method == "bicgstab" else self._cg_cycle
         iterations, restarts = 0, 0
         while True:
-            used, reason = iterate(A, b, x, b_norm, rtol, maxiter - iterations, check_every)
+            used, reason = iterate(A, b, x, b_norm, rtol, maxiter - iterations, check_every,
+                                   serial)
             iterations += used
-            residual = self._true_residual(A, b, x, b_norm)
+            residual = self._true_residual(A, b, x, b_norm, serial)
             if converged(residual * b_norm, b_norm, rtol):
                 reason = "converged"
                 break
@@ -559,11 +662,11 @@ class KrylovSolver:
             return "breakdown"
         return None
 
-    def _iterate(self, A, budget, check_every, b_norm, rtol, initial, parallel_step,
-                 serial_block, preconditioned=False):
+    def _iterate(self, budget, check_every, b_norm, rtol, initial, parallel_step,
+                 serial_block, serial):
         """Run up to ``budget`` iterations, checking every ``check_every`` (and at the
-        last): one parallel iteration at a time, or serial blocks of ``check_every``."""
-        serial = self.is_serial(A.n, preconditioned)
+        last): one parallel iteration at a time, or with ``serial`` serial blocks of
+        ``check_every``."""
         it = 0
         while it < budget:
             block = min(check_every - it % check_every, budget - it)
@@ -579,16 +682,20 @@ class KrylovSolver:
         return budget, "max_iterations"
 
     # -- BiCGSTAB --------------------------------------------------------------------
-    def _bicgstab_cycle(self, A, b, x, b_norm, rtol, budget, check_every,
+    def _bicgstab_cycle(self, A, b, x, b_norm, rtol, budget, check_every, serial,
                         preconditioner=None):
         n, s, part = A.n, self.s, self.reducer.partial
-        self._apply(A, x, self.tmp)
-        _residual(b, self.tmp, self.r, n)
-        copy(self.r, self.r0, n)
-        fill(self.p, 0.0, n)
-        fill(self.v, 0.0, n)
-        _bicg_reset(s)
-        initial = self._norm(self.r, n)
+        if serial:
+            _bicg_start_serial(b, x, self.tmp, self.bicg_work, n, A.fields, A.shift, s)
+        else:
+            self._apply(A, x, self.tmp)
+            _residual(b, self.tmp, self.r, n)
+            copy(self.r, self.r0, n)
+            fill(self.p, 0.0, n)
+            fill(self.v, 0.0, n)
+            _bicg_reset(s)
+            self.reducer.dot(self.r, self.r, n, s, RR)
+        initial = self._read_norm()
         if converged(initial, b_norm, rtol):
             return 0, "converged"
 
@@ -608,18 +715,24 @@ class KrylovSolver:
         def serial_block(iterations):
             _bicg_serial(iterations, self.bicg_work, x, n, A.fields, A.shift, s)
 
-        return self._iterate(A, budget, check_every, b_norm, rtol, initial, parallel_step,
-                             serial_block, preconditioner is not None)
+        return self._iterate(budget, check_every, b_norm, rtol, initial, parallel_step,
+                             serial_block, serial)
 
     # -- CG --------------------------------------------------------------------------
-    def _cg_cycle(self, A, b, x, b_norm, rtol, budget, check_every):
+    def _cg_cycle(self, A, b, x, b_norm, rtol, budget, check_every, serial):
         n, s, part = A.n, self.s, self.reducer.partial
-        self._apply(A, x, self.tmp)
-        _residual(b, self.tmp, self.r, n)
-        initial = self._norm(self.r, n)
-        if converged(initial, b_norm, rtol):
-            return 0, "converged"
-        _cg_start(self.r, self.shat, self.p, self.inv_diag, n, part, s)
+        if serial:  # _cg_start's work too, which a converged start does not read
+            _cg_start_serial(b, x, self.tmp, self.cg_work, n, A.fields, A.shift, s)
+            initial = self._read_norm()
+            if converged(initial, b_norm, rtol):
+                return 0, "converged"
+        else:
+            self._apply(A, x, self.tmp)
+            _residual(b, self.tmp, self.r, n)
+            initial = self._norm(self.r, n)
+            if converged(initial, b_norm, rtol):
+                return 0, "converged"
+            _cg_start(self.r, self.shat, self.p, self.inv_diag, n, part, s)
 
         def parallel_step():
             self._apply(A, self.p, self.v)
@@ -628,5 +741,5 @@ class KrylovSolver:
         def serial_block(iterations):
             _cg_serial(iterations, self.cg_work, x, n, A.fields, A.shift, s)
 
-        return self._iterate(A, budget, check_every, b_norm, rtol, initial, parallel_step,
-                             serial_block)
+        return self._iterate(budget, check_every, b_norm, rtol, initial, parallel_step,
+                             serial_block, serial)

@@ -32,6 +32,7 @@ from typing import NamedTuple
 
 import taichi as ti
 
+from ..engine import runtime
 from ..engine.domain import (NO_WALLS, displacement, image_allowed, images_near,
                              mirror_image, mirror_point, reflect, wall_distance)
 from ..engine.lsq import (cholesky_solve, factor, moment, neighbour_or_self, shepard_weight,
@@ -533,10 +534,27 @@ def _band_value(nb: ti.template(), i, band: ti.template(), values: ti.template()
 # (benchmarks/band_pass_launches.py; docs/benchmarks.md, "The band average's passes in
 # launches of six")
 PASSES_PER_LAUNCH = 6
+# a band of fewer members than this runs each pass on one thread on the CPU: on the
+# 2-core VM, launches of 6 passes, ms per pass in parallel / on one thread: 916
+# members 0.115 / 0.037, 1,860 0.11 / 0.03-0.06, 3,724 0.19-0.20 / 0.10, 7,428
+# 0.19-0.28 / 0.20-0.21, 11,148 0.27-0.41 / 0.28-0.32, 14,836 0.34-0.45 / 0.29-0.48
+# (benchmarks/band_pass_launches.py --serial-sizes; docs/benchmarks.md, "The band
+# passes on one thread")
+SERIAL_BAND_BELOW_CPU = 8_000
+
+
+def serial_band(band) -> bool:
+    """Whether the passes over ``band`` (a Band that :func:`mark_band` has listed) run
+    on one thread: on the CPU below :data:`SERIAL_BAND_BELOW_CPU` members, never on a
+    GPU (where its size is not read back)."""
+    info = runtime.current()
+    return info is not None and info.arch == "cpu" \
+        and band.size[None] < SERIAL_BAND_BELOW_CPU
 
 
 def band_average(nb, band, a, b, weights, smooth: int, along_normal: int, h: float,
-                 alpha: float, period_x: float, walls, mirror, passes: int):
+                 alpha: float, period_x: float, walls, mirror, passes: int,
+                 serial: bool = False):
     """``passes`` passes a^_i = sum_j W_ij a_j / sum_j W_ij over the fluid neighbours j
     (and i) that have a normal, with the weights of :func:`band_weights`, from ``a``
     into ``b``, the next from ``b`` into ``a``, and so on; the result is in ``b`` after
@@ -556,23 +574,28 @@ def band_average(nb, band, a, b, weights, smooth: int, along_normal: int, h: flo
     stencil sees the interface has a value.  A pass visits the band's particles only
     (``band.members``, :func:`mark_band`): the entries of the wall particles and of the
     fluid particles away from the band stay as :func:`start_band_average` set them,
-    zero.  ``band`` is the Band of fields the weights read.
+    zero.  ``band`` is the Band of fields the weights read.  With ``serial`` each
+    pass's loop runs on one thread (:func:`serial_band` says when), the same values.
     """
     full, rest = divmod(passes, PASSES_PER_LAUNCH)
     for count in [PASSES_PER_LAUNCH] * full + ([rest] if rest else []):
         band_pass_launch(nb, band, a, b, weights, smooth, along_normal, h, alpha,
-                         period_x, walls, mirror, count)
+                         period_x, walls, mirror, count, serial)
 
 
 @ti.kernel
 def band_pass_launch(nb: ti.template(), band: ti.template(), a: ti.template(),
                      b: ti.template(), weights: ti.template(), smooth: ti.i32,
                      along_normal: ti.i32, h: float, alpha: float, period_x: float,
-                     walls: ti.math.vec4, mirror: ti.template(), passes: ti.template()):
+                     walls: ti.math.vec4, mirror: ti.template(), passes: ti.template(),
+                     serial: ti.template()):
     """``passes`` passes of :func:`band_average` in one launch, unrolled at compile
-    time: a into b, then b into a, ..."""
+    time: a into b, then b into a, ...; each pass's loop on one thread if ``serial``
+    (compile-time; the same values, bit for bit: a pass writes each dst_i from src
+    alone)."""
     for p in ti.static(range(passes)):
         src, dst = ti.static((a, b) if p % 2 == 0 else (b, a))
+        ti.loop_config(serialize=serial)
         for t in range(band.size[None]):
             i = band.members[t]
             dst[i] = _band_value(nb, i, band, src, weights, smooth, along_normal, h,

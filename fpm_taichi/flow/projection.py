@@ -469,6 +469,7 @@ class Stepper:
         self.fields = f = _Fields(cap)
         self._band = interface.Band(f.has_normal, f.near_band, f.grad_c, f.normal,
                                     f.band_members, f.band_size)
+        self._serial_band = False  # interface.serial_band, set with the band's list
         # interface.BandWeights: the band neighbours' weights and indices
         self._band_slots = SlotTable(self.neighbors, float)
         self._band_index = SlotTable(self.neighbors, ti.i32)
@@ -686,6 +687,7 @@ class Stepper:
                           self.h, self.alpha, self.period, self.rcond_min, *self._mirror,
                           f.normal, f.has_normal)
         interface.mark_band(nb, s.n, self._band)
+        self._serial_band = interface.serial_band(self._band)
         if feat.surface_tension:
             interface.curvature(nb, s.n, f.normal, f.has_normal, f.kappa_raw, self.h,
                                 self.alpha, self.period, self.rcond_min, *self._mirror)
@@ -750,7 +752,7 @@ class Stepper:
     def _band_passes(self, nb, band, weights, src, dst, smooth, along_normal, passes):
         interface.band_average(nb, band, src, dst, weights, int(smooth),
                                int(along_normal), self.h, self.alpha, self.period,
-                               *self._mirror, passes)
+                               *self._mirror, passes, self._serial_band)
 
     def _body_force(self):
         s, f = self.state, self.fields
