@@ -413,9 +413,11 @@ def test_set_radius_then_rebuild(state, nl, h):
     nl.set_radius(H)
 
 
-def test_the_blocked_prefix_sum_matches_numpy_across_block_edges():
+@pytest.mark.parametrize("serial", [False, True])
+def test_the_blocked_prefix_sum_matches_numpy_across_block_edges(serial):
     """exclusive_scan (the cells' and the table's starts) on counts of every size around
-    the block edges: the last block filled partly or wholly."""
+    the block edges: the last block filled partly or wholly; its loops in parallel or
+    on one thread."""
     import taichi as ti
 
     from fpm_taichi.engine.neighbors import SCAN_BLOCK, exclusive_scan, scan_blocks
@@ -428,6 +430,31 @@ def test_the_blocked_prefix_sum_matches_numpy_across_block_edges():
     counts.from_numpy(values)
     for n in (0, 1, SCAN_BLOCK - 1, SCAN_BLOCK, SCAN_BLOCK + 1, 3 * SCAN_BLOCK, top):
         starts.fill(-1)
-        exclusive_scan(counts, starts, blocks, n)
+        exclusive_scan(counts, starts, blocks, n, serial)
         want = np.concatenate([[0], np.cumsum(values[:n])])
         np.testing.assert_array_equal(starts.to_numpy()[:n + 1], want)
+
+
+def test_binning_on_one_thread_gives_the_parallel_table(state, nl):
+    """CellGrid.bin on one thread (the CPU's way below SERIAL_CELLS_BELOW_CPU) and in
+    parallel give the same cells, starts and members, each cell's members sorted by
+    index, on a random cloud of many particles a cell; and serial_cells says which."""
+    from fpm_taichi.engine import neighbors
+
+    x = np.random.default_rng(53).uniform(0.0, 1.0, (CAP, 2))
+    build(state, nl, x)
+    assert neighbors.serial_cells(neighbors.SERIAL_CELLS_BELOW_CPU - 1)
+    assert not neighbors.serial_cells(neighbors.SERIAL_CELLS_BELOW_CPU)
+    tables = []
+    for serial in (False, True):
+        nl.members.fill(-1)
+        nl.bin(state.x, CAP, serial)
+        start = nl.cell_start.to_numpy()[:nl.ncell + 1]
+        tables.append((nl.cell_of.to_numpy()[:CAP], start, nl.members.to_numpy()[:CAP]))
+    (cell_p, start_p, members_p), (cell_s, start_s, members_s) = tables
+    assert np.array_equal(cell_p, cell_s) and np.array_equal(start_p, start_s)
+    assert np.array_equal(members_p, members_s)
+    for c in range(nl.ncell):
+        inside = members_s[start_s[c]:start_s[c + 1]]
+        assert np.all(np.diff(inside) > 0) and np.all(cell_s[inside] == c)
+    assert start_s[-1] == CAP

@@ -41,7 +41,7 @@ import taichi as ti
 
 from .domain import Box, displacement
 from .field_pool import allocate, current_owner
-from .runtime import epsilon
+from .runtime import current, epsilon
 
 
 class NonFinitePosition(RuntimeError):
@@ -51,9 +51,11 @@ class NonFinitePosition(RuntimeError):
 @ti.kernel
 def _bin(x: ti.template(), n: ti.i32, cell_of: ti.template(), cell_count: ti.template(),
          x0: float, y0: float, inv_cx: float, inv_cy: float, ncx: ti.i32, ncy: ti.i32,
-         periodic: ti.i32, first_bad: ti.template()):
+         periodic: ti.i32, first_bad: ti.template(), serial: ti.template()):
+    ti.loop_config(serialize=serial)
     for c in cell_count:
         cell_count[c] = 0
+    ti.loop_config(serialize=serial)
     for i in range(n):
         p = x[i]
         cell = 0
@@ -76,6 +78,22 @@ def _bin(x: ti.template(), n: ti.i32, cell_of: ti.template(), cell_count: ti.tem
 
 
 SCAN_BLOCK = 1024  # entries per block of the prefix sum
+# below this many particles the CPU bins them and sums the prefix on one thread
+# (serial_cells).  On the 2-core VM one thread was faster at every size measured, ms
+# per binning parallel / one thread: 2,496 particles 0.80 / 0.29, 37,632 1.25 / 0.56,
+# 148,992 3.2-3.6 / 1.3-1.8, 592,896 6.5-10.4 / 4.2-4.9 (benchmarks/cell_binning.py;
+# docs/benchmarks.md, "The band passes and the solves' starts on one thread"); from
+# this size on the saving is below 0.2 % of a step, and the parallel loops are left to
+# the machines with more cores
+SERIAL_CELLS_BELOW_CPU = 40_000
+
+
+def serial_cells(n: int) -> bool:
+    """Whether the binning and prefix sums of n particles run on one thread: on the
+    CPU below :data:`SERIAL_CELLS_BELOW_CPU`, never on a GPU.  Integer counts and a
+    sort by index in each cell, so the table is the same either way."""
+    info = current()
+    return info is not None and info.arch == "cpu" and n < SERIAL_CELLS_BELOW_CPU
 
 
 def scan_blocks(n: int) -> int:
@@ -85,13 +103,14 @@ def scan_blocks(n: int) -> int:
 
 @ti.kernel
 def exclusive_scan(counts: ti.template(), starts: ti.template(), blocks: ti.template(),
-                   n: ti.i32):
+                   n: ti.i32, serial: ti.template()):
     """starts[c] = sum_{c' < c} counts[c'] for c = 0 .. n (starts[n] is the total), in
     blocks of SCAN_BLOCK entries: each block's sum (in parallel), an exclusive scan of the
     block sums (serial, n / SCAN_BLOCK entries), then each block's own running sum from
     its start (in parallel).  Integer sums, so the result does not depend on the
     order.  ``blocks`` holds at least :func:`scan_blocks` (n) entries."""
     nblocks = (n + SCAN_BLOCK - 1) // SCAN_BLOCK
+    ti.loop_config(serialize=serial)
     for b in range(nblocks):
         total = 0
         for c in range(b * SCAN_BLOCK, ti.min(n, (b + 1) * SCAN_BLOCK)):
@@ -103,6 +122,7 @@ def exclusive_scan(counts: ti.template(), starts: ti.template(), blocks: ti.temp
             blocks[0] = 0
         else:
             blocks[b] += blocks[b - 1]
+    ti.loop_config(serialize=serial)
     for b in range(nblocks):
         run = blocks[b]
         for c in range(b * SCAN_BLOCK, ti.min(n, (b + 1) * SCAN_BLOCK)):
@@ -113,12 +133,16 @@ def exclusive_scan(counts: ti.template(), starts: ti.template(), blocks: ti.temp
 
 @ti.kernel
 def _scatter_and_sort(n: ti.i32, cell_of: ti.template(), cell_start: ti.template(),
-                      cursor: ti.template(), members: ti.template(), ncell: ti.i32):
+                      cursor: ti.template(), members: ti.template(), ncell: ti.i32,
+                      serial: ti.template()):
+    ti.loop_config(serialize=serial)
     for c in range(ncell):
         cursor[c] = 0
+    ti.loop_config(serialize=serial)
     for i in range(n):
         c = cell_of[i]
         members[cell_start[c] + ti.atomic_add(cursor[c], 1)] = i
+    ti.loop_config(serialize=serial)
     for c in range(ncell):  # insertion sort of each short cell range by index
         lo = cell_start[c]
         hi = cell_start[c + 1]
@@ -270,22 +294,25 @@ class CellGrid:
             self._cell_blocks = allocate(ti.i32, scan_blocks(self._cell_capacity),
                                          self._owner)
 
-    def bin(self, x, n: int):
+    def bin(self, x, n: int, serial: bool | None = None):
         """Bin positions ``x[0:n]`` (a vec2 field); a non-finite one raises
-        :class:`NonFinitePosition` naming the particle."""
+        :class:`NonFinitePosition` naming the particle.  ``serial`` (default
+        :func:`serial_cells`) runs the loops on one thread, the same table."""
         if not 0 <= n <= self.capacity:
             raise ValueError(f"n must be in [0, {self.capacity}]; got {n}")
+        serial = serial_cells(n) if serial is None else bool(serial)
         big = np.iinfo(np.int32).max
         self._first_bad[None] = big
         b = self.box
         _bin(x, n, self.cell_of, self.cell_count, b.x0, b.y0, self.inv_cx, self.inv_cy,
-             self.ncx, self.ncy, int(b.periodic_x), self._first_bad)
+             self.ncx, self.ncy, int(b.periodic_x), self._first_bad, serial)
         bad = self._first_bad[None]
         if bad != big:
             raise NonFinitePosition(f"particle {bad} has a non-finite position {x[bad]}")
-        exclusive_scan(self.cell_count, self.cell_start, self._cell_blocks, self.ncell)
+        exclusive_scan(self.cell_count, self.cell_start, self._cell_blocks, self.ncell,
+                       serial)
         _scatter_and_sort(n, self.cell_of, self.cell_start, self._cursor, self.members,
-                          self.ncell)
+                          self.ncell, serial)
 
 
 class NeighborList(CellGrid):
@@ -352,7 +379,7 @@ class NeighborList(CellGrid):
         b = self.box
         args = (self.h, self.ncx, self.ncy, int(b.periodic_x), b.period)
         _count(x, n, self.cell_of, self.cell_start, self.members, self.count, *args)
-        exclusive_scan(self.count, self.start, self._blocks, n)
+        exclusive_scan(self.count, self.start, self._blocks, n, serial_cells(n))
         total = int(self.start[n])
         if total > self.entries:
             # a quarter more than the mean count, for every particle there may be
