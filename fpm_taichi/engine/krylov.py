@@ -51,7 +51,7 @@ import taichi as ti
 
 from .field_pool import allocate
 from .neighbors import slot_positions
-from .runtime import current
+from .runtime import on_cpu
 from .vectors import BLOCK, Reducer, blocked_dot, blocked_sum, copy, fill
 
 # slots of the scalar field
@@ -67,8 +67,7 @@ _serial_below_cpu = SERIAL_BELOW_CPU
 
 def serial_below() -> int:
     """Systems smaller than this run the serial iterations (0 on a GPU)."""
-    info = current()
-    return 0 if info is not None and info.arch != "cpu" else _serial_below_cpu
+    return _serial_below_cpu if on_cpu() else 0
 
 
 def set_serial_below(n: int | None):

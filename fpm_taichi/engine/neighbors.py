@@ -41,7 +41,7 @@ import taichi as ti
 
 from .domain import Box, displacement
 from .field_pool import allocate, current_owner
-from .runtime import current, epsilon
+from .runtime import epsilon, on_cpu
 
 
 class NonFinitePosition(RuntimeError):
@@ -92,8 +92,7 @@ def serial_cells(n: int) -> bool:
     """Whether the binning and prefix sums of n particles run on one thread: on the
     CPU below :data:`SERIAL_CELLS_BELOW_CPU`, never on a GPU.  Integer counts and a
     sort by index in each cell, so the table is the same either way."""
-    info = current()
-    return info is not None and info.arch == "cpu" and n < SERIAL_CELLS_BELOW_CPU
+    return on_cpu() and n < SERIAL_CELLS_BELOW_CPU
 
 
 def scan_blocks(n: int) -> int:

@@ -179,6 +179,12 @@ def current() -> RuntimeInfo | None:
     return _current
 
 
+def on_cpu() -> bool:
+    """Whether the running runtime is the CPU's (False before :func:`init`): where a
+    loop too short to pay a thread-pool dispatch runs on one thread."""
+    return _current is not None and _current.arch == "cpu"
+
+
 def ensure_initialized() -> RuntimeInfo:
     """Return the running runtime, starting the default one (CPU, f64) if none runs."""
     return _current if _current is not None else init()

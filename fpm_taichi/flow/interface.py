@@ -539,7 +539,7 @@ PASSES_PER_LAUNCH = 6
 # members 0.115 / 0.037, 1,860 0.11 / 0.03-0.06, 3,724 0.19-0.20 / 0.10, 7,428
 # 0.19-0.28 / 0.20-0.21, 11,148 0.27-0.41 / 0.28-0.32, 14,836 0.34-0.45 / 0.29-0.48
 # (benchmarks/band_pass_launches.py --serial-sizes; docs/benchmarks.md, "The band
-# passes on one thread")
+# passes and the solves' starts on one thread")
 SERIAL_BAND_BELOW_CPU = 8_000
 
 
@@ -547,9 +547,7 @@ def serial_band(band) -> bool:
     """Whether the passes over ``band`` (a Band that :func:`mark_band` has listed) run
     on one thread: on the CPU below :data:`SERIAL_BAND_BELOW_CPU` members, never on a
     GPU (where its size is not read back)."""
-    info = runtime.current()
-    return info is not None and info.arch == "cpu" \
-        and band.size[None] < SERIAL_BAND_BELOW_CPU
+    return runtime.on_cpu() and band.size[None] < SERIAL_BAND_BELOW_CPU
 
 
 def band_average(nb, band, a, b, weights, smooth: int, along_normal: int, h: float,
