@@ -17,12 +17,14 @@ With ``--serial-sizes`` it steps the static drop of ``fpm-taichi bench step --sc
 laplace`` at each size (particles per radius) three times and then times launches of
 ``PASSES_PER_LAUNCH`` passes over its band, in parallel and on one thread, alternately
 (two rounds each): the numbers behind ``interface.SERIAL_BAND_BELOW_CPU``
-(docs/benchmarks.md, "The band passes on one thread").
+(docs/benchmarks.md, "The band passes and the solves' starts on one thread").
 """
 
 import argparse
 import tempfile
 import time
+
+import taichi as ti
 
 import fpm_taichi as fpm
 
@@ -44,10 +46,35 @@ def main(argv=None):
             launches_of([int(c) for c in args.counts.split(",")])
 
 
+def pass_launcher(stepper, along_normal: int):
+    """launch(count, serial=False): ``count`` band passes over the stepper's band in
+    one launch, between its two work fields (``along_normal`` the weight's kind, as in
+    ``interface.band_weights``)."""
+    from fpm_taichi.flow import interface
+
+    s, f = stepper.state, stepper.fields
+    nb = stepper.neighbors.neighborhood(s.x, s.kind)
+    weights = stepper._band_weight_fields()
+
+    def launch(count, serial=False):
+        interface.band_pass_launch(nb, stepper._band, f.band_work, f.scratch, weights, 1,
+                                   along_normal, stepper.h, stepper.alpha, stepper.period,
+                                   *stepper._mirror, count, serial)
+
+    return launch
+
+
+def seconds(launch, calls, *args):
+    """Wall time of ``calls`` launches ``launch(*args)``, the device synchronised."""
+    start = time.perf_counter()
+    for _ in range(calls):
+        launch(*args)
+    ti.sync()
+    return time.perf_counter() - start
+
+
 def serial_against_parallel(sizes):
     """ms per pass of launches of PASSES_PER_LAUNCH passes, parallel and serial."""
-    import taichi as ti
-
     from fpm_taichi.bench.step_bench import step_scene
     from fpm_taichi.engine import runtime
     from fpm_taichi.flow import interface
@@ -61,31 +88,18 @@ def serial_against_parallel(sizes):
         stepper = Stepper(step_scene("laplace", size))
         for _ in range(3):
             stepper.step()
-        s, f = stepper.state, stepper.fields
-        nb = stepper.neighbors.neighborhood(s.x, s.kind)
-        weights = stepper._band_weight_fields()
-        def launch(serial):
-            interface.band_pass_launch(nb, stepper._band, f.band_work, f.scratch, weights,
-                                       1, 0, stepper.h, stepper.alpha, stepper.period,
-                                       *stepper._mirror, k, serial)
-
+        launch = pass_launcher(stepper, 0)
         per_pass = {False: [], True: []}
         for serial in (False, True) * 2:
-            launch(serial)  # compiled
-            ti.sync()
-            start = time.perf_counter()
-            for _ in range(REPEATS):
-                launch(serial)
-            ti.sync()
-            per_pass[serial].append(1e3 * (time.perf_counter() - start) / REPEATS / k)
+            seconds(launch, 1, k, serial)  # compiled
+            per_pass[serial].append(1e3 * seconds(launch, REPEATS, k, serial) / REPEATS / k)
         cells = [", ".join(f"{t:.3f}" for t in per_pass[key]) for key in (False, True)]
-        print(f"| {size} | {s.n:,} | {stepper._band.size[None]:,} | {cells[0]} | {cells[1]} |")
+        print(f"| {size} | {stepper.n:,} | {stepper._band.size[None]:,} | {cells[0]} | "
+              f"{cells[1]} |")
 
 
 def launches_of(counts):
     """The first table of the module doc: compilation and run time by passes per launch."""
-    import taichi as ti
-
     from fpm_taichi.flow import interface
     from fpm_taichi.flow.projection import Stepper
     from fpm_taichi.studies.scenes.rayleigh_taylor import rayleigh_taylor_scene
@@ -93,36 +107,21 @@ def launches_of(counts):
     stepper = Stepper(rayleigh_taylor_scene(dx=0.2 / 64, t_end=1.0))
     stepper.step()  # its potential's 12 passes: launches of PASSES_PER_LAUNCH
     in_step = {interface.PASSES_PER_LAUNCH, 12 % interface.PASSES_PER_LAUNCH}
-    s, f = stepper.state, stepper.fields
-    nb = stepper.neighbors.neighborhood(s.x, s.kind)
-    weights = stepper._band_weight_fields()
-
-    def launch(k):
-        interface.band_pass_launch(nb, stepper._band, f.band_work, f.scratch, weights,
-                                   1, 2, stepper.h, stepper.alpha, stepper.period,
-                                   *stepper._mirror, k, False)
-
-    def seconds(calls, k):
-        start = time.perf_counter()
-        for _ in range(calls):
-            launch(k)
-        ti.sync()
-        return time.perf_counter() - start
-
-    print(f"{s.n} particles, {stepper._band.size[None]} in the band, mirror walls "
+    launch = pass_launcher(stepper, 2)
+    print(f"{stepper.n} particles, {stepper._band.size[None]} in the band, mirror walls "
           f"{bool(stepper._mirror[1])}")
     print("| passes per launch | first call (compilation) | a call after it | per pass |")
     print("|---|---|---|---|")
     for k in counts:
-        first = seconds(1, k)
+        first = seconds(launch, 1, k)
         compiled = "(compiled by the step)" if k in in_step else f"{first:.2f} s"
-        call = seconds(REPEATS, k) / REPEATS
+        call = seconds(launch, REPEATS, k) / REPEATS
         print(f"| {k} | {compiled} | {1e3 * call:.3f} ms | {1e3 * call / k:.3f} ms |")
     print("\n| 30 passes as | ms |")
     print("|---|---|")
     for k in counts:
         if 30 % k == 0:
-            per = sum(seconds(30 // k, k) for _ in range(REPEATS)) / REPEATS
+            per = sum(seconds(launch, 30 // k, k) for _ in range(REPEATS)) / REPEATS
             print(f"| {30 // k} launch{'es' if k < 30 else ''} of {k} | {1e3 * per:.3f} |")
 
 

@@ -317,14 +317,11 @@ def test_band_passes_on_one_thread_give_the_parallel_passes_values(monkeypatch):
     stepper, _ = _mode4_stepper()
     f, n, band = stepper.fields, stepper.n, stepper._band
     size = band.size[None]
-    assert stepper._serial_band is True  # interface_fields() listed a small band
-    monkeypatch.setattr(interface, "SERIAL_BAND_BELOW_CPU", size)
-    assert interface.serial_band(band) is False
-    monkeypatch.setattr(interface, "SERIAL_BAND_BELOW_CPU", size + 1)
-    assert interface.serial_band(band) is True
+    assert interface.serial_band(band) is True  # a small band at the default limit
     kappa = {}
-    for serial in (True, False):
-        stepper._serial_band = serial
+    for limit, serial in ((size + 1, True), (size, False)):
+        monkeypatch.setattr(interface, "SERIAL_BAND_BELOW_CPU", limit)
+        assert interface.serial_band(band) is serial
         stepper._band_average(f.kappa_raw, f.kappa, 5, True, False, True, 3)
         kappa[serial] = f.kappa.to_numpy()[:n]
     assert np.array_equal(kappa[True], kappa[False])

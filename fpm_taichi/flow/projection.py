@@ -469,7 +469,6 @@ class Stepper:
         self.fields = f = _Fields(cap)
         self._band = interface.Band(f.has_normal, f.near_band, f.grad_c, f.normal,
                                     f.band_members, f.band_size)
-        self._serial_band = False  # interface.serial_band, set with the band's list
         # interface.BandWeights: the band neighbours' weights and indices
         self._band_slots = SlotTable(self.neighbors, float)
         self._band_index = SlotTable(self.neighbors, ti.i32)
@@ -687,7 +686,6 @@ class Stepper:
                           self.h, self.alpha, self.period, self.rcond_min, *self._mirror,
                           f.normal, f.has_normal)
         interface.mark_band(nb, s.n, self._band)
-        self._serial_band = interface.serial_band(self._band)
         if feat.surface_tension:
             interface.curvature(nb, s.n, f.normal, f.has_normal, f.kappa_raw, self.h,
                                 self.alpha, self.period, self.rcond_min, *self._mirror)
@@ -729,17 +727,19 @@ class Stepper:
         interface.band_weights(nb, s.n, band, weights, int(along_normal), self.h,
                                self.alpha, self.period, *self._mirror)
         passes = passes if smooth else 1
+        serial = interface.serial_band(band)  # the band's size read once
         interface.start_band_average(s.n, band, raw, f.band_work, f.scratch)
         src, dst = f.band_work, f.scratch
         for block, factor in enumerate(FLAT_FILTER if flat else (1.0,)):
-            self._band_passes(nb, band, weights, src, dst, smooth, along_normal, passes)
+            self._band_passes(nb, band, weights, src, dst, smooth, along_normal, passes,
+                              serial)
             if passes % 2:
                 src, dst = dst, src
             vectors.scale_add(out, float(block > 0), src, factor, s.n)  # out (+)= f B^k
         if stages:
             vectors.copy(out, f.band_work, s.n)
             self._band_passes(nb, band, weights, f.band_work, f.scratch, smooth,
-                              along_normal, 1)
+                              along_normal, 1, serial)
             vectors.scale_add(out, 1.0 + stages, f.scratch, -float(stages), s.n)
 
     def _band_weight_fields(self) -> interface.BandWeights:
@@ -749,10 +749,11 @@ class Stepper:
         return interface.BandWeights(self._band_slots.field(), self._band_index.field(),
                                      f.band_count, f.band_own, f.band_total)
 
-    def _band_passes(self, nb, band, weights, src, dst, smooth, along_normal, passes):
+    def _band_passes(self, nb, band, weights, src, dst, smooth, along_normal, passes,
+                     serial):
         interface.band_average(nb, band, src, dst, weights, int(smooth),
                                int(along_normal), self.h, self.alpha, self.period,
-                               *self._mirror, passes, self._serial_band)
+                               *self._mirror, passes, serial)
 
     def _body_force(self):
         s, f = self.state, self.fields
