@@ -6,8 +6,8 @@ Two kinds of measurement, so that the one the next time step needs costs little:
 * :meth:`Diagnostics.quick`, every step: max |u| over the fluid, kinetic energy,
   neighbour counts and a finiteness check of positions and velocities, as one device
   reduction (blocked in a fixed order, so deterministic) that returns five numbers;
-* :meth:`Diagnostics.measure`, when asked (frames, every ``measure_every`` steps, after
-  particle management, the last step): all of that plus the areas and centroids below
+* :meth:`Diagnostics.measure`, when asked (frames, every ``measure_every`` steps, the
+  last step): all of that plus the areas and centroids below
   (the volumes on the device, the centroids from their host copy).  The columns it
   alone fills are NaN in the rows of quick steps (:func:`full_only_columns`).
 
@@ -25,8 +25,11 @@ which the other phase's row slides (the samples see the zigzag of the edges betw
 rows).  The areas alone (:meth:`Diagnostics.phase_areas`, which the area correction reads
 every step) skip the search where a sample's cell and the cells around it hold one phase
 only.  Centroids are sum V_i x_i / A_k (not unwrapped across a periodic seam).  Kinetic energy is (1/2) sum rho_i V_i |v_i|^2,
-with the volumes of the last full measurement (the particles are the same between
-two, since management forces one).
+with the volumes of the last full measurement, followed through particle management
+(:meth:`Diagnostics.follow`): a particle that stays keeps its volume, one that absorbed
+a merged partner gets the pair's sum, and an inserted one the mean volume of those that
+stayed (the hole it fills belonged to its neighbours' cells, so until the next full
+measurement the volumes add up to a little more than the domain's area).
 
 **Energy budget** (:func:`energy_budget`): in a closed box (no moving wall, no body
 force along a periodic axis) the forces can supply at most
@@ -154,6 +157,26 @@ class Diagnostics:
         if not np.isfinite(x[fluid]).all():
             return None
         return x, st.state.phase.to_numpy()[:n], fluid
+
+    def follow(self, origin, absorbed):
+        """The particles changed (particle management): particle k was particle
+        ``origin[k]`` before (-1: inserted) and absorbed particle ``absorbed[k]`` (-1:
+        none).  Their volumes follow (module doc):
+
+            V_k <- V_origin[k] + V_absorbed[k],
+
+        and an inserted particle gets the mean V of the fluid particles that stayed."""
+        before = self.volume.to_numpy()
+        origin, absorbed = np.asarray(origin), np.asarray(absorbed)
+        after = np.zeros_like(before)
+        volume = after[:len(origin)]  # a view: the active particles
+        kept, merged = origin >= 0, absorbed >= 0
+        volume[kept] = before[origin[kept]]
+        volume[merged] += before[absorbed[merged]]
+        stayed = origin >= self.stepper.n_walls  # the walls stay first, never merged
+        if stayed.any():
+            volume[~kept] = volume[stayed].mean()
+        self.volume.from_numpy(after)
 
     def quick(self) -> dict:
         """The per-step row without areas and centroids (NaN there); see module doc."""

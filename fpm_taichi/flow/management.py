@@ -199,11 +199,14 @@ class ParticleManager:
         self.pair = allocate(ti.types.vector(2, ti.i32), cap)
         self.candidates = Candidates(self.found, self.key, self.cx, self.cv, self.cp,
                                      self.cphase)
-        self.origin = None  # after a change: each particle's index before it (manage)
+        # after a change (manage): each particle's index before it, and the index of
+        # the partner merged into it
+        self.origin = self.absorbed = None
 
     def manage(self, state: ParticleState):
         """Fill holes and merge crowded pairs; returns (inserted, merged).  After a
-        change, ``origin`` gives each particle's index before it (-1: inserted)."""
+        change, ``origin`` gives each particle's index before it (-1: inserted) and
+        ``absorbed`` the index before it of the partner merged into it (-1: none)."""
         nl, box, margin = self.neighbors, self.neighbors.box, self.margin
         self.found[None] = 0
         _find_holes(nl.neighborhood(state.x, state.kind), state.v, state.p, state.phase,
@@ -218,6 +221,7 @@ class ParticleManager:
             return 0, 0
         data = state.to_numpy()
         data["origin"] = np.arange(state.n)  # merging keeps the survivors' order
+        data["absorbed"] = np.full(state.n, -1)
         new = self._accept_holes(holes, box) if holes else None
         merged = self._merge(data, crowded, box) if crowded else 0
         inserted = 0 if new is None else len(new["x"])
@@ -226,14 +230,15 @@ class ParticleManager:
                 data[name] = np.concatenate([data[name], new[name]])
             data["kind"] = np.concatenate([data["kind"], np.full(inserted, FLUID, np.int32)])
             data["normal"] = np.concatenate([data["normal"], np.zeros((inserted, 2))])
-            data["origin"] = np.concatenate([data["origin"], np.full(inserted, -1)])
+            for name in ("origin", "absorbed"):
+                data[name] = np.concatenate([data[name], np.full(inserted, -1)])
         if len(data["x"]) > state.capacity:
             raise RuntimeError(f"particle management needs {len(data['x'])} particles, "
                                f"more than the capacity {state.capacity}: the cloud is "
                                f"opening up (raise capacity or check the flow)")
         state.set_particles(data["x"], kind=data["kind"], normal=data["normal"],
                             v=data["v"], p=data["p"], phase=data["phase"])
-        self.origin = data["origin"]
+        self.origin, self.absorbed = data["origin"], data["absorbed"]
         return inserted, merged
 
     def _accept_holes(self, count: int, box: Box):
@@ -271,6 +276,7 @@ class ParticleManager:
             data["x"][i] = mid
             data["v"][i] = 0.5 * (data["v"][i] + data["v"][j])
             data["p"][i] = 0.5 * (data["p"][i] + data["p"][j])
+            data["absorbed"][i] = j
             remove.append(j)
         keep = np.ones(len(data["x"]), dtype=bool)
         keep[remove] = False

@@ -401,8 +401,9 @@ class Stepper:
     ``stage_seconds`` accumulates the wall-clock time of each stage.
     ``measure_every`` (default :data:`~fpm_taichi.io.output.MEASURE_EVERY`) sets how
     often a step's diagnostics are a full measurement with areas and centroids (0: only
-    when :meth:`step` is asked to or must); the others are the quick reduction that the
-    time step needs.
+    when :meth:`step` is asked to or must), and ``measure_after_management`` (default
+    False) adds the steps that inserted or merged particles; the others are the quick
+    reduction that the time step needs.
     """
 
     def __init__(self, scene: Scene, particles: InitialParticles | None = None,
@@ -529,6 +530,7 @@ class Stepper:
                              self._wall_speed_max)
         self.stage_seconds = {name: 0.0 for name in self.features.stage_names()}
         self.measure_every = MEASURE_EVERY
+        self.measure_after_management = False
         self._stages = self._compose()
         # boundary values and derived fields at t = 0 (for the first frame)
         self.neighbors.build(self.state.x, self.state.n)
@@ -561,8 +563,9 @@ class Stepper:
 
         The step's diagnostics are a full measurement (areas and centroids) when
         ``measure`` is true, every ``measure_every`` steps, after particle management
-        changed the particles, and on the step that ends at ``remaining``; otherwise the
-        quick device reduction (:mod:`.diagnostics`)."""
+        changed the particles where ``measure_after_management``, and on the step that
+        ends at ``remaining``; otherwise the quick device reduction
+        (:mod:`.diagnostics`), with the volumes followed through particle management."""
         dt, limit = self.limits.dt(self.max_speed, remaining)
         self._dt = dt
         self._solves = {}
@@ -574,8 +577,9 @@ class Stepper:
             self.stage_seconds[name] += time.perf_counter() - start
         self.t += dt
         self.step_index += 1
-        full = measure or limit == "end" or self._inserted or self._merged or \
-            (self.measure_every and self.step_index % self.measure_every == 0)
+        managed = self._inserted or self._merged
+        full = measure or limit == "end" or (self.measure_after_management and managed) \
+            or (self.measure_every and self.step_index % self.measure_every == 0)
         self.last = self.diagnostics.measure() if full else self.diagnostics.quick()
         self.max_speed = self.last["max_speed"]  # NaN stays NaN: the run stops
         if self._wall_speed_max > self.max_speed:  # a moving wall limits the step too
@@ -640,6 +644,7 @@ class Stepper:
             self.neighbors.build(self.state.x, self.state.n)
             if self.pressure_multigrid:
                 self.pressure_multigrid.follow(self.manager.origin)
+            self.diagnostics.follow(self.manager.origin, self.manager.absorbed)
             # the particles are new: the pressure solve starts from their p, less the
             # hydrostatic part, once rho is known (_pressure); the viscous solves start
             # from v^n anyway

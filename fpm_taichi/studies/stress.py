@@ -42,7 +42,8 @@ The invariants, with their limits:
   whole initial interface's energy, L_0 its exact length) + sum_i m_i max_c g.(c - x_i)
   (every particle falling to the lowest corner c of the box), m_i = rho_i dx^2;
 * each phase's area within 1 % of its initial one (the Voronoi areas of the full
-  measurements, every :data:`MEASURE_EVERY` steps);
+  measurements, every :data:`MEASURE_EVERY` steps and after every step that inserted or
+  merged particles);
 * every fluid particle with at least :data:`MIN_NEIGHBOURS` neighbours (the six
   unknowns of the quadratic fit and some to spare) and at most
   :data:`MAX_NEIGHBOURS_FACTOR` times the lattice's count pi (h / dx)^2;
@@ -342,6 +343,9 @@ def run_case(case: StressCase, steps: int = STEPS,
     try:
         scene, length = build(case, numerics)
         stepper = Stepper(scene)
+        # the areas and strays are checked at every step that changed the particles too
+        # (as every such step measured until v0.28)
+        stepper.measure_after_management = True
         start_state = stepper.state.to_numpy()
         bound = energy_bound(scene, start_state, length)
         counts, strays = phase_counts(start_state, len(scene.phases)), []
