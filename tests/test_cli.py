@@ -47,6 +47,10 @@ def _run(*args, timeout=300):
     (["validate", "rt-growth", "--set", "mirror_walls=maybe"],
      "--set mirror_walls takes true or false"),
     (["validate", "rising-bubble", "--set", "colour=1"], "--set takes NAME=VALUE"),
+    (["run", "laplace", "--set", "sort_every=2.5"], "--set sort_every takes an integer or none"),
+    (["run", "laplace", "--set", "sort_every=-2"],
+     "Numerics.sort_every must be None (automatic) or an integer >= 0; got -2"),
+    (["run", "laplace", "--set", "dt_max=x"], "--set dt_max takes a number or none"),
 ])
 def test_bad_arguments_give_one_clear_line(capsys, args, message):
     try:

@@ -53,7 +53,7 @@ import taichi as ti
 
 from ..engine.field_pool import allocate
 from ..engine.neighbors import NonFinitePosition
-from ..engine.state import FLUID
+from ..engine.state import FLUID, load_padded
 from ..engine.vectors import BLOCK
 from .voronoi_sampling import SampledVoronoi
 
@@ -168,15 +168,14 @@ class Diagnostics:
         and an inserted particle gets the mean V of the fluid particles that stayed."""
         before = self.volume.to_numpy()
         origin, absorbed = np.asarray(origin), np.asarray(absorbed)
-        after = np.zeros_like(before)
-        volume = after[:len(origin)]  # a view: the active particles
+        volume = np.zeros(len(origin))
         kept, merged = origin >= 0, absorbed >= 0
         volume[kept] = before[origin[kept]]
         volume[merged] += before[absorbed[merged]]
         stayed = origin >= self.stepper.n_walls  # the walls stay first, never merged
         if stayed.any():
             volume[~kept] = volume[stayed].mean()
-        self.volume.from_numpy(after)
+        load_padded(self.volume, volume)
 
     def quick(self) -> dict:
         """The per-step row without areas and centroids (NaN there); see module doc."""

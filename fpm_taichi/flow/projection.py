@@ -129,9 +129,10 @@ from ..engine.multigrid import ProxyMultigrid
 from ..engine.neighbors import NeighborList, SlotTable
 from ..engine.operators import DerivativeOperators
 from ..engine.runtime import epsilon
-from ..engine.state import FLUID, ParticleState, numpy_dtype, rounded_capacity
+from ..engine.state import (FLUID, ParticleState, load_padded, numpy_dtype,
+                            rounded_capacity)
 from ..io.output import MEASURE_EVERY
-from . import interface
+from . import interface, particle_order
 from .area_control import AreaControl, subtract_dilatation
 from .diagnostics import Diagnostics
 from .flux_pressure import FluxPressure
@@ -634,6 +635,25 @@ class Stepper:
 
     def _neighbours(self):
         self.neighbors.build(self.state.x, self.state.n)
+        if particle_order.sort_due(self.scene.numerics, self.n, self.step_index + 1):
+            self._sort_particles()
+            self.neighbors.build(self.state.x, self.state.n)
+
+    def _sort_particles(self):
+        """The fluid particles in the order of the cell list just built, and what the
+        next stages carry over with them (:mod:`.particle_order`)."""
+        n = self.n
+        origin = particle_order.cell_order(self.neighbors.members.to_numpy()[:n],
+                                           self.n_walls)
+        data = self.state.to_numpy()
+        unknown = self.pressure_unknown.to_numpy()[:n]
+        self.state.set_particles(data["x"][origin], kind=data["kind"][origin],
+                                 normal=data["normal"][origin], v=data["v"][origin],
+                                 p=data["p"][origin], phase=data["phase"][origin])
+        load_padded(self.pressure_unknown, unknown[origin])
+        self.diagnostics.follow(origin, np.full(n, -1))
+        if self.pressure_multigrid:
+            self.pressure_multigrid.follow(origin)
 
     def _manage(self):
         if self.step_index % self.scene.numerics.manage_every:

@@ -205,6 +205,11 @@ class Numerics:
         could stretch until least squares degenerated (docs/validation.md, "The cloud
         stretches below the bubble").
     merge_radius : same-phase particles closer than this (in units of h) are merged.
+    sort_every : the fluid particles are put in the neighbour grid's cell order every
+        this many steps, so that neighbours lie near each other in memory (0: never;
+        None, the default: every 20 steps on a GPU and on the CPU from 80,000
+        particles, else never; :mod:`fpm_taichi.flow.particle_order`).  A sorted run
+        agrees with an unsorted one to rounding, not to the bit.
     seeding : the initial particles: "lattice" (the lattice alone, whose rows meet a
         curved interface in steps) or "fitted" (the lattice, with rows laid along each
         phase region that has a signed distance, a circle, a union of circles or a
@@ -243,6 +248,7 @@ class Numerics:
     manage_every: int = 1
     hole_radius: float = 0.33
     merge_radius: float = 0.15
+    sort_every: int | None = None
     seeding: str = "lattice"
 
     def __post_init__(self):
@@ -294,6 +300,11 @@ class Numerics:
                 or self.manage_every < 0:
             raise ValueError(f"Numerics.manage_every must be an integer >= 0; got "
                              f"{self.manage_every!r}")
+        if self.sort_every is not None and (isinstance(self.sort_every, bool) or not
+                                            isinstance(self.sort_every, int)
+                                            or self.sort_every < 0):
+            raise ValueError(f"Numerics.sort_every must be None (automatic) or an "
+                             f"integer >= 0; got {self.sort_every!r}")
         checked_number(o, "hole_radius", self.hole_radius, low=0.2, high=0.5)
         checked_number(o, "merge_radius", self.merge_radius, low=0.02, high=0.3)
 

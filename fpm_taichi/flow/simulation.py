@@ -49,6 +49,7 @@ from ..engine.runtime import current
 from ..io.output import MEASURE_EVERY, DiagnosticsWriter, frame_path, write_frame
 from . import restart
 from .diagnostics import energy_budget, interface_length
+from .particle_order import sort_interval
 from .projection import Stepper
 from .scene import Scene
 
@@ -165,9 +166,12 @@ def run_scene(scene: Scene, out_dir=None, *, frame_every: int = 50,
         limit = serial_below()
         krylov = "parallel, multigrid-preconditioned" if stepper.pressure_multigrid else \
             f"serial (below {limit} particles)" if stepper.n < limit else "parallel"
+        every = sort_interval(scene.numerics, stepper.n)
+        order = f"by cell every {every} steps" if every else "as seeded"
         print(f"[{scene.name}] {stepper.n} particles; stages: "
               f"{', '.join(stepper.features.stage_names())}; pressure: "
-              f"{stepper.pressure_form} form; Krylov iterations: {krylov}", file=sys.stderr)
+              f"{stepper.pressure_form} form; Krylov iterations: {krylov}; particle order: "
+              f"{order}", file=sys.stderr)
     last_print = time.perf_counter()
     t_start = stepper.t  # a resumed run's ETA counts from here
     interrupt = _Interrupt()
