@@ -1,7 +1,7 @@
 """The particles put in the neighbour grid's cell order (``Numerics.sort_every``,
 :mod:`fpm_taichi.flow.particle_order`): a sort is an exact permutation of everything a
 step carries over, a sorted run is the unsorted one to rounding, a resumed sorted run is
-bitwise the uninterrupted one, and the default sorts only where it is meant to."""
+bitwise the uninterrupted one, and the default sorts only from its size on."""
 
 from dataclasses import replace
 
@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from fpm_taichi.engine import runtime
 from fpm_taichi.flow import particle_order
 from fpm_taichi.flow.projection import Stepper
 from fpm_taichi.flow.scene import Numerics, Phase, Scene
@@ -20,7 +19,7 @@ from fpm_taichi.io.output import list_frames, read_frame
 CAP = 4096  # as in tests/test_flow.py: its kernels are compiled there
 
 
-def _drop(sort_every, gravity=(0.0, 0.0), rtol=1e-8):
+def _drop(sort_every, gravity=(0.0, 0.0), rtol=1e-8, preconditioner="auto"):
     """A moving heavy drop (tests/test_flow.py's), its particles sorted every
     ``sort_every`` steps; with gravity the pressure unknown is not the pressure."""
     return Scene(name="t", domain=(0, 0, 1, 1), dx=1 / 24, t_end=1.0, sigma=1.0,
@@ -28,7 +27,8 @@ def _drop(sort_every, gravity=(0.0, 0.0), rtol=1e-8):
                  phases=(Phase("a", 1.0, 0.1),
                          Phase("b", 2.0, 0.2, region=Circle(0.5, 0.5, 0.25))),
                  velocity=lambda x, y: (0.1 * np.sin(np.pi * y), 0.05 * np.cos(np.pi * x)),
-                 numerics=Numerics(manage_every=0, sort_every=sort_every, rtol=rtol))
+                 numerics=Numerics(manage_every=0, sort_every=sort_every, rtol=rtol,
+                                   pressure_preconditioner=preconditioner))
 
 
 def test_the_cell_order_keeps_the_walls_first_and_takes_the_fluid_cell_by_cell():
@@ -37,10 +37,9 @@ def test_the_cell_order_keeps_the_walls_first_and_takes_the_fluid_cell_by_cell()
                                   [0, 1, 5, 3, 4, 2, 6])
 
 
-def test_the_default_sorts_on_the_cpu_from_its_limit_only():
-    assert runtime.on_cpu()
+def test_the_default_sorts_from_its_limit_only():
     auto = Numerics()
-    limit = particle_order.SORT_FROM_CPU
+    limit = particle_order.SORT_FROM
     assert particle_order.sort_interval(auto, limit - 1) == 0
     assert particle_order.sort_interval(auto, limit) == particle_order.SORT_EVERY
     assert particle_order.sort_interval(Numerics(sort_every=0), 10 ** 7) == 0
@@ -87,25 +86,44 @@ def _matched(a, b):
     return index, distance.max()
 
 
-def test_a_sorted_run_is_the_unsorted_one_to_rounding():
-    """Eight steps sorting before every step against eight without, the solves
-    converged to 1e-12 (the two runs' solves stop at iterates that differ within their
-    tolerance): the same particles within 1e-11 (measured 1.4e-13; a sort that lost
-    the pairing of x and v would be off by a step's motion, 1e-3), with velocities
-    within 1e-10 and pressures within 1e-10 of the largest (measured 1.8e-12 and
-    1.9e-12)."""
-    runs = []
-    for every in (0, 1):
-        st = Stepper(_drop(every, rtol=1e-12), capacity=CAP)
-        for _ in range(8):
-            st.step()
+def _shuffled(scene):
+    """The scene's initial particles with the fluid ones in a random order."""
+    p = scene.initial_particles()
+    order = np.arange(p.n)
+    order[p.n_walls:] = p.n_walls + np.random.default_rng(5).permutation(p.n - p.n_walls)
+    return replace(p, **{name: getattr(p, name)[order]
+                         for name in ("x", "v", "kind", "phase", "normal", "side")})
+
+
+@pytest.mark.parametrize("preconditioner", ["jacobi", "multigrid"])
+def test_a_sorted_run_is_the_unsorted_one_to_rounding(preconditioner):
+    """Eight steps from a shuffled cloud, sorting every second step, against eight
+    without, the solves converged to 1e-12 (the two runs' solves stop at iterates that
+    differ within their tolerance): the same particles within 1e-11 (measured 7.7e-14
+    with Jacobi, 8.8e-14 with multigrid; a sort that lost the pairing of x and v would
+    be off by a step's motion, 1e-3), velocities within 1e-10 and pressures within
+    1e-10 of the largest (measured 1.6e-12 to 2.0e-12).  With multigrid the hierarchy
+    built in the first step, on the shuffled order, follows the particles through the
+    sorts: it is not rebuilt (not told of the sorts, its solves pass 1.5 times the
+    first one's iterations and it is), and the pressure solves take as many iterations
+    as without sorting within 20 % over the run (measured 277 against 261, the
+    per-step counts moving by up to 9 either way with the rounding)."""
+    runs, iterations = [], []
+    for every in (0, 2):
+        scene = _drop(every, rtol=1e-12, preconditioner=preconditioner)
+        st = Stepper(scene, particles=_shuffled(scene), capacity=CAP)
+        its = [st.step().solves["pressure"].iterations for _ in range(8)]
         runs.append(st.state.to_numpy())
+        iterations.append(np.array(its))
+        if preconditioner == "multigrid":
+            assert st.pressure_multigrid.builds == 1
     plain, sorted_ = runs
     index, far = _matched(plain, sorted_)
     assert far < 1e-11
     assert np.abs(sorted_["v"][index] - plain["v"]).max() < 1e-10
     assert np.abs(sorted_["p"][index] - plain["p"]).max() < 1e-10 * np.abs(plain["p"]).max()
     np.testing.assert_array_equal(sorted_["phase"][index], plain["phase"])
+    assert abs(iterations[1].sum() / iterations[0].sum() - 1) < 0.2, iterations
 
 
 def test_a_resumed_sorted_run_is_bitwise_the_uninterrupted_one(tmp_path):

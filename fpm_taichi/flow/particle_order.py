@@ -19,26 +19,24 @@ solve's warm start), the volumes of the diagnostics and a multigrid hierarchy.
 A permutation reorders the sums over neighbours and the blocked reductions, so a
 sorted run agrees with an unsorted one to rounding, not to the bit (the permutation
 itself is deterministic, and a run resumed from a frame sorts at the same steps).  The
-default therefore sorts only where the validated runs do not go: on the CPU from
-:data:`SORT_FROM_CPU` particles (the validations run below it), and always on a GPU,
-whose gathers need neighbours in nearby memory most.
+default therefore sorts only where the validated runs do not go, from
+:data:`SORT_FROM` particles (the validations run below it), on the CPU and on a GPU
+alike (on a GPU, not measured: no device was lent to this work).
 """
 
 import numpy as np
 
-from ..engine.runtime import on_cpu
-
 SORT_EVERY = 20  # steps between sorts where the default sorts
-SORT_FROM_CPU = 80_000  # the default sorts on the CPU from this many particles
+SORT_FROM = 80_000  # the default sorts from this many particles
 
 
 def sort_interval(numerics, n: int) -> int:
     """Steps between sorts for ``n`` particles (0: never): ``numerics.sort_every``, or
-    with None (the default) :data:`SORT_EVERY` on a GPU and on the CPU from
-    :data:`SORT_FROM_CPU` particles, else 0 (module doc)."""
+    with None (the default) :data:`SORT_EVERY` from :data:`SORT_FROM` particles, else
+    0 (module doc)."""
     if numerics.sort_every is not None:
         return numerics.sort_every
-    return SORT_EVERY if not on_cpu() or n >= SORT_FROM_CPU else 0
+    return SORT_EVERY if n >= SORT_FROM else 0
 
 
 def sort_due(numerics, n: int, step: int) -> bool:

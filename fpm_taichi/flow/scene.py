@@ -207,8 +207,7 @@ class Numerics:
     merge_radius : same-phase particles closer than this (in units of h) are merged.
     sort_every : the fluid particles are put in the neighbour grid's cell order every
         this many steps, so that neighbours lie near each other in memory (0: never;
-        None, the default: every 20 steps on a GPU and on the CPU from 80,000
-        particles, else never; :mod:`fpm_taichi.flow.particle_order`).  A sorted run
+        None, the default: every 20 steps from 80,000 particles, else never; :mod:`fpm_taichi.flow.particle_order`).  A sorted run
         agrees with an unsorted one to rounding, not to the bit.
     seeding : the initial particles: "lattice" (the lattice alone, whose rows meet a
         curved interface in steps) or "fitted" (the lattice, with rows laid along each
