@@ -15,8 +15,9 @@ has the numbers and why ``interface.PASSES_PER_LAUNCH`` is 6.
 
 With ``--serial-sizes`` it steps the static drop of ``fpm-taichi bench step --scene
 laplace`` at each size (particles per radius) three times and then times launches of
-``PASSES_PER_LAUNCH`` passes over its band, in parallel and on one thread, alternately
-(two rounds each): the numbers behind ``interface.SERIAL_BAND_BELOW_CPU``
+``PASSES_PER_LAUNCH`` passes over its band, in parallel (``interface.band_pass_launch``)
+and on one thread (``interface.band_passes_serial``), alternately (two rounds each):
+the numbers behind ``interface.SERIAL_BAND_BELOW_CPU``
 (docs/benchmarks.md, "The band passes and the solves' starts on one thread").
 """
 
@@ -57,9 +58,9 @@ def pass_launcher(stepper, along_normal: int):
     weights = stepper._band_weight_fields()
 
     def launch(count, serial=False):
-        interface.band_pass_launch(nb, stepper._band, f.band_work, f.scratch, weights, 1,
-                                   along_normal, stepper.h, stepper.alpha, stepper.period,
-                                   *stepper._mirror, count, serial)
+        kernel = interface.band_passes_serial if serial else interface.band_pass_launch
+        kernel(nb, stepper._band, f.band_work, f.scratch, weights, 1, along_normal,
+               stepper.h, stepper.alpha, stepper.period, *stepper._mirror, count)
 
     return launch
 

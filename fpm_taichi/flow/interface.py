@@ -557,9 +557,10 @@ def band_average(nb, band, a, b, weights, smooth: int, along_normal: int, h: flo
     (and i) that have a normal, with the weights of :func:`band_weights`, from ``a``
     into ``b``, the next from ``b`` into ``a``, and so on; the result is in ``b`` after
     an odd number of passes, in ``a`` after an even one.  The band field (curvature,
-    potential) starts in ``a``.  The passes run :data:`PASSES_PER_LAUNCH` to a launch
-    (an even number, so that every launch starts from ``a``) and the rest in one more:
-    the kernel is compiled for those two counts only.
+    potential) starts in ``a``.  In parallel the passes run :data:`PASSES_PER_LAUNCH`
+    to a launch (an even number, so that every launch starts from ``a``) and the rest
+    in one more: the kernel is compiled for those two counts only; on one thread all of
+    them run in one launch (:func:`band_passes_serial`).
 
     Wall particles take no part: their zero would pull the band's values towards zero
     near every wall, more with every pass.  With ``mirror`` (compile-time), within h of
@@ -572,32 +573,53 @@ def band_average(nb, band, a, b, weights, smooth: int, along_normal: int, h: flo
     stencil sees the interface has a value.  A pass visits the band's particles only
     (``band.members``, :func:`mark_band`): the entries of the wall particles and of the
     fluid particles away from the band stay as :func:`start_band_average` set them,
-    zero.  ``band`` is the Band of fields the weights read.  With ``serial`` each
-    pass's loop runs on one thread (:func:`serial_band` says when), the same values.
+    zero.  ``band`` is the Band of fields the weights read.  With ``serial`` the passes
+    run on one thread (:func:`serial_band` says when), the same values.
     """
+    if serial:
+        band_passes_serial(nb, band, a, b, weights, smooth, along_normal, h, alpha,
+                           period_x, walls, mirror, passes)
+        return
     full, rest = divmod(passes, PASSES_PER_LAUNCH)
     for count in [PASSES_PER_LAUNCH] * full + ([rest] if rest else []):
         band_pass_launch(nb, band, a, b, weights, smooth, along_normal, h, alpha,
-                         period_x, walls, mirror, count, serial)
+                         period_x, walls, mirror, count)
 
 
 @ti.kernel
 def band_pass_launch(nb: ti.template(), band: ti.template(), a: ti.template(),
                      b: ti.template(), weights: ti.template(), smooth: ti.i32,
                      along_normal: ti.i32, h: float, alpha: float, period_x: float,
-                     walls: ti.math.vec4, mirror: ti.template(), passes: ti.template(),
-                     serial: ti.template()):
-    """``passes`` passes of :func:`band_average` in one launch, unrolled at compile
-    time: a into b, then b into a, ...; each pass's loop on one thread if ``serial``
-    (compile-time; the same values, bit for bit: a pass writes each dst_i from src
-    alone)."""
+                     walls: ti.math.vec4, mirror: ti.template(), passes: ti.template()):
+    """``passes`` passes of :func:`band_average` in one launch, each a parallel loop,
+    unrolled at compile time: a into b, then b into a, ..."""
     for p in ti.static(range(passes)):
         src, dst = ti.static((a, b) if p % 2 == 0 else (b, a))
-        ti.loop_config(serialize=serial)
         for t in range(band.size[None]):
             i = band.members[t]
             dst[i] = _band_value(nb, i, band, src, weights, smooth, along_normal, h,
                                  alpha, period_x, walls, mirror)
+
+
+@ti.kernel
+def band_passes_serial(nb: ti.template(), band: ti.template(), a: ti.template(),
+                       b: ti.template(), weights: ti.template(), smooth: ti.i32,
+                       along_normal: ti.i32, h: float, alpha: float, period_x: float,
+                       walls: ti.math.vec4, mirror: ti.template(), passes: ti.i32):
+    """``passes`` passes of :func:`band_average` on one thread in one launch, a into b,
+    then b into a, ...: a loop over the passes, not unrolled, so that it compiles two
+    pass bodies (one each way) whatever their count.  The same values as
+    :func:`band_pass_launch`'s, bit for bit: a pass writes each dst_i from src alone."""
+    ti.loop_config(serialize=True)
+    for p in range(passes):
+        for t in range(band.size[None]):
+            i = band.members[t]
+            if p % 2 == 0:
+                b[i] = _band_value(nb, i, band, a, weights, smooth, along_normal, h,
+                                   alpha, period_x, walls, mirror)
+            else:
+                a[i] = _band_value(nb, i, band, b, weights, smooth, along_normal, h,
+                                   alpha, period_x, walls, mirror)
 
 
 @ti.func
