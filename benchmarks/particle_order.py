@@ -80,8 +80,7 @@ def time_order(size: int, order: str, steps: int, threads) -> dict:
         if order != "seeded":
             fluid = start.n - start.n_walls
             index[start.n_walls:] = start.n_walls + np.random.default_rng(1).permutation(fluid)
-        start = dataclasses.replace(start, **{name: getattr(start, name)[index] for name in
-                                              ("x", "v", "kind", "phase", "normal", "side")})
+        start = start.reordered(index)
         stepper = Stepper(scene, particles=start)
         for _ in range(2):
             stepper.step()

@@ -91,8 +91,7 @@ def _shuffled(scene):
     p = scene.initial_particles()
     order = np.arange(p.n)
     order[p.n_walls:] = p.n_walls + np.random.default_rng(5).permutation(p.n - p.n_walls)
-    return replace(p, **{name: getattr(p, name)[order]
-                         for name in ("x", "v", "kind", "phase", "normal", "side")})
+    return p.reordered(order)
 
 
 @pytest.mark.parametrize("preconditioner", ["jacobi", "multigrid"])

@@ -433,25 +433,24 @@ def _numerics(settings, base=None):
             values[name] = text.lower() == "true"
         elif isinstance(default, str):
             values[name] = text
-        elif default is None:  # an optional number (dt_max, sort_every): none or one
-            whole = "int" in str(known[name].type)
-            values[name] = None if text.lower() == "none" else \
-                _optional_number(name, text, int if whole else float)
+        elif default is None and text.lower() == "none":  # dt_max, sort_every
+            values[name] = None
         else:
-            try:
-                values[name] = int(text) if isinstance(default, int) else float(text)
-            except ValueError:
-                raise ValueError(f"--set {name} takes a number; got {text!r}") from None
+            optional = default is None
+            whole = "int" in str(known[name].type) if optional else isinstance(default, int)
+            values[name] = _number(name, text, int if whole else float, optional)
     return replace(base or Numerics(), **values)
 
 
-def _optional_number(name: str, text: str, kind):
-    """``text`` as a number of type ``kind`` (``--set`` of the optional ``name``)."""
+def _number(name: str, text: str, kind, optional: bool):
+    """``text`` as a number of type ``kind`` (``--set`` of ``name``; ``optional``: it
+    could also have been none)."""
     try:
         return kind(text)
     except ValueError:
-        raise ValueError(f"--set {name} takes {'an integer' if kind is int else 'a number'}"
-                         f" or none; got {text!r}") from None
+        wanted = "an integer" if optional and kind is int else "a number"
+        raise ValueError(f"--set {name} takes {wanted}{' or none' if optional else ''}; "
+                         f"got {text!r}") from None
 
 
 def run_laplace_command(args):

@@ -720,18 +720,18 @@ class KrylovSolver:
     # -- CG --------------------------------------------------------------------------
     def _cg_cycle(self, A, b, x, b_norm, rtol, budget, check_every, serial):
         n, s, part = A.n, self.s, self.reducer.partial
-        if serial:  # _cg_start's work too, which a converged start does not read
+        # r = b - A x, ||r||^2, and the start z = M^-1 r, p = z, rz (which a converged
+        # start does not read)
+        if serial:
             _cg_start_serial(b, x, self.tmp, self.cg_work, n, A.fields, A.shift, s)
-            initial = self._read_norm()
-            if converged(initial, b_norm, rtol):
-                return 0, "converged"
         else:
             self._apply(A, x, self.tmp)
             _residual(b, self.tmp, self.r, n)
-            initial = self._norm(self.r, n)
-            if converged(initial, b_norm, rtol):
-                return 0, "converged"
+            self.reducer.dot(self.r, self.r, n, s, RR)
             _cg_start(self.r, self.shat, self.p, self.inv_diag, n, part, s)
+        initial = self._read_norm()
+        if converged(initial, b_norm, rtol):
+            return 0, "converged"
 
         def parallel_step():
             self._apply(A, self.p, self.v)

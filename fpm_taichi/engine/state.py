@@ -125,6 +125,12 @@ class ParticleState:
         return {name: getattr(self, name).to_numpy()[:n]
                 for name in ("x", "v", "p", "phase", "kind", "normal")}
 
+    def reorder(self, origin):
+        """Renumber the particles: particle k becomes what particle ``origin[k]`` was
+        (a permutation of 0 .. n - 1)."""
+        data = {name: values[origin] for name, values in self.to_numpy().items()}
+        self.set_particles(data.pop("x"), **data)
+
 
 def numpy_dtype(taichi_dtype):
     """NumPy dtype of a Taichi primitive type."""

@@ -645,12 +645,8 @@ class Stepper:
         n = self.n
         origin = particle_order.cell_order(self.neighbors.members.to_numpy()[:n],
                                            self.n_walls)
-        data = self.state.to_numpy()
-        unknown = self.pressure_unknown.to_numpy()[:n]
-        self.state.set_particles(data["x"][origin], kind=data["kind"][origin],
-                                 normal=data["normal"][origin], v=data["v"][origin],
-                                 p=data["p"][origin], phase=data["phase"][origin])
-        load_padded(self.pressure_unknown, unknown[origin])
+        self.state.reorder(origin)
+        load_padded(self.pressure_unknown, self.pressure_unknown.to_numpy()[:n][origin])
         self.diagnostics.follow(origin, np.full(n, -1))
         if self.pressure_multigrid:
             self.pressure_multigrid.follow(origin)

@@ -349,6 +349,11 @@ class InitialParticles:
     normal: np.ndarray
     side: np.ndarray  # wall-side bit mask (clouds.LEFT, ...), 0 for fluid
 
+    def reordered(self, order) -> "InitialParticles":
+        """The same particles, particle k of the result being particle ``order[k]``."""
+        return InitialParticles(**{name: getattr(self, name)[order] for name in
+                                   ("x", "v", "kind", "phase", "normal", "side")})
+
     @property
     def n(self) -> int:
         return len(self.x)
