@@ -26,7 +26,8 @@ import pytest
 
 pytest.importorskip("pyamg")
 
-from fpm_taichi.engine import multigrid  # noqa: E402
+from fpm_taichi.engine import krylov, multigrid  # noqa: E402
+from fpm_taichi.engine.krylov import KrylovSolver  # noqa: E402
 from fpm_taichi.flow.projection import MULTIGRID_WALL_RING  # noqa: E402
 from fpm_taichi.flow.scene import MULTIGRID_ABOVE, pressure_preconditioner  # noqa: E402
 
@@ -367,6 +368,40 @@ def test_follow_maps_the_cycle_onto_the_changed_particles(drop_system):
     mg.invalidate()
     mg.prepare(stepper.pressure.matrix(), stepper.state.x, stepper.fields.rho)
     assert mg.builds == 2 and mg.built_of is None
+
+
+def _solved(stepper, mg, serial_below):
+    """(SolveInfo, psi) of the stepper's pressure system from a zero start with the
+    preconditioner ``mg``, the Krylov iterations serial below ``serial_below``."""
+    es = stepper.pressure
+    krylov.set_serial_below(serial_below)
+    try:
+        es.psi.fill(0.0)
+        info = es.solve(rtol=1e-8, preconditioner=mg, check_every=1)
+    finally:
+        krylov.set_serial_below(None)
+    return info, es.psi.to_numpy()[:stepper.n].copy()
+
+
+def test_the_serial_cycle_solves_bit_for_bit_as_the_parallel_one(drop_system):
+    """The whole multigrid-preconditioned BiCGSTAB on one thread (the CPU below
+    SERIAL_BELOW_CPU) against the parallel kernels, on the built particles and after
+    a change of particles (follow: one merged away, one inserted)."""
+    scene, stepper = drop_system
+    n = stepper.n
+    mg = _prepared(stepper)
+    assert KrylovSolver(n).is_serial(n, mg)
+    assert not KrylovSolver(n, serial_below=0).is_serial(n, mg)
+    for change in (None, np.concatenate([np.delete(np.arange(n), 700), [-1]])):
+        if change is not None:
+            mg.follow(change)
+        (parallel, psi_p), (serial, psi_s) = (_solved(stepper, mg, limit)
+                                              for limit in (0, n + 1))
+        assert parallel.converged and serial.converged
+        assert serial.iterations == parallel.iterations
+        np.testing.assert_array_equal(psi_s, psi_p)
+    with pytest.raises(ValueError, match="the system has"):
+        mg.serial_form(n - 1)
 
 
 @pytest.mark.slow

@@ -82,11 +82,11 @@ def step_benchmark(scene: str, sizes, steps: int = 10, warmup: int = 2,
     for size in sizes:
         runtime.make_room(FIELD_TREES)  # the sizes before hold no fields any more
         stepper = Stepper(step_scene(scene, size, preconditioner))
-        multigrid = stepper.pressure_preconditioner == "multigrid"
+        multigrid = stepper.pressure_multigrid
         row = {"size": size, **time_steps(stepper, steps, warmup),
                "serial_krylov": KrylovSolver(1).is_serial(stepper.n, multigrid),
                "preconditioner": stepper.pressure_preconditioner,
-               "multigrid_builds": stepper.pressure_multigrid.builds if multigrid else 0}
+               "multigrid_builds": multigrid.builds if multigrid else 0}
         rows.append(row)
         if progress:
             progress(f"{scene} size {size}: {row['particles']} particles, "

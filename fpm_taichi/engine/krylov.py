@@ -26,7 +26,9 @@ order, :mod:`fpm_taichi.engine.vectors`):
   thread-pool dispatch (about 0.1 ms measured on the 2-core machine, whatever its
   length: docs/benchmarks.md), which dominates below tens of thousands of unknowns;
   :func:`serial_below` gives the size under which the serial way is used (never on a
-  GPU).
+  GPU).  A preconditioner other than Jacobi runs serially too if it has a serial form
+  (:class:`SerialPreconditioner`: the multigrid cycle's, the same numbers as its
+  parallel kernels).
 
 Stopping rule (one function, :func:`converged`): ||b - A x||_2 <= rtol ||b||_2.  The
 recurrence residual decides when to stop iterating; the true residual is then computed
@@ -101,6 +103,15 @@ class BicgWork(NamedTuple):
     shat: object
     t: object
     inv: object
+
+
+class SerialPreconditioner(NamedTuple):
+    """A preconditioner as the serial BiCGSTAB iterations call it: ``apply``, a
+    ti.func (src, dst, n, fields) that sets dst = M^-1 src on one thread (inside a
+    serial loop), and the ``fields`` it reads (one kernel argument)."""
+
+    apply: object
+    fields: object
 
 
 class CgWork(NamedTuple):
@@ -434,10 +445,11 @@ def _bicg_update(t: ti.template(), sv: ti.template(), x: ti.template(), r: ti.te
 
 @ti.kernel
 def _bicg_serial(iterations: ti.i32, w: ti.template(), x: ti.template(), n: ti.i32,
-                 A: ti.template(), shift: float, s: ti.template()):
+                 A: ti.template(), shift: float, s: ti.template(), pre: ti.template()):
     """``iterations`` BiCGSTAB iterations on one thread: the parallel kernels' steps
     (direction, A phat, half, A shat, update) in the same order (``w`` the solver's
-    BicgWork, ``A`` the MatrixFields)."""
+    BicgWork, ``A`` the MatrixFields, ``pre`` 0 for Jacobi or a
+    SerialPreconditioner)."""
     r0, r, p, v, phat, sv, shat, t, inv = ti.static(w.r0, w.r, w.p, w.v, w.phat, w.sv,
                                                     w.shat, w.t, w.inv)
     ti.loop_config(serialize=True)
@@ -446,13 +458,19 @@ def _bicg_serial(iterations: ti.i32, w: ti.template(), x: ti.template(), n: ti.i
         _bicg_beta(s)
         for i in range(n):
             p[i] = r[i] + s[BETA] * (p[i] - s[OMEGA] * v[i])
-            phat[i] = inv[i] * p[i]
+            if ti.static(pre == 0):
+                phat[i] = inv[i] * p[i]
+        if ti.static(pre != 0):
+            pre.apply(p, phat, n, pre.fields)
         _matvec_serial(phat, v, n, A, shift)
         s[R0V] = _dot_serial(r0, v, n)
         _bicg_alpha(s)
         for i in range(n):
             sv[i] = r[i] - s[ALPHA] * v[i]
-            shat[i] = inv[i] * sv[i]
+            if ti.static(pre == 0):
+                shat[i] = inv[i] * sv[i]
+        if ti.static(pre != 0):
+            pre.apply(sv, shat, n, pre.fields)
         _matvec_serial(shat, t, n, A, shift)
         s[TS] = _dot_serial(t, sv, n)
         s[TT] = _dot_serial(t, t, n)
@@ -595,10 +613,10 @@ class KrylovSolver:
         norm = self._read_norm()
         return norm / b_norm if b_norm > 0 else norm
 
-    def is_serial(self, n: int, preconditioned: bool = False) -> bool:
-        """Whether a system of n unknowns runs the serial iterations (never with a
-        preconditioner other than Jacobi, whose cycle runs its own parallel kernels)."""
-        if preconditioned:
+    def is_serial(self, n: int, preconditioner=None) -> bool:
+        """Whether a system of n unknowns runs the serial iterations (with a
+        preconditioner other than Jacobi only if it has a ``serial_form``)."""
+        if preconditioner is not None and not hasattr(preconditioner, "serial_form"):
             return False
         limit = serial_below() if self.serial_below is None else self.serial_below
         return n < limit
@@ -608,7 +626,9 @@ class KrylovSolver:
         """Solve A x = b, starting from the values in ``x`` (warm start).
 
         ``preconditioner``: None (Jacobi) or an object whose ``apply(src, dst, n)``
-        sets dst = M^-1 src (BiCGSTAB only), e.g. a prepared
+        sets dst = M^-1 src with parallel kernels (BiCGSTAB only), and whose
+        ``serial_form(n)``, if it has one, gives the :class:`SerialPreconditioner` that
+        the serial iterations call; e.g. a prepared
         :class:`~fpm_taichi.engine.multigrid.ProxyMultigrid`."""
         if method not in METHODS:
             raise ValueError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
@@ -625,7 +645,7 @@ class KrylovSolver:
         if maxiter < 1:
             raise ValueError(f"maxiter must be >= 1; got {maxiter!r}")
         start = time.perf_counter()
-        serial = self.is_serial(A.n, preconditioner is not None)
+        serial = self.is_serial(A.n, preconditioner)
         b_norm = self._prepare(A, b, serial)
         if b_norm == 0.0:
             fill(x, 0.0, A.n)
@@ -711,8 +731,10 @@ class KrylovSolver:
             self._apply(A, self.shat, self.t)
             _bicg_update(self.t, self.sv, x, self.r, self.phat, self.shat, n, part, s)
 
+        pre = 0 if preconditioner is None or not serial else preconditioner.serial_form(n)
+
         def serial_block(iterations):
-            _bicg_serial(iterations, self.bicg_work, x, n, A.fields, A.shift, s)
+            _bicg_serial(iterations, self.bicg_work, x, n, A.fields, A.shift, s, pre)
 
         return self._iterate(budget, check_every, b_norm, rtol, initial, parallel_step,
                              serial_block, serial)

@@ -48,9 +48,12 @@ inserted since gets Jacobi's r_i / A_ii,
     (M^-1 r)_k = V(L) (D diag(A)^-1 r|_built)_{i(k)},   or  r_k / A_kk if k is new,
 
 which is still a fixed linear map, what BiCGSTAB needs of a preconditioner; the few
-extra iterations it costs are what the growth rule watches.  It is copied to flat Taichi fields and the cycle runs
-on the device, every row a gather (R_l = P_l^T is stored as its own CSR matrix, so
-restriction needs no atomics): parallel and deterministic,
+extra iterations it costs are what the growth rule watches.  It is copied to flat
+Taichi fields and the cycle runs on the device, every row a gather (R_l = P_l^T is
+stored as its own CSR matrix, so restriction needs no atomics): parallel and
+deterministic, or, where the Krylov iterations run on one thread (the CPU below
+krylov.SERIAL_BELOW_CPU unknowns), inside their serial kernel (:func:`cycle_serial`,
+the same rows in the same order: the same numbers, without four launches a level),
 
     l < c, down:  b_{l+1} = R_l (b_l - L_l x0_l),   x0_l = w_l D_l^-1 b_l  (one Jacobi sweep)
     l = c:        y_c = L_c^-1 b_c                  (a dense inverse, n_c <= MAX_COARSE)
@@ -71,7 +74,7 @@ import numpy as np
 import taichi as ti
 
 from .field_pool import allocate, current_owner
-from .krylov import SlotMatrix
+from .krylov import SerialPreconditioner, SlotMatrix
 from .neighbors import slot_positions
 from .state import load_padded, rounded_capacity
 from .vectors import copy
@@ -179,10 +182,86 @@ def hierarchy(L):
     return levels, coarse, [level.A.shape[0] for level in solver.levels]
 
 
-# ------------------------------------------------------------------ the cycle's kernels
-# One smoothing sweep each way, fused: the start x = w D^-1 b is
-# never stored, but folded into the residual going down and into the prolongation coming
-# up, so that a level costs four launches.
+# ------------------------------------------------------------------ the cycle's rows
+# One smoothing sweep each way, fused: the start x = w D^-1 b is never stored, but
+# folded into the residual going down and into the prolongation coming up, so that a
+# level costs four loops.  Each loop's row is a ti.func that the parallel kernels (one
+# launch per loop) and the serial cycle (the whole cycle inside a serial loop) share, so
+# that both do the same arithmetic in the same order.
+@ti.func
+def _scaled_mapped_row(i, src: ti.template(), scale: ti.template(),
+                       current_of: ti.template(), dst: ti.template()):
+    """b_0 at particle i of the hierarchy, D diag(A)^-1 r; one merged away since gets 0."""
+    k = current_of[i]
+    dst[i] = 0.0
+    if k >= 0:
+        dst[i] = scale[i] * src[k]
+
+
+@ti.func
+def _unmapped_row(k, y: ti.template(), built_of: ti.template(), src: ti.template(),
+                  diag: ti.template(), dst: ti.template()):
+    """dst_k = y_0 at particle k's place in the hierarchy, Jacobi's src_k / diag(A)_k
+    if k was inserted since."""
+    i = built_of[k]
+    if i >= 0:
+        dst[k] = y[i]
+    else:
+        dst[k] = src[k] / diag[k]
+
+
+@ti.func
+def _residual_of_start_row(i, L: ti.template(), row0, b: ti.template(),
+                           dinv: ti.template(), omega, r: ti.template(), off):
+    """r = b - L (w D^-1 b) at row i of a level's segment (``row0``: its first entry of
+    ptr)."""
+    s = b[off + i]
+    for k in range(L.ptr[row0 + i], L.ptr[row0 + i + 1]):
+        j = L.col[k]
+        s -= L.val[k] * omega * dinv[j] * b[j]
+    r[off + i] = s
+
+
+@ti.func
+def _restrict_row(i, R: ti.template(), row0, r: ti.template(), b: ti.template(), off):
+    """b_{l+1} = R_l r_l at row i of the coarse segment (from ``off``)."""
+    s = 0.0
+    for k in range(R.ptr[row0 + i], R.ptr[row0 + i + 1]):
+        s += R.val[k] * r[R.col[k]]
+    b[off + i] = s
+
+
+@ti.func
+def _prolong_start_row(i, P: ti.template(), row0, y: ti.template(), b: ti.template(),
+                       dinv: ti.template(), omega, x: ti.template(), off):
+    """x = w D^-1 b + P_l y_{l+1} at row i of a level's segment."""
+    s = omega * dinv[off + i] * b[off + i]
+    for k in range(P.ptr[row0 + i], P.ptr[row0 + i + 1]):
+        s += P.val[k] * y[P.col[k]]
+    x[off + i] = s
+
+
+@ti.func
+def _smooth_row(i, L: ti.template(), row0, x: ti.template(), b: ti.template(),
+                dinv: ti.template(), omega, y: ti.template(), off, y_off):
+    """y = x + w D^-1 (b - L x) at row i of a level's segment (into ``y`` from
+    ``y_off``)."""
+    s = b[off + i]
+    for k in range(L.ptr[row0 + i], L.ptr[row0 + i + 1]):
+        s -= L.val[k] * x[L.col[k]]
+    y[y_off + i] = x[off + i] + omega * dinv[off + i] * s
+
+
+@ti.func
+def _dense_row(i, inv: ti.template(), b: ti.template(), y: ti.template(), off, n):
+    """y = L_c^-1 b at row i of the coarsest segment."""
+    s = 0.0
+    for j in range(n):
+        s += inv[i * n + j] * b[off + j]
+    y[off + i] = s
+
+
+# ------------------------------------------------------------------ the parallel cycle
 @ti.kernel
 def _scaled(src: ti.template(), scale: ti.template(), dst: ti.template(), n: ti.i32):
     for i in range(n):
@@ -192,84 +271,122 @@ def _scaled(src: ti.template(), scale: ti.template(), dst: ti.template(), n: ti.
 @ti.kernel
 def _scaled_mapped(src: ti.template(), scale: ti.template(), current_of: ti.template(),
                    dst: ti.template(), n: ti.i32):
-    """b_0 = D diag(A)^-1 r on the hierarchy's particles; one merged away since gets 0."""
     for i in range(n):
-        k = current_of[i]
-        dst[i] = 0.0
-        if k >= 0:
-            dst[i] = scale[i] * src[k]
+        _scaled_mapped_row(i, src, scale, current_of, dst)
 
 
 @ti.kernel
 def _unmapped(y: ti.template(), built_of: ti.template(), src: ti.template(),
               diag: ti.template(), dst: ti.template(), n: ti.i32):
-    """dst = y_0 at each particle of the hierarchy, Jacobi's src / diag(A) at one
-    inserted since."""
     for k in range(n):
-        i = built_of[k]
-        if i >= 0:
-            dst[k] = y[i]
-        else:
-            dst[k] = src[k] / diag[k]
+        _unmapped_row(k, y, built_of, src, diag, dst)
 
 
 @ti.kernel
-def _residual_of_start(ptr: ti.template(), col: ti.template(), val: ti.template(),
-                       row0: ti.i32, b: ti.template(), dinv: ti.template(), omega: float,
-                       r: ti.template(), off: ti.i32, n: ti.i32):
-    """r = b - L (w D^-1 b) on a level's segment (``row0``: its first entry of ptr)."""
+def _residual_of_start(L: ti.template(), row0: ti.i32, b: ti.template(),
+                       dinv: ti.template(), omega: float, r: ti.template(), off: ti.i32,
+                       n: ti.i32):
     for i in range(n):
-        s = b[off + i]
-        for k in range(ptr[row0 + i], ptr[row0 + i + 1]):
-            j = col[k]
-            s -= val[k] * omega * dinv[j] * b[j]
-        r[off + i] = s
+        _residual_of_start_row(i, L, row0, b, dinv, omega, r, off)
 
 
 @ti.kernel
-def _restrict(ptr: ti.template(), col: ti.template(), val: ti.template(), row0: ti.i32,
-              r: ti.template(), b: ti.template(), off: ti.i32, n: ti.i32):
-    """b_{l+1} = R_l r_l (``off``, ``n``: the coarse segment)."""
+def _restrict(R: ti.template(), row0: ti.i32, r: ti.template(), b: ti.template(),
+              off: ti.i32, n: ti.i32):
     for i in range(n):
-        s = 0.0
-        for k in range(ptr[row0 + i], ptr[row0 + i + 1]):
-            s += val[k] * r[col[k]]
-        b[off + i] = s
+        _restrict_row(i, R, row0, r, b, off)
 
 
 @ti.kernel
-def _prolong_start(ptr: ti.template(), col: ti.template(), val: ti.template(),
-                   row0: ti.i32, y: ti.template(), b: ti.template(), dinv: ti.template(),
-                   omega: float, x: ti.template(), off: ti.i32, n: ti.i32):
-    """x = w D^-1 b + P_l y_{l+1} on a level's segment."""
+def _prolong_start(P: ti.template(), row0: ti.i32, y: ti.template(), b: ti.template(),
+                   dinv: ti.template(), omega: float, x: ti.template(), off: ti.i32,
+                   n: ti.i32):
     for i in range(n):
-        s = omega * dinv[off + i] * b[off + i]
-        for k in range(ptr[row0 + i], ptr[row0 + i + 1]):
-            s += val[k] * y[col[k]]
-        x[off + i] = s
+        _prolong_start_row(i, P, row0, y, b, dinv, omega, x, off)
 
 
 @ti.kernel
-def _smooth(ptr: ti.template(), col: ti.template(), val: ti.template(), row0: ti.i32,
-            x: ti.template(), b: ti.template(), dinv: ti.template(), omega: float,
-            y: ti.template(), off: ti.i32, y_off: ti.i32, n: ti.i32):
-    """y = x + w D^-1 (b - L x) on a level's segment (into ``y`` from ``y_off``)."""
+def _smooth(L: ti.template(), row0: ti.i32, x: ti.template(), b: ti.template(),
+            dinv: ti.template(), omega: float, y: ti.template(), off: ti.i32,
+            y_off: ti.i32, n: ti.i32):
     for i in range(n):
-        s = b[off + i]
-        for k in range(ptr[row0 + i], ptr[row0 + i + 1]):
-            s -= val[k] * x[col[k]]
-        y[y_off + i] = x[off + i] + omega * dinv[off + i] * s
+        _smooth_row(i, L, row0, x, b, dinv, omega, y, off, y_off)
 
 
 @ti.kernel
 def _dense_solve(inv: ti.template(), b: ti.template(), y: ti.template(), off: ti.i32,
                  n: ti.i32):
-    """y = L_c^-1 b on the coarsest segment."""
     for i in range(n):
-        s = 0.0
-        for j in range(n):
-            s += inv[i * n + j] * b[off + j]
-        y[off + i] = s
+        _dense_row(i, inv, b, y, off, n)
+
+
+# ------------------------------------------------------------------ the serial cycle
+# CycleFields.plan: per level l, PLAN_WIDTH integers from l * PLAN_WIDTH, and after
+# MAX_LEVELS levels, from META, the cycle's own
+OFF, SIZE, ROW0, CROW0, NEXT_OFF, NEXT_SIZE = range(6)
+PLAN_WIDTH = 6
+MAX_LEVELS = 32  # levels a serial plan holds (PyAMG coarsens about 9-fold per level)
+META = MAX_LEVELS * PLAN_WIDTH
+LEVELS, COARSE_OFF, COARSE_SIZE, MAPPED, BUILT = range(META, META + 5)
+
+
+class CycleFields(NamedTuple):
+    """Everything the serial cycle reads, as one kernel argument: the flat vectors,
+    the level CSR stores and the plan: per level its offset, size, first ptr entries
+    of L_l and R_l, the next level's offset and size (w_l in ``omega``), then the
+    number of levels, the coarsest segment, whether the particles changed since the
+    build (follow) and the hierarchy's size."""
+
+    x: object
+    b: object
+    y: object
+    dinv: object
+    coarse: object
+    L: object
+    P: object
+    R: object
+    scale: object
+    current_of: object
+    built_of: object
+    diag: object
+    plan: object
+    omega: object
+
+
+@ti.func
+def cycle_serial(src: ti.template(), dst: ti.template(), n, c: ti.template()):
+    """dst = M^-1 src on the first n entries as :meth:`ProxyMultigrid.apply` computes
+    it, level by level on one thread (inside a serial loop; ``c`` the CycleFields)."""
+    levels, mapped = c.plan[LEVELS], c.plan[MAPPED]
+    if mapped:
+        for i in range(c.plan[BUILT]):
+            _scaled_mapped_row(i, src, c.scale, c.current_of, c.b)
+    else:
+        for i in range(n):
+            c.b[i] = c.scale[i] * src[i]
+    for l in range(levels):
+        q = l * PLAN_WIDTH
+        off, size, row0 = c.plan[q + OFF], c.plan[q + SIZE], c.plan[q + ROW0]
+        for i in range(size):
+            _residual_of_start_row(i, c.L, row0, c.b, c.dinv, c.omega[l], c.y, off)
+        for i in range(c.plan[q + NEXT_SIZE]):
+            _restrict_row(i, c.R, c.plan[q + CROW0], c.y, c.b, c.plan[q + NEXT_OFF])
+    for i in range(c.plan[COARSE_SIZE]):
+        _dense_row(i, c.coarse, c.b, c.y, c.plan[COARSE_OFF], c.plan[COARSE_SIZE])
+    for up in range(levels):
+        q = (levels - 1 - up) * PLAN_WIDTH
+        off, size, row0 = c.plan[q + OFF], c.plan[q + SIZE], c.plan[q + ROW0]
+        omega = c.omega[levels - 1 - up]
+        for i in range(size):
+            _prolong_start_row(i, c.P, row0, c.y, c.b, c.dinv, omega, c.x, off)
+        for i in range(size):
+            _smooth_row(i, c.L, row0, c.x, c.b, c.dinv, omega, c.y, off, off)
+    if mapped:
+        for k in range(n):
+            _unmapped_row(k, c.y, c.built_of, src, c.diag, dst)
+    else:
+        for i in range(n):
+            dst[i] = c.y[i]
 
 
 class _Csr(NamedTuple):
@@ -288,8 +405,9 @@ class ProxyMultigrid:
     ``h``, ``alpha`` and ``period`` those of the neighbour list.
 
     Call :meth:`prepare` before each solve (it rebuilds the hierarchy when due),
-    :meth:`apply` inside the Krylov iterations, :meth:`record` with each solve's
-    iterations, :meth:`follow` when particle management changed the particles.
+    :meth:`apply` inside the Krylov iterations (or hand the serial iterations
+    :meth:`serial_form`), :meth:`record` with each solve's iterations, :meth:`follow`
+    when particle management changed the particles.
     """
 
     def __init__(self, capacity: int, ring: float, h: float, alpha: float,
@@ -317,6 +435,7 @@ class ProxyMultigrid:
         self._built_of = allocate(ti.i32, self.capacity)  # ... or -1 (inserted since)
         self._current_of = allocate(ti.i32, self.capacity)  # the inverse (-1: merged)
         self._diag = None  # the matrix's diagonal field (for particles inserted since)
+        self._plan_fields = (allocate(ti.i32, META + 5), allocate(float, MAX_LEVELS))
 
     # -- set-up ----------------------------------------------------------------------
     def invalidate(self):
@@ -341,6 +460,7 @@ class ProxyMultigrid:
         load_padded(self._built_of, built_of)
         load_padded(self._current_of, current_of)
         self.built_of = built_of
+        self._plan_fields[0][MAPPED] = 1
 
     def record(self, iterations: int):
         """A solve with this preconditioner took ``iterations``: mark the hierarchy
@@ -370,8 +490,8 @@ class ProxyMultigrid:
             raise ZeroDivisionError(f"multigrid: row {int(np.flatnonzero(diag == 0)[0])} "
                                     "of the matrix has a zero diagonal")
         levels, coarse, sizes = hierarchy(L)
-        self._upload(levels, coarse, sizes, degree / diag)
         self.n, self.level_sizes = n, sizes
+        self._upload(levels, coarse, sizes, degree / diag)
         self.built_of = None
         self.builds += 1
         self._first_iterations = None
@@ -421,15 +541,44 @@ class ProxyMultigrid:
                        levels[l].omega, int(offsets[l + 1]), sizes[l + 1])
                       for l in range(c)]
         self._coarse_segment = (int(offsets[c]), sizes[c])
+        self._load_serial_plan()
+
+    def _load_serial_plan(self):
+        """The plan and the coarsest segment into the fields the serial cycle reads."""
+        if len(self._plan) > MAX_LEVELS:
+            raise ValueError(f"multigrid: {len(self._plan)} levels exceed the serial "
+                             f"cycle's {MAX_LEVELS}")
+        plan = np.zeros(META + 5, np.int32)
+        weights = np.zeros(MAX_LEVELS)
+        for l, (off, size, row0, crow0, w, next_off, next_size) in enumerate(self._plan):
+            plan[l * PLAN_WIDTH + np.array([OFF, SIZE, ROW0, CROW0, NEXT_OFF, NEXT_SIZE])] \
+                = off, size, row0, crow0, next_off, next_size
+            weights[l] = w
+        plan[[LEVELS, COARSE_OFF, COARSE_SIZE, MAPPED, BUILT]] = \
+            len(self._plan), *self._coarse_segment, 0, self.n
+        self._plan_fields[0].from_numpy(plan)
+        self._plan_fields[1].from_numpy(weights)
 
     # -- the cycle -------------------------------------------------------------------
+    def _check_size(self, n: int):
+        if n != self.size:
+            raise ValueError(f"multigrid: the preconditioner is for {self.size} unknowns, "
+                             f"the system has {n} (prepare() first)")
+
+    def serial_form(self, n: int) -> SerialPreconditioner:
+        """The cycle for systems of n unknowns as the serial Krylov iterations call it
+        (:func:`cycle_serial` and its fields; the same numbers as :meth:`apply`)."""
+        self._check_size(n)
+        return SerialPreconditioner(cycle_serial, CycleFields(
+            self.x_all, self.b_all, self.y_all, self.dinv, self.coarse, self.L, self.P,
+            self.R, self.scale, self._current_of, self._built_of, self._diag,
+            *self._plan_fields))
+
     def apply(self, src, dst, n: int):
         """dst = M^-1 src (module doc) on the first n entries: b holds each level's
         right-hand side, y its residual going down and its result coming up, x the
         prolongated iterate before the last sweep."""
-        if n != self.size:
-            raise ValueError(f"multigrid: the preconditioner is for {self.size} unknowns, "
-                             f"the system has {n} (prepare() first)")
+        self._check_size(n)
         x, b, y, dinv = self.x_all, self.b_all, self.y_all, self.dinv
         mapped = self.built_of is not None
         if mapped:
@@ -437,13 +586,13 @@ class ProxyMultigrid:
         else:
             _scaled(src, self.scale, b, n)
         for off, size, row0, crow0, omega, next_off, next_size in self._plan:
-            _residual_of_start(*self.L, row0, b, dinv, omega, y, off, size)
-            _restrict(*self.R, crow0, y, b, next_off, next_size)
+            _residual_of_start(self.L, row0, b, dinv, omega, y, off, size)
+            _restrict(self.R, crow0, y, b, next_off, next_size)
         _dense_solve(self.coarse, b, y, *self._coarse_segment)
         for off, size, row0, _crow0, omega, _next_off, _next_size in reversed(self._plan):
-            _prolong_start(*self.P, row0, y, b, dinv, omega, x, off, size)
+            _prolong_start(self.P, row0, y, b, dinv, omega, x, off, size)
             out, out_off = (dst, 0) if off == 0 and not mapped else (y, off)
-            _smooth(*self.L, row0, x, b, dinv, omega, out, off, out_off, size)
+            _smooth(self.L, row0, x, b, dinv, omega, out, off, out_off, size)
         if mapped:
             _unmapped(y, self._built_of, src, self._diag, dst, n)
         elif not self._plan:

@@ -51,13 +51,14 @@ FORCE_WEIGHTS = ("volume", "density")  # Numerics.force_weight
 SEEDINGS = ("lattice", "fitted")  # Numerics.seeding
 PRECONDITIONERS = ("auto", "jacobi", "multigrid")  # Numerics.pressure_preconditioner
 MAX_PRESSURE_PASSES = 4  # Numerics.pressure_passes
-# "auto" takes multigrid from this many particles, where the Krylov iterations leave the
-# serial kernels (krylov.SERIAL_BELOW_CPU) (docs/benchmarks.md, "Multigrid for the
-# pressure solve": since v0.26 the whole rising bubble at 52,160 particles 1.67x
-# faster, a step of Rayleigh-Taylor at 66,816 3.3-3.4x, of the static drop at 37,632
-# 1.3-1.6x; the whole rising bubble at 29,520 particles 1.06x and at 13,280 1.44x
-# faster with Jacobi's serial iterations)
-MULTIGRID_ABOVE = 40_000
+# "auto" takes multigrid from this many particles (docs/benchmarks.md, "The multigrid
+# cycle inside the serial iterations (v0.29)": with the cycle in the serial kernels the
+# whole rising bubble takes the same time both ways at 20,594 particles, 1.12x less
+# with multigrid at 29,664 and 1.03x to 1.3x more below 13,318, where a build and a
+# cycle cost more than Jacobi's cheap iterations save; a step of the static drop is
+# 1.3x to 2x faster with multigrid from 9,600 particles, of Rayleigh-Taylor 1.5x to
+# 1.75x from 4,416; 40,000 in v0.26 to v0.28, where the cycle ran parallel kernels)
+MULTIGRID_ABOVE = 20_000
 MAX_PARTICLES = 1e8  # more than one device holds: a dx beyond it is a typing error
 
 
