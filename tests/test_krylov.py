@@ -233,33 +233,47 @@ def test_iterations_match_numpy_reference(solver, fields, spd, method, reference
         assert info.iterations < 0.5 * numpy_cg_iterations(spd.dense(), b, rtol)
 
 
-def test_check_every_rounds_iterations_up(solver, fields, spd):
+@pytest.mark.parametrize("method", ["cg", "bicgstab"])
+def test_check_every_rounds_parallel_iterations_up_and_serial_ones_not(solver, fields,
+                                                                        spd, method):
+    """The parallel iterations stop at the first check after convergence; a serial
+    block stops at the first iteration that meets the tolerance, bit for bit the
+    iterate of a check after every iteration."""
     b = rhs(4)
-    info1, x1 = run(solver, fields, spd, b, np.zeros(N), method="cg", rtol=1e-8,
+    info1, x1 = run(solver, fields, spd, b, np.zeros(N), method=method, rtol=1e-8,
                     check_every=1)
-    info7, x7 = run(solver, fields, spd, b, np.zeros(N), method="cg", rtol=1e-8,
+    info7, x7 = run(solver, fields, spd, b, np.zeros(N), method=method, rtol=1e-8,
                     check_every=7)
-    assert info7.converged and info7.iterations % 7 == 0
-    assert info1.iterations <= info7.iterations < info1.iterations + 7
+    assert info1.converged and info7.converged
+    if solver.is_serial(N):
+        assert info7.iterations == info1.iterations and np.array_equal(x7, x1)
+    else:
+        assert info7.iterations % 7 == 0
+        assert info1.iterations <= info7.iterations < info1.iterations + 7
 
 
 @pytest.mark.parametrize("method", ["cg", "bicgstab"])
 @pytest.mark.parametrize("shift", [0.0, 0.05])
 def test_serial_and_parallel_iterations_are_bitwise_identical(fields, spd, method, shift):
     """The serial blocks (one launch per check) and the parallel kernels do the same
-    arithmetic in the same order; with a shift the rank-one term is solved too."""
+    arithmetic in the same order; with a shift the rank-one term is solved too.  The
+    serial blocks stop at the first iteration that meets the tolerance, so they are
+    the parallel iterations checked after every one (and at most check_every - 1
+    fewer than those checked every 10)."""
     n = 3 * vectors.BLOCK + 17  # several blocks in every sum
     op = Tridiagonal(fields, diagonal_values(n), -1.0, -1.0, shift=shift)
     b, x0 = rhs(10, n), rhs(11, n)
     results = []
-    for limit in (0, 10 ** 9):  # always parallel, always serial
+    for limit, check_every in ((0, 1), (10 ** 9, 10), (0, 10)):  # parallel, serial
         solver = KrylovSolver(CAP, serial_below=limit)
         assert solver.is_serial(n) == bool(limit)
-        results.append(run(solver, fields, op, b, x0, method=method, rtol=1e-10))
+        results.append(run(solver, fields, op, b, x0, method=method, rtol=1e-10,
+                           check_every=check_every))
     spd.load()
-    (info_p, x_p), (info_s, x_s) = results
+    (info_p, x_p), (info_s, x_s), (info_10, _) = results
     assert info_p.converged and info_p.iterations == info_s.iterations
     assert info_p.residual == info_s.residual and np.array_equal(x_p, x_s)
+    assert info_s.iterations <= info_10.iterations < info_s.iterations + 10
     assert_solved(info_s, x_s, op, b, method, 1e-10)
 
 

@@ -31,8 +31,11 @@ order, :mod:`fpm_taichi.engine.vectors`):
   parallel kernels).
 
 Stopping rule (one function, :func:`converged`): ||b - A x||_2 <= rtol ||b||_2.  The
-recurrence residual decides when to stop iterating; the true residual is then computed
-and is what :class:`SolveInfo` reports.  If it misses the tolerance (or BiCGSTAB breaks
+recurrence residual decides when to stop iterating: the parallel iterations at the
+first check after it met the tolerance, a serial block at the very iteration that met
+it (the kernel tests it after each iteration and skips the rest of its block), so that
+the serial iterations are the parallel ones checked after every iteration, bit for
+bit.  The true residual is then computed and is what :class:`SolveInfo` reports.  If it misses the tolerance (or BiCGSTAB breaks
 down), the method restarts from the current iterate while iterations remain.
 
 * ``KrylovSolver.solve(method="bicgstab")``: van der Vorst's BiCGSTAB,
@@ -57,7 +60,8 @@ from .runtime import on_cpu
 from .vectors import BLOCK, Reducer, blocked_dot, blocked_sum, copy, fill
 
 # slots of the scalar field
-RHO, RHO_OLD, ALPHA, OMEGA, BETA, R0V, TS, TT, RR, BB, PQ, RZ, RZ_NEW, FLAG = range(14)
+RHO, RHO_OLD, ALPHA, OMEGA, BETA, R0V, TS, TT, RR, BB, PQ, RZ, RZ_NEW, FLAG, STOP, USED = \
+    range(16)
 NSLOTS = 16
 METHODS = ("bicgstab", "cg")
 # below this many unknowns the CPU runs the serial iterations (module doc): on the
@@ -443,17 +447,39 @@ def _bicg_update(t: ti.template(), sv: ti.template(), x: ti.template(), r: ti.te
     blocked_dot(r, r, n, partial, s, RR)
 
 
+@ti.func
+def _serial_stop(s: ti.template(), stop_at):
+    """After an iteration of a serial block: count it, and stop the block once
+    ||r|| <= stop_at or at a breakdown."""
+    s[USED] += 1.0
+    if ti.sqrt(ti.max(s[RR], 0.0)) <= stop_at or s[FLAG] != 0.0:
+        s[STOP] = 1.0
+
+
+@ti.func
+def _serial_start(k, s: ti.template()):
+    """At iteration k = 0 of a serial block: no stop yet, no iteration counted."""
+    if k == 0:
+        s[STOP] = 0.0
+        s[USED] = 0.0
+
+
 @ti.kernel
 def _bicg_serial(iterations: ti.i32, w: ti.template(), x: ti.template(), n: ti.i32,
-                 A: ti.template(), shift: float, s: ti.template(), pre: ti.template()):
-    """``iterations`` BiCGSTAB iterations on one thread: the parallel kernels' steps
-    (direction, A phat, half, A shat, update) in the same order (``w`` the solver's
-    BicgWork, ``A`` the MatrixFields, ``pre`` 0 for Jacobi or a
-    SerialPreconditioner)."""
+                 A: ti.template(), shift: float, s: ti.template(), pre: ti.template(),
+                 stop_at: float):
+    """Up to ``iterations`` BiCGSTAB iterations on one thread: the parallel kernels'
+    steps (direction, A phat, half, A shat, update) in the same order, stopping after
+    the first whose recurrence residual is at most ``stop_at`` (or that breaks down);
+    s[USED] counts them (``w`` the solver's BicgWork, ``A`` the MatrixFields, ``pre`` 0
+    for Jacobi or a SerialPreconditioner)."""
     r0, r, p, v, phat, sv, shat, t, inv = ti.static(w.r0, w.r, w.p, w.v, w.phat, w.sv,
                                                     w.shat, w.t, w.inv)
     ti.loop_config(serialize=True)
-    for _ in range(iterations):
+    for k in range(iterations):
+        _serial_start(k, s)
+        if s[STOP] != 0.0:
+            continue
         s[RHO] = _dot_serial(r0, r, n)
         _bicg_beta(s)
         for i in range(n):
@@ -479,6 +505,7 @@ def _bicg_serial(iterations: ti.i32, w: ti.template(), x: ti.template(), n: ti.i
             x[i] += s[ALPHA] * phat[i] + s[OMEGA] * shat[i]
             r[i] = sv[i] - s[OMEGA] * t[i]
         s[RR] = _dot_serial(r, r, n)
+        _serial_stop(s, stop_at)
 
 
 # ------------------------------------------------------------------ CG steps
@@ -533,12 +560,16 @@ def _cg_update(p: ti.template(), q: ti.template(), x: ti.template(), r: ti.templ
 
 @ti.kernel
 def _cg_serial(iterations: ti.i32, w: ti.template(), x: ti.template(), n: ti.i32,
-               A: ti.template(), shift: float, s: ti.template()):
-    """``iterations`` CG iterations on one thread (q = A p, then :func:`_cg_update`'s
-    steps in the same order; ``w`` the solver's CgWork, ``A`` the MatrixFields)."""
+               A: ti.template(), shift: float, s: ti.template(), stop_at: float):
+    """Up to ``iterations`` CG iterations on one thread (q = A p, then
+    :func:`_cg_update`'s steps in the same order), stopping as :func:`_bicg_serial`
+    does (``w`` the solver's CgWork, ``A`` the MatrixFields)."""
     p, q, r, z, inv = ti.static(w.p, w.q, w.r, w.z, w.inv)
     ti.loop_config(serialize=True)
-    for _ in range(iterations):
+    for k in range(iterations):
+        _serial_start(k, s)
+        if s[STOP] != 0.0:
+            continue
         _matvec_serial(p, q, n, A, shift)
         s[PQ] = _dot_serial(p, q, n)
         _cg_alpha(s)
@@ -551,6 +582,7 @@ def _cg_serial(iterations: ti.i32, w: ti.template(), x: ti.template(), n: ti.i32
         for i in range(n):
             p[i] = z[i] + s[BETA] * p[i]
         s[RR] = _dot_serial(r, r, n)
+        _serial_stop(s, stop_at)
 
 
 class KrylovSolver:
@@ -685,16 +717,18 @@ class KrylovSolver:
                  serial_block, serial):
         """Run up to ``budget`` iterations, checking every ``check_every`` (and at the
         last): one parallel iteration at a time, or with ``serial`` serial blocks of
-        ``check_every``."""
+        up to ``check_every``, each of which stops at the first iteration that meets
+        the tolerance (``serial_block(iterations, stop_at)``)."""
         it = 0
         while it < budget:
             block = min(check_every - it % check_every, budget - it)
             if serial:
-                serial_block(block)
+                serial_block(block, rtol * b_norm)
+                it += int(self.s[USED])
             else:
                 for _ in range(block):
                     parallel_step()
-            it += block
+                it += block
             reason = self._check(b_norm, rtol, initial)
             if reason:
                 return it, reason
@@ -733,8 +767,9 @@ class KrylovSolver:
 
         pre = 0 if preconditioner is None or not serial else preconditioner.serial_form(n)
 
-        def serial_block(iterations):
-            _bicg_serial(iterations, self.bicg_work, x, n, A.fields, A.shift, s, pre)
+        def serial_block(iterations, stop_at):
+            _bicg_serial(iterations, self.bicg_work, x, n, A.fields, A.shift, s, pre,
+                         stop_at)
 
         return self._iterate(budget, check_every, b_norm, rtol, initial, parallel_step,
                              serial_block, serial)
@@ -759,8 +794,8 @@ class KrylovSolver:
             self._apply(A, self.p, self.v)
             _cg_update(self.p, self.v, x, self.r, self.shat, self.inv_diag, n, part, s)
 
-        def serial_block(iterations):
-            _cg_serial(iterations, self.cg_work, x, n, A.fields, A.shift, s)
+        def serial_block(iterations, stop_at):
+            _cg_serial(iterations, self.cg_work, x, n, A.fields, A.shift, s, stop_at)
 
         return self._iterate(budget, check_every, b_norm, rtol, initial, parallel_step,
                              serial_block, serial)
