@@ -189,9 +189,16 @@ def hierarchy(L):
 # launch per loop) and the serial cycle (the whole cycle inside a serial loop) share, so
 # that both do the same arithmetic in the same order.
 @ti.func
+def _scaled_row(i, src: ti.template(), scale: ti.template(), dst: ti.template()):
+    """b_0 at particle i, D diag(A)^-1 r."""
+    dst[i] = scale[i] * src[i]
+
+
+@ti.func
 def _scaled_mapped_row(i, src: ti.template(), scale: ti.template(),
                        current_of: ti.template(), dst: ti.template()):
-    """b_0 at particle i of the hierarchy, D diag(A)^-1 r; one merged away since gets 0."""
+    """b_0 at particle i of the hierarchy when the particles changed since the build:
+    one merged away since gets 0."""
     k = current_of[i]
     dst[i] = 0.0
     if k >= 0:
@@ -265,7 +272,7 @@ def _dense_row(i, inv: ti.template(), b: ti.template(), y: ti.template(), off, n
 @ti.kernel
 def _scaled(src: ti.template(), scale: ti.template(), dst: ti.template(), n: ti.i32):
     for i in range(n):
-        dst[i] = scale[i] * src[i]
+        _scaled_row(i, src, scale, dst)
 
 
 @ti.kernel
@@ -363,7 +370,7 @@ def cycle_serial(src: ti.template(), dst: ti.template(), n, c: ti.template()):
             _scaled_mapped_row(i, src, c.scale, c.current_of, c.b)
     else:
         for i in range(n):
-            c.b[i] = c.scale[i] * src[i]
+            _scaled_row(i, src, c.scale, c.b)
     for l in range(levels):
         q = l * PLAN_WIDTH
         off, size, row0 = c.plan[q + OFF], c.plan[q + SIZE], c.plan[q + ROW0]
