@@ -228,4 +228,5 @@ def test_bench_step_takes_the_multigrid_preconditioner(tmp_path):
                  "--json", str(path)]) == 0
     (row,) = json.loads(path.read_text())["rows"]
     assert row["preconditioner"] == "multigrid" and row["multigrid_builds"] >= 1
-    assert row["serial_krylov"] is False and row["iterations"]["pressure"] > 0
+    # the cycle runs inside the serial iterations below SERIAL_BELOW_CPU (v0.29)
+    assert row["serial_krylov"] is True and row["iterations"]["pressure"] > 0
