@@ -35,8 +35,9 @@ recurrence residual decides when to stop iterating: the parallel iterations at t
 first check after it met the tolerance, a serial block at the very iteration that met
 it (the kernel tests it after each iteration and skips the rest of its block), so that
 the serial iterations are the parallel ones checked after every iteration, bit for
-bit.  The true residual is then computed and is what :class:`SolveInfo` reports.  If it misses the tolerance (or BiCGSTAB breaks
-down), the method restarts from the current iterate while iterations remain.
+bit.  The true residual is then computed and is what :class:`SolveInfo` reports.  If
+it misses the tolerance (or BiCGSTAB breaks down), the method restarts from the
+current iterate while iterations remain.
 
 * ``KrylovSolver.solve(method="bicgstab")``: van der Vorst's BiCGSTAB,
   right-preconditioned.  For the nonsymmetric FPM operators.

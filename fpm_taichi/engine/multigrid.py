@@ -557,9 +557,9 @@ class ProxyMultigrid:
                              f"cycle's {MAX_LEVELS}")
         plan = np.zeros(META + 5, np.int32)
         weights = np.zeros(MAX_LEVELS)
+        slots = np.array([OFF, SIZE, ROW0, CROW0, NEXT_OFF, NEXT_SIZE])
         for l, (off, size, row0, crow0, w, next_off, next_size) in enumerate(self._plan):
-            plan[l * PLAN_WIDTH + np.array([OFF, SIZE, ROW0, CROW0, NEXT_OFF, NEXT_SIZE])] \
-                = off, size, row0, crow0, next_off, next_size
+            plan[l * PLAN_WIDTH + slots] = off, size, row0, crow0, next_off, next_size
             weights[l] = w
         plan[[LEVELS, COARSE_OFF, COARSE_SIZE, MAPPED, BUILT]] = \
             len(self._plan), *self._coarse_segment, 0, self.n
