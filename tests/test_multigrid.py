@@ -62,10 +62,11 @@ def _all_pairs_table(x, reach, periodic=True):
     return index, count, start, period
 
 
-def _proxy(x, index, count, start, period, sector_from=0, ring=1.5, rho=None):
+def _proxy(x, index, count, start, period, sector_from=0, ring=1.5, rho=None,
+           spacing=0.0):
     """The proxy Laplacian with the tests' h = 3 and alpha = 6.25."""
     return multigrid.proxy_laplacian(index, count, start, x, len(x), 3.0, 6.25, period,
-                                     ring, sector_from, rho)
+                                     ring, sector_from, rho, spacing)
 
 
 def test_the_graph_laplacian_is_symmetric_with_rows_summing_to_the_shift():
@@ -153,6 +154,22 @@ def test_the_density_weight_is_two_over_the_sum_of_the_densities():
                                rtol=1e-14)
 
 
+def test_pairs_closer_than_the_spacing_couple_as_if_a_spacing_apart():
+    """1 / r^2 floored at dx: a pair brought to 0.3 dx is no stronger than two lattice
+    neighbours (scaled by the Gaussian of its own distance), the others unchanged."""
+    x = _lattice(10)
+    x[55] = x[54] + (0.3, 0.0)  # squeezed beside its left neighbour
+    index, count, start, period = _all_pairs_table(x, 3.0)
+    plain, _ = _proxy(x, index, count, start, period)
+    floored, _ = _proxy(x, index, count, start, period, spacing=1.0)
+    W0, W1 = (-(M - np.diag(M.diagonal())) for M in (plain.toarray(), floored.toarray()))
+    gauss = np.exp(-6.25 * 0.3 ** 2 / 3.0 ** 2)
+    assert W0[54, 55] == pytest.approx(gauss / 0.3 ** 2, rel=1e-12)
+    assert W1[54, 55] == pytest.approx(gauss, rel=1e-12)
+    far = np.linalg.norm(x[:, None] - x[None, :], axis=2) >= 1.0
+    np.testing.assert_array_equal(W1[far], W0[far])
+
+
 def test_a_wall_particle_without_a_neighbour_in_its_ring_is_joined_to_its_whole_stencil():
     x = _lattice(6)
     x[0] = (-1.0, -1.0)  # 2.9 from the nearest particles, inside the stencil's reach 3
@@ -212,7 +229,7 @@ def _host_hierarchy(scene, stepper):
                                           A.start.to_numpy(), stepper.state.x.to_numpy()[:n],
                                           n, scene.h, scene.numerics.alpha, 0.0,
                                           MULTIGRID_WALL_RING * scene.dx, stepper.n_walls,
-                                          stepper.fields.rho.to_numpy()[:n])
+                                          stepper.fields.rho.to_numpy()[:n], scene.dx)
     diag = A.diag.to_numpy()[:n]
     return (*multigrid.hierarchy(L), diag, degree / diag)
 

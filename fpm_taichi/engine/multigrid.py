@@ -6,7 +6,7 @@ converge (docs/benchmarks.md), but on a symmetric stand-in with the same smooth 
 a graph Laplacian of the variable-density operator div(grad q / rho) that A discretises
 (row i scaled by rho_i),
 
-    L = D - W,   w_ij = exp(-alpha r_ij^2 / h^2) / r_ij^2 * 2 / (rho_i + rho_j),
+    L = D - W,   w_ij = exp(-alpha r_ij^2 / h^2) / max(r_ij, dx)^2 * 2 / (rho_i + rho_j),
     D = (1 + 1e-6) diag(sum_j w_ij)                         (definite: walls are Neumann),
 
 on a sparse graph of near pairs (:func:`proxy_pairs`), with W symmetrised, so that
@@ -15,8 +15,14 @@ A ~ diag(A) D^-1 L and
     M^-1 r = V(L) (D diag(A)^-1 r),
 
 V(L) one V-cycle for L^-1.  The 1 / r^2 is the finite-difference weight of a second
-difference; 2 / (rho_i + rho_j) the harmonic mean of 1 / rho, the flux form's pair
-coefficient (fpm_taichi.flow.flux_pressure.pair_coefficient).  The graph:
+difference, floored at the particle spacing dx (v0.29): particle management and the
+flow bring pairs as close as 0.25 dx, whose 1 / r^2 made them couple 16 times as
+strongly as two lattice neighbours, where the FPM rows, a Gaussian-weighted fit, treat
+them like any near neighbour; the aggregates then followed those pairs, and the
+iterations on a managed cloud were up to 1.6 times those with the floor
+(docs/benchmarks.md, "A floor on the proxy's 1 / r^2 (v0.29)").  2 / (rho_i + rho_j)
+is the harmonic mean of 1 / rho, the flux form's pair coefficient
+(fpm_taichi.flow.flux_pressure.pair_coefficient).  The graph:
 
 * a fluid particle is joined to its nearest neighbour in each of 8 sectors of 45
   degrees, centred on the axes and the diagonals: on the lattice that is the ring
@@ -142,14 +148,15 @@ def proxy_pairs(index, count, start, x, n, period, ring, sector_from):
 
 
 def proxy_laplacian(index, count, start, x, n, h, alpha, period, ring, sector_from=0,
-                    rho=None):
+                    rho=None, spacing=0.0):
     """(L, D diag): the graph Laplacian of the module doc on the pairs of
     :func:`proxy_pairs`, with the density weight 2 / (rho_i + rho_j) where ``rho`` (the
-    particles' densities) is given."""
+    particles' densities) is given, and 1 / r^2 floored at ``spacing`` (dx; 0: no
+    floor, the graph up to v0.28)."""
     import scipy.sparse as sp
 
     i, j, r2 = proxy_pairs(index, count, start, x, n, period, ring, sector_from)
-    w = np.exp(-alpha * r2 / h ** 2) / r2
+    w = np.exp(-alpha * r2 / h ** 2) / np.maximum(r2, spacing ** 2)
     if rho is not None:
         w *= 2.0 / (rho[i] + rho[j])
     W = sp.csr_matrix((w, (i, j)), shape=(n, n))
@@ -409,7 +416,8 @@ class ProxyMultigrid:
     """The preconditioner of the module doc for systems of up to ``capacity`` unknowns,
     on clouds whose first ``n_walls`` particles are walls (joined to the particles
     closer than ``ring``; the others to their nearest in each sector: proxy_pairs),
-    ``h``, ``alpha`` and ``period`` those of the neighbour list.
+    ``h``, ``alpha`` and ``period`` those of the neighbour list, ``spacing`` the floor
+    of the pairs' distances in the weights (dx; 0: none).
 
     Call :meth:`prepare` before each solve (it rebuilds the hierarchy when due),
     :meth:`apply` inside the Krylov iterations (or hand the serial iterations
@@ -418,15 +426,18 @@ class ProxyMultigrid:
     """
 
     def __init__(self, capacity: int, ring: float, h: float, alpha: float,
-                 period: float = 0.0, n_walls: int = 0):
+                 period: float = 0.0, n_walls: int = 0, spacing: float = 0.0):
         if not (ring > 0 and h > 0 and alpha > 0):
             raise ValueError(f"multigrid: ring, h and alpha must be positive; got "
                              f"{ring!r}, {h!r}, {alpha!r}")
+        if not spacing >= 0:
+            raise ValueError(f"multigrid: spacing must be >= 0; got {spacing!r}")
         if not (isinstance(n_walls, (int, np.integer)) and 0 <= n_walls <= capacity):
             raise ValueError(f"multigrid: n_walls must be an integer in [0, capacity "
                              f"{capacity}]; got {n_walls!r}")
         self.capacity = int(capacity)
         self.ring, self.h, self.alpha, self.period = ring, h, alpha, period
+        self.spacing = float(spacing)
         self.n_walls = int(n_walls)  # the wall particles come first (proxy_pairs)
         self._owner = current_owner()  # of the fields allocated at a later build
         self.scale = allocate(float, self.capacity)
@@ -491,7 +502,8 @@ class ProxyMultigrid:
                                     A.start.to_numpy(), x.to_numpy()[:n], n, self.h,
                                     self.alpha, self.period, self.ring,
                                     min(self.n_walls, n),
-                                    None if rho is None else rho.to_numpy()[:n])
+                                    None if rho is None else rho.to_numpy()[:n],
+                                    self.spacing)
         diag = A.diag.to_numpy()[:n]
         if np.any(diag == 0):
             raise ZeroDivisionError(f"multigrid: row {int(np.flatnonzero(diag == 0)[0])} "

@@ -851,10 +851,11 @@ class Stepper:
         ``walls_first`` particles (default: the walls) joined to the particles closer
         than MULTIGRID_WALL_RING dx, the others to their nearest in each sector
         (``walls_first`` = the capacity: every particle within its ring, the graph up
-        to v0.25)."""
+        to v0.25), the pairs' distances floored at dx in their weights."""
         return ProxyMultigrid(self.capacity, MULTIGRID_WALL_RING * self.scene.dx, self.h,
                               self.scene.numerics.alpha, self.period,
-                              self.n_walls if walls_first is None else walls_first)
+                              self.n_walls if walls_first is None else walls_first,
+                              spacing=self.scene.dx)
 
     def _solve_fpm_rows(self, first_pass: bool):
         """Solve the assembled FPM pressure system, with the multigrid preconditioner
