@@ -54,10 +54,11 @@ MAX_PRESSURE_PASSES = 4  # Numerics.pressure_passes
 # "auto" takes multigrid from this many particles (docs/benchmarks.md, "The multigrid
 # cycle inside the serial iterations (v0.29)": with the cycle in the serial kernels the
 # whole rising bubble takes the same time both ways at 20,594 particles, 1.12x less
-# with multigrid at 29,664 and 1.03x to 1.3x more below 13,318, where a build and a
-# cycle cost more than Jacobi's cheap iterations save; a step of the static drop is
-# 1.3x to 2x faster with multigrid from 9,600 particles, of Rayleigh-Taylor 1.5x to
-# 1.75x from 4,416; 40,000 in v0.26 to v0.28, where the cycle ran parallel kernels)
+# with multigrid at 29,664, 1.03x more at 13,318 and 1.3x more at 3,422, where the
+# builds and the cycles cost more than Jacobi's cheap iterations save; a step of the
+# static drop is 1.3x to 2x faster with multigrid from 9,600 particles, of
+# Rayleigh-Taylor 1.5x to 1.75x from 4,416; 40,000 in v0.26 to v0.28, where the cycle
+# ran parallel kernels)
 MULTIGRID_ABOVE = 20_000
 MAX_PARTICLES = 1e8  # more than one device holds: a dx beyond it is a typing error
 
