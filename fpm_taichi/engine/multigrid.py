@@ -342,6 +342,7 @@ PLAN_WIDTH = 6
 MAX_LEVELS = 32  # levels a serial plan holds (PyAMG coarsens about 9-fold per level)
 META = MAX_LEVELS * PLAN_WIDTH
 LEVELS, COARSE_OFF, COARSE_SIZE, MAPPED, BUILT = range(META, META + 5)
+PLAN_LENGTH = META + 5
 
 
 class CycleFields(NamedTuple):
@@ -453,7 +454,7 @@ class ProxyMultigrid:
         self._built_of = allocate(ti.i32, self.capacity)  # ... or -1 (inserted since)
         self._current_of = allocate(ti.i32, self.capacity)  # the inverse (-1: merged)
         self._diag = None  # the matrix's diagonal field (for particles inserted since)
-        self._plan_fields = (allocate(ti.i32, META + 5), allocate(float, MAX_LEVELS))
+        self._plan_fields = (allocate(ti.i32, PLAN_LENGTH), allocate(float, MAX_LEVELS))
 
     # -- set-up ----------------------------------------------------------------------
     def invalidate(self):
@@ -567,7 +568,7 @@ class ProxyMultigrid:
         if len(self._plan) > MAX_LEVELS:
             raise ValueError(f"multigrid: {len(self._plan)} levels exceed the serial "
                              f"cycle's {MAX_LEVELS}")
-        plan = np.zeros(META + 5, np.int32)
+        plan = np.zeros(PLAN_LENGTH, np.int32)
         weights = np.zeros(MAX_LEVELS)
         slots = np.array([OFF, SIZE, ROW0, CROW0, NEXT_OFF, NEXT_SIZE])
         for l, (off, size, row0, crow0, w, next_off, next_size) in enumerate(self._plan):
