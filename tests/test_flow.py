@@ -202,10 +202,11 @@ def test_the_volumes_follow_particle_management_without_a_full_measurement():
         managed += 1
         assert np.isnan(report.measured["area_a"])
         volume = st.diagnostics.volume.to_numpy()[:st.n]
-        new = st.manager.origin < 0
+        origin = st.manager.origin.to_numpy()[:st.n]
+        new = origin < 0
         assert new.sum() == report.inserted
         assert volume[~new].sum() == pytest.approx(before, rel=1e-13)
-        stayed = st.manager.origin >= st.n_walls
+        stayed = origin >= st.n_walls
         np.testing.assert_allclose(volume[new], volume[stayed].mean(), rtol=1e-13)
         fresh = st.diagnostics.measure()["kinetic_energy"]
         assert report.measured["kinetic_energy"] == pytest.approx(fresh, rel=0.01)

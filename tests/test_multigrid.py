@@ -28,6 +28,8 @@ pytest.importorskip("pyamg")
 
 from fpm_taichi.engine import krylov, multigrid  # noqa: E402
 from fpm_taichi.engine.krylov import KrylovSolver  # noqa: E402
+from fpm_taichi.engine.renumbering import Renumbering  # noqa: E402
+from fpm_taichi.engine.state import load_padded  # noqa: E402
 from fpm_taichi.flow.projection import MULTIGRID_WALL_RING  # noqa: E402
 from fpm_taichi.flow.scene import MULTIGRID_ABOVE, pressure_preconditioner  # noqa: E402
 
@@ -363,6 +365,14 @@ def test_a_stepper_with_multigrid_steps_the_drop_as_with_jacobi():
     assert np.abs(vm - vj).max() < 1e-6 * np.abs(vj).max()
 
 
+def _renumbering(origin, capacity):
+    """A Renumbering of len(origin) particles given on the host."""
+    r = Renumbering(capacity)
+    load_padded(r.origin, origin)
+    r.n = len(origin)
+    return r
+
+
 def test_follow_maps_the_cycle_onto_the_changed_particles(drop_system):
     scene, stepper = drop_system
     n = stepper.n
@@ -370,7 +380,7 @@ def test_follow_maps_the_cycle_onto_the_changed_particles(drop_system):
     levels, coarse, _, diag, scale = _host_hierarchy(scene, stepper)
     # particle 1500 merged away, one inserted at the end: n particles again
     origin = np.concatenate([np.delete(np.arange(n), 1500), [-1]])
-    mg.follow(origin)
+    mg.follow(_renumbering(origin, stepper.capacity))
     assert mg.builds == 1 and mg.size == n
     r = np.random.default_rng(4).standard_normal(n)
     on_built = np.zeros(n)
@@ -380,7 +390,7 @@ def test_follow_maps_the_cycle_onto_the_changed_particles(drop_system):
     np.testing.assert_allclose(_applied(mg, stepper, r), expected, rtol=1e-10,
                                atol=1e-10 * np.abs(expected).max())
     # a second change composes with the first; a new build forgets both
-    mg.follow(np.arange(n - 1))
+    mg.follow(_renumbering(np.arange(n - 1), stepper.capacity))
     np.testing.assert_array_equal(mg.built_of, origin[:-1])
     mg.invalidate()
     mg.prepare(stepper.pressure.matrix(), stepper.state.x, stepper.fields.rho)
@@ -411,7 +421,7 @@ def test_the_serial_cycle_solves_bit_for_bit_as_the_parallel_one(drop_system):
     assert not KrylovSolver(n, serial_below=0).is_serial(n, mg)
     for change in (None, np.concatenate([np.delete(np.arange(n), 700), [-1]])):
         if change is not None:
-            mg.follow(change)
+            mg.follow(_renumbering(change, stepper.capacity))
         (parallel, psi_p), (serial, psi_s) = (_solved(stepper, mg, limit)
                                               for limit in (0, n + 1))
         assert parallel.converged and serial.converged

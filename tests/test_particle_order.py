@@ -7,8 +7,12 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+import taichi as ti
 from scipy.spatial import cKDTree
 
+from fpm_taichi.engine.field_pool import allocate
+from fpm_taichi.engine.renumbering import Renumbering
+from fpm_taichi.engine.state import load_padded
 from fpm_taichi.flow import particle_order
 from fpm_taichi.flow.projection import Stepper
 from fpm_taichi.flow.scene import Numerics, Phase, Scene
@@ -31,10 +35,22 @@ def _drop(sort_every, gravity=(0.0, 0.0), rtol=1e-8, preconditioner="auto"):
                                    pressure_preconditioner=preconditioner))
 
 
+def _cell_order(members, n, n_walls, capacity):
+    """origin of cell_order from the i32 field ``members`` of n particles."""
+    order = Renumbering(capacity)
+    particle_order.cell_order(members, n, n_walls, order)
+    assert order.n == n
+    np.testing.assert_array_equal(order.absorbed.to_numpy()[:n], -1)
+    return order.origin.to_numpy()[:n]
+
+
 def test_the_cell_order_keeps_the_walls_first_and_takes_the_fluid_cell_by_cell():
-    members = np.array([5, 0, 3, 1, 4, 2, 6])  # a cell list's order, walls 0 and 1
-    np.testing.assert_array_equal(particle_order.cell_order(members, 2),
-                                  [0, 1, 5, 3, 4, 2, 6])
+    members = allocate(ti.i32, CAP)
+    load_padded(members, [5, 0, 3, 1, 4, 2, 6])  # a cell list's order, walls 0 and 1
+    np.testing.assert_array_equal(_cell_order(members, 7, 2, CAP), [0, 1, 5, 3, 4, 2, 6])
+    load_padded(members, [5, 0, 3, 1, 4, 0, 6])  # 2 missing, a wall twice
+    with pytest.raises(ValueError, match="members must hold each"):
+        _cell_order(members, 7, 2, CAP)
 
 
 def test_the_default_sorts_from_its_limit_only():
@@ -64,7 +80,7 @@ def test_a_sort_permutes_everything_a_step_carries_over():
     unknown = st.pressure_unknown.to_numpy()[:n]
     volume = st.diagnostics.volume.to_numpy()[:n]
     st.neighbors.build(st.state.x, n)
-    origin = particle_order.cell_order(st.neighbors.members.to_numpy()[:n], nw)
+    origin = _cell_order(st.neighbors.members, n, nw, st.capacity)
     assert not np.array_equal(origin, np.arange(n))  # the seeded order is not the cells'
     st._sort_particles()
     after = st.state.to_numpy()

@@ -413,6 +413,28 @@ class _Csr(NamedTuple):
     val: object
 
 
+@ti.kernel
+def _follow(origin: ti.template(), n: ti.i32, mapped: ti.i32, built_of: ti.template(),
+            spare: ti.template(), current_of: ti.template(), n_built: ti.i32):
+    """built_of[k] = the hierarchy's index of what particle k was, origin[k] (through
+    the map before where ``mapped``), or -1 (inserted); current_of its inverse over
+    the n_built particles of the hierarchy (-1: merged away)."""
+    for k in range(n):
+        o = origin[k]
+        b = -1
+        if o >= 0:
+            b = o
+            if mapped:
+                b = built_of[o]
+        spare[k] = b
+    for i in range(n_built):
+        current_of[i] = -1
+    for k in range(n):
+        built_of[k] = spare[k]
+        if spare[k] >= 0:
+            current_of[spare[k]] = k
+
+
 class ProxyMultigrid:
     """The preconditioner of the module doc for systems of up to ``capacity`` unknowns,
     on clouds whose first ``n_walls`` particles are walls (joined to the particles
@@ -450,8 +472,11 @@ class ProxyMultigrid:
         self._stale = True
         self.level_sizes = []
         self._plan = []
-        self.built_of = None  # after follow(): each particle's index in the hierarchy
-        self._built_of = allocate(ti.i32, self.capacity)  # ... or -1 (inserted since)
+        # after follow(): each of the _size particles' index in the hierarchy, or -1
+        # (inserted since), and for each of the hierarchy's its particle, or -1 (merged)
+        self.mapped, self._size = False, 0
+        self._built_of = allocate(ti.i32, self.capacity)
+        self._spare = allocate(ti.i32, self.capacity)
         self._current_of = allocate(ti.i32, self.capacity)  # the inverse (-1: merged)
         self._diag = None  # the matrix's diagonal field (for particles inserted since)
         self._plan_fields = (allocate(ti.i32, PLAN_LENGTH), allocate(float, MAX_LEVELS))
@@ -461,25 +486,27 @@ class ProxyMultigrid:
         """Rebuild before the next solve."""
         self._stale = True
 
-    def follow(self, origin):
-        """The particles changed: particle k was particle ``origin[k]`` before (-1:
-        inserted).  The hierarchy stays, on the particles it was built on (module
-        doc)."""
+    def follow(self, renumbering):
+        """The particles changed (a :class:`~fpm_taichi.engine.renumbering.Renumbering`):
+        particle k was particle ``origin[k]`` before (-1: inserted).  The hierarchy
+        stays, on the particles it was built on (module doc); the maps follow on the
+        device."""
         if self.n == 0 or self._stale:
             return
-        origin = np.asarray(origin, dtype=np.int64)
-        if len(origin) > self.capacity:
-            raise ValueError(f"multigrid: {len(origin)} particles exceed the capacity "
+        n = renumbering.n
+        if n > self.capacity:
+            raise ValueError(f"multigrid: {n} particles exceed the capacity "
                              f"{self.capacity}")
-        before = np.arange(self.n) if self.built_of is None else self.built_of
-        built_of = np.where(origin >= 0, before[np.maximum(origin, 0)], -1)
-        current_of = np.full(self.n, -1, dtype=np.int64)
-        kept = built_of >= 0
-        current_of[built_of[kept]] = np.flatnonzero(kept)
-        load_padded(self._built_of, built_of)
-        load_padded(self._current_of, current_of)
-        self.built_of = built_of
+        _follow(renumbering.origin, n, int(self.mapped), self._built_of, self._spare,
+                self._current_of, self.n)
+        self.mapped, self._size = True, n
         self._plan_fields[0][MAPPED] = 1
+
+    @property
+    def built_of(self):
+        """After :meth:`follow`: each particle's index in the hierarchy (-1: inserted
+        since), a NumPy copy; None while the particles are those it was built on."""
+        return self._built_of.to_numpy()[:self._size] if self.mapped else None
 
     def record(self, iterations: int):
         """A solve with this preconditioner took ``iterations``: mark the hierarchy
@@ -512,7 +539,7 @@ class ProxyMultigrid:
         levels, coarse, sizes = hierarchy(L)
         self.n, self.level_sizes = n, sizes
         self._upload(levels, coarse, sizes, degree / diag)
-        self.built_of = None
+        self.mapped = False
         self.builds += 1
         self._first_iterations = None
         self._stale = False
@@ -520,7 +547,7 @@ class ProxyMultigrid:
     @property
     def size(self) -> int:
         """The number of particles the preconditioner is for now (after follow())."""
-        return self.n if self.built_of is None else len(self.built_of)
+        return self._size if self.mapped else self.n
 
     def _upload(self, levels, coarse, sizes, scale):
         """Copy the hierarchy into the flat fields, allocating first every field that
@@ -600,7 +627,7 @@ class ProxyMultigrid:
         prolongated iterate before the last sweep."""
         self._check_size(n)
         x, b, y, dinv = self.x_all, self.b_all, self.y_all, self.dinv
-        mapped = self.built_of is not None
+        mapped = self.mapped
         if mapped:
             _scaled_mapped(src, self.scale, self._current_of, b, self.n)
         else:

@@ -13,11 +13,13 @@ field      type         meaning
 ``normal`` vec2 float   outward unit normal of a wall particle (0 for fluid)
 =========  ===========  ====================================================
 
-Slots ``n .. capacity-1`` are free; particle management (later) fills them.
-Data goes in and out through NumPy (one bulk transfer per field), never element-wise.
+Slots ``n .. capacity-1`` are free; particle management fills them.  Data goes in and
+out through NumPy (one bulk transfer per field), never element-wise; a renumbering of
+the particles (:meth:`ParticleState.renumber`, :mod:`.renumbering`) stays on the device.
 """
 
-from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 import taichi as ti
@@ -53,6 +55,39 @@ def rounded_capacity(needed: int) -> int:
     return -(-needed // quarter) * quarter
 
 
+class ParticleFields(NamedTuple):
+    """The six fields of a :class:`ParticleState`, as one kernel argument."""
+
+    x: object
+    v: object
+    p: object
+    phase: object
+    kind: object
+    normal: object
+
+
+def _allocate_fields(capacity: int) -> ParticleFields:
+    vec2 = ti.types.vector(2, float)
+    return ParticleFields(allocate(vec2, capacity), allocate(vec2, capacity),
+                          allocate(float, capacity), allocate(ti.i32, capacity),
+                          allocate(ti.i32, capacity), allocate(vec2, capacity))
+
+
+@ti.kernel
+def _renumber(origin: ti.template(), n: ti.i32, f: ti.template(), spare: ti.template()):
+    """Particle k < n takes the data of particle origin[k] (through ``spare``) where
+    origin[k] >= 0."""
+    for k in range(n):
+        o = origin[k]
+        if o >= 0:
+            spare.x[k], spare.v[k], spare.p[k] = f.x[o], f.v[o], f.p[o]
+            spare.phase[k], spare.kind[k], spare.normal[k] = f.phase[o], f.kind[o], f.normal[o]
+    for k in range(n):
+        if origin[k] >= 0:
+            f.x[k], f.v[k], f.p[k] = spare.x[k], spare.v[k], spare.p[k]
+            f.phase[k], f.kind[k], f.normal[k] = spare.phase[k], spare.kind[k], spare.normal[k]
+
+
 class ParticleState:
     """Fields for up to ``capacity`` particles in 2D."""
 
@@ -62,12 +97,9 @@ class ParticleState:
         ensure_initialized()
         self.capacity = int(capacity)
         self.n = 0
-        self.x = allocate(ti.types.vector(2, float), self.capacity)
-        self.v = allocate(ti.types.vector(2, float), self.capacity)
-        self.p = allocate(float, self.capacity)
-        self.phase = allocate(ti.i32, self.capacity)
-        self.kind = allocate(ti.i32, self.capacity)
-        self.normal = allocate(ti.types.vector(2, float), self.capacity)
+        self.fields = _allocate_fields(self.capacity)
+        self.x, self.v, self.p, self.phase, self.kind, self.normal = self.fields
+        self._spare = _allocate_fields(self.capacity)  # what a renumbering goes through
 
     def set_particles(self, x, *, kind=None, normal=None, v=None, p=None, phase=None):
         """Replace the particles by ``len(x)`` new ones given as NumPy arrays.
@@ -125,11 +157,14 @@ class ParticleState:
         return {name: getattr(self, name).to_numpy()[:n]
                 for name in ("x", "v", "p", "phase", "kind", "normal")}
 
-    def reorder(self, origin):
-        """Renumber the particles: particle k becomes what particle ``origin[k]`` was
-        (a permutation of 0 .. n - 1)."""
-        data = {name: values[origin] for name, values in self.to_numpy().items()}
-        self.set_particles(data.pop("x"), **data)
+    def renumber(self, origin, n: int):
+        """Renumber the particles on the device: there are ``n`` after, and particle k
+        takes the data of particle ``origin[k]`` (an i32 field) where that is >= 0;
+        the caller writes the others (inserted particles)."""
+        if not 0 <= n <= self.capacity:
+            raise ValueError(f"n must be in [0, capacity {self.capacity}]; got {n!r}")
+        _renumber(origin, n, self.fields, self._spare)
+        self.n = n
 
 
 def numpy_dtype(taichi_dtype):

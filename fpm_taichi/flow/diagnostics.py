@@ -53,7 +53,7 @@ import taichi as ti
 
 from ..engine.field_pool import allocate
 from ..engine.neighbors import NonFinitePosition
-from ..engine.state import FLUID, load_padded
+from ..engine.state import FLUID
 from ..engine.vectors import BLOCK
 from .voronoi_sampling import SampledVoronoi
 
@@ -118,6 +118,40 @@ def _quick_reduce(n: ti.i32, x: ti.template(), v: ti.template(), kind: ti.templa
         out[None] = total
 
 
+@ti.kernel
+def _follow_volumes(origin: ti.template(), absorbed: ti.template(), n: ti.i32,
+                    n_walls: ti.i32, volume: ti.template(), spare: ti.template(),
+                    partial: ti.template(), out: ti.template()):
+    """volume[k] = volume[origin[k]] + volume[absorbed[k]] (each where >= 0) for k < n,
+    and the inserted particles (origin -1) the mean of those that stayed fluid
+    (origin >= n_walls), summed in blocks in a fixed order."""
+    for k in range(n):
+        value = 0.0
+        if origin[k] >= 0:
+            value = volume[origin[k]]
+        if absorbed[k] >= 0:
+            value += volume[absorbed[k]]
+        spare[k] = value
+    for blk in range((n + BLOCK - 1) // BLOCK):
+        total, count = 0.0, 0.0
+        for k in range(blk * BLOCK, ti.min(n, (blk + 1) * BLOCK)):
+            if origin[k] >= n_walls:
+                total += spare[k]
+                count += 1.0
+        partial[blk] = ti.Vector([total, count, 0.0, 0.0, 0.0])
+    ti.loop_config(serialize=True)
+    for _ in range(1):
+        sums = ti.Vector([0.0, 0.0, 0.0, 0.0, 0.0])
+        for blk in range((n + BLOCK - 1) // BLOCK):
+            sums += partial[blk]
+        out[None] = sums
+    for k in range(n):
+        value = spare[k]
+        if origin[k] < 0 and out[None][1] > 0.0:
+            value = out[None][0] / out[None][1]
+        volume[k] = value
+
+
 class Diagnostics:
     """Measure a :class:`~fpm_taichi.flow.projection.Stepper`'s particles (see module doc)."""
 
@@ -131,6 +165,7 @@ class Diagnostics:
         self.volumes = self.positions = self.phases = self.fluid = None
         cap = stepper.capacity
         self.volume = allocate(float, cap)  # V_i of the last full measurement
+        self._spare = allocate(float, cap)  # the volumes as a renumbering follows them
         self._partial = allocate(ti.types.vector(_QUICK, float),
                                  max(1, (cap + BLOCK - 1) // BLOCK))
         self._out = allocate(ti.types.vector(_QUICK, float), ())
@@ -158,24 +193,18 @@ class Diagnostics:
             return None
         return x, st.state.phase.to_numpy()[:n], fluid
 
-    def follow(self, origin, absorbed):
-        """The particles changed (particle management): particle k was particle
-        ``origin[k]`` before (-1: inserted) and absorbed particle ``absorbed[k]`` (-1:
-        none).  Their volumes follow (module doc):
+    def follow(self, renumbering):
+        """The particles were renumbered (particle management, the sort into cell
+        order; a :class:`~fpm_taichi.engine.renumbering.Renumbering`): particle k was
+        particle ``origin[k]`` before (-1: inserted) and absorbed particle
+        ``absorbed[k]`` (-1: none).  Their volumes follow on the device (module doc):
 
             V_k <- V_origin[k] + V_absorbed[k],
 
         and an inserted particle gets the mean V of the fluid particles that stayed."""
-        before = self.volume.to_numpy()
-        origin, absorbed = np.asarray(origin), np.asarray(absorbed)
-        volume = np.zeros(len(origin))
-        kept, merged = origin >= 0, absorbed >= 0
-        volume[kept] = before[origin[kept]]
-        volume[merged] += before[absorbed[merged]]
-        stayed = origin >= self.stepper.n_walls  # the walls stay first, never merged
-        if stayed.any():
-            volume[~kept] = volume[stayed].mean()
-        load_padded(self.volume, volume)
+        _follow_volumes(renumbering.origin, renumbering.absorbed, renumbering.n,
+                        self.stepper.n_walls, self.volume, self._spare, self._partial,
+                        self._out)
 
     def quick(self) -> dict:
         """The per-step row without areas and centroids (NaN there); see module doc."""

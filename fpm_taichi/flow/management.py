@@ -19,19 +19,21 @@ section 10).
     particle at their midpoint with the averaged velocity and pressure (pairs taken in
     index order, each particle in at most one pair).
 
-Detection runs in kernels every ``Numerics.manage_every`` steps (default 1); only when something is found do the particles
-go through the host (once) to be added or removed.  Wall particles stay first.
+Detection, the choice of holes and pairs (on one thread, in the fixed orders above) and
+the renumbering of the particles (:mod:`fpm_taichi.engine.renumbering`) run in kernels
+every ``Numerics.manage_every`` steps (default 1); the host reads counts only.  Wall
+particles stay first, the survivors keep their order, the new particles come last.
 """
 
 from typing import NamedTuple
 
-import numpy as np
 import taichi as ti
 
 from ..engine.domain import NO_WALLS, Box, displacement
 from ..engine.field_pool import allocate
 from ..engine.lsq import shepard_weight
 from ..engine.neighbors import neighbour
+from ..engine.renumbering import Renumbering
 from ..engine.state import FLUID, ParticleState
 
 DIRECTIONS = 6
@@ -175,11 +177,122 @@ def _find_crowded(x: ti.template(), kind: ti.template(), phase: ti.template(), n
                     pair[slot] = ti.Vector([i, best])
 
 
+@ti.func
+def _wrapped_x(d: float, periodic: ti.i32, width: float) -> float:
+    """The x component of a displacement by the minimum image in a periodic x
+    (d - width round(d / width)), else d."""
+    out = d
+    if periodic:
+        out = d - width * ti.round(d / width)
+    return out
+
+
+@ti.kernel
+def _accept_holes(c: ti.template(), count: ti.i32, r2: float, periodic: ti.i32,
+                  width: float, order: ti.template(), take: ti.template(),
+                  accepted: ti.template()):
+    """take[0 .. m-1] = the candidates accepted, m = accepted[None]: in the order of
+    their keys (an insertion sort into ``order``; the keys are distinct), each only if
+    no candidate accepted before lies closer than sqrt(r2).  On one thread."""
+    ti.loop_config(serialize=True)
+    for _ in range(1):
+        for a in range(count):
+            key = c.key[a]
+            b = a - 1
+            while b >= 0 and c.key[order[b]] > key:
+                order[b + 1] = order[b]
+                b -= 1
+            order[b + 1] = a
+        m = 0
+        for k in range(count):
+            ck = c.x[order[k]]
+            ok = 1
+            for a in range(m):
+                d = c.x[take[a]] - ck
+                d[0] = _wrapped_x(d[0], periodic, width)
+                if d[0] * d[0] + d[1] * d[1] < r2:
+                    ok = 0
+                    break
+            if ok:
+                take[m] = order[k]
+                m += 1
+        accepted[None] = m
+
+
+@ti.kernel
+def _select_pairs(pair: ti.template(), count: ti.i32, n: ti.i32, order: ti.template(),
+                  kept: ti.template(), partner: ti.template(), merged: ti.template()):
+    """Of the crowded pairs (i, j), in the order of i (each i proposes at most one),
+    those whose particles are in no pair taken before: partner[i] = j and kept[j] = 0
+    (every other particle: kept 1, partner -1); merged[None] = how many.  The sort and
+    the choice on one thread."""
+    for k in range(n):
+        kept[k] = 1
+        partner[k] = -1
+    ti.loop_config(serialize=True)
+    for _ in range(1):
+        for a in range(count):
+            key = pair[a][0]
+            b = a - 1
+            while b >= 0 and pair[order[b]][0] > key:
+                order[b + 1] = order[b]
+                b -= 1
+            order[b + 1] = a
+        m = 0
+        for k in range(count):
+            i, j = pair[order[k]][0], pair[order[k]][1]
+            if kept[i] and partner[i] < 0 and kept[j] and partner[j] < 0:
+                partner[i] = j
+                kept[j] = 0
+                m += 1
+        merged[None] = m
+
+
+@ti.kernel
+def _merge(x: ti.template(), v: ti.template(), p: ti.template(), partner: ti.template(),
+           n: ti.i32, periodic: ti.i32, x0: float, width: float):
+    """Each particle i with a partner j moves to their midpoint (minimum image, wrapped
+    into the period as x0 + ((x - x0) mod width)) with their mean velocity and
+    pressure; no j is anyone's i, so the pairs are independent."""
+    for i in range(n):
+        j = partner[i]
+        if j >= 0:
+            d = x[j] - x[i]
+            d[0] = _wrapped_x(d[0], periodic, width)
+            mid = x[i] + 0.5 * d
+            if periodic:
+                # the midpoint lies within half a period of [x0, x0 + width): one shift
+                # wraps it, exactly as the floored remainder would
+                offset = mid[0] - x0
+                if offset < 0.0:
+                    offset += width
+                elif offset >= width:
+                    offset -= width
+                mid[0] = x0 + offset
+            x[i] = mid
+            v[i] = 0.5 * (v[i] + v[j])
+            p[i] = 0.5 * (p[i] + p[j])
+
+
+@ti.kernel
+def _insert(c: ti.template(), take: ti.template(), first: ti.i32, count: ti.i32,
+            f: ti.template()):
+    """The accepted candidates become fluid particles first, first + 1, ..."""
+    for a in range(count):
+        k = first + a
+        t = take[a]
+        f.x[k], f.v[k], f.p[k], f.phase[k] = c.x[t], c.v[t], c.p[t], c.phase[t]
+        f.kind[k] = FLUID
+        f.normal[k] = ti.Vector([0.0, 0.0])
+
+
 class ParticleManager:
-    """Hole filling and merging for a :class:`ParticleState` (see module doc)."""
+    """Hole filling and merging for a :class:`ParticleState` (see module doc), the
+    particles renumbered through ``renumbering`` (a :class:`Renumbering` for the
+    capacity; None: its own)."""
 
     def __init__(self, capacity: int, neighbors, numerics, h: float, dx: float,
-                 n_phases: int):
+                 n_phases: int, renumbering: Renumbering | None = None):
         if n_phases > MAX_PHASES:
             raise ValueError(f"at most {MAX_PHASES} phases are supported; got {n_phases}")
         self.neighbors = neighbors
@@ -199,94 +312,51 @@ class ParticleManager:
         self.pair = allocate(ti.types.vector(2, ti.i32), cap)
         self.candidates = Candidates(self.found, self.key, self.cx, self.cv, self.cp,
                                      self.cphase)
-        # after a change (manage): each particle's index before it, and the index of
-        # the partner merged into it
-        self.origin = self.absorbed = None
+        self._order = allocate(ti.i32, cap)  # the candidates or pairs, sorted
+        self._take = allocate(ti.i32, cap)  # the candidates accepted
+        self._partner = allocate(ti.i32, capacity)  # the particle merged into each
+        self.renumbering = renumbering or Renumbering(capacity)
+        self.candidates_found = (0, 0)  # the last pass's candidate holes, crowded pairs
+
+    @property
+    def origin(self):
+        """After a change: each particle's index before it (-1: inserted), a field of
+        ``renumbering``."""
+        return self.renumbering.origin
+
+    @property
+    def absorbed(self):
+        """After a change: the index before it of the partner merged into each particle
+        (-1: none), a field of ``renumbering``."""
+        return self.renumbering.absorbed
 
     def manage(self, state: ParticleState):
         """Fill holes and merge crowded pairs; returns (inserted, merged).  After a
-        change, ``origin`` gives each particle's index before it (-1: inserted) and
-        ``absorbed`` the index before it of the partner merged into it (-1: none)."""
+        change, :attr:`origin` and :attr:`absorbed` describe it.  Detection, choice
+        and renumbering run on the device: the host reads counts only."""
         nl, box, margin = self.neighbors, self.neighbors.box, self.margin
+        periodic = int(box.periodic_x)
         self.found[None] = 0
         _find_holes(nl.neighborhood(state.x, state.kind), state.v, state.p, state.phase,
                     state.normal, state.n, self.hole_r, self.h, self.alpha, box.x0, box.y0,
-                    box.x1, box.y1, int(box.periodic_x), margin, self.candidates, self.cap)
+                    box.x1, box.y1, periodic, margin, self.candidates, self.cap)
         holes = min(int(self.found[None]), self.cap)
         self.found[None] = 0
         _find_crowded(state.x, state.kind, state.phase, state.n, nl.table(), self.merge_r,
                       box.period, self.found, self.pair, self.cap)
         crowded = min(int(self.found[None]), self.cap)
+        self.candidates_found = (holes, crowded)
         if not holes and not crowded:
             return 0, 0
-        data = state.to_numpy()
-        data["origin"] = np.arange(state.n)  # merging keeps the survivors' order
-        data["absorbed"] = np.full(state.n, -1)
-        new = self._accept_holes(holes, box) if holes else None
-        merged = self._merge(data, crowded, box) if crowded else 0
-        inserted = 0 if new is None else len(new["x"])
-        if inserted:
-            for name in ("x", "v", "p", "phase"):
-                data[name] = np.concatenate([data[name], new[name]])
-            data["kind"] = np.concatenate([data["kind"], np.full(inserted, FLUID, np.int32)])
-            data["normal"] = np.concatenate([data["normal"], np.zeros((inserted, 2))])
-            for name in ("origin", "absorbed"):
-                data[name] = np.concatenate([data[name], np.full(inserted, -1)])
-        if len(data["x"]) > state.capacity:
-            raise RuntimeError(f"particle management needs {len(data['x'])} particles, "
-                               f"more than the capacity {state.capacity}: the cloud is "
-                               f"opening up (raise capacity or check the flow)")
-        state.set_particles(data["x"], kind=data["kind"], normal=data["normal"],
-                            v=data["v"], p=data["p"], phase=data["phase"])
-        self.origin, self.absorbed = data["origin"], data["absorbed"]
+        n, width = state.n, box.width
+        _accept_holes(self.candidates, holes, self.hole_r ** 2, periodic, width,
+                      self._order, self._take, self.found)
+        inserted = int(self.found[None])
+        _select_pairs(self.pair, crowded, n, self._order, self.renumbering.kept,
+                      self._partner, self.found)
+        merged = int(self.found[None])
+        n_new = self.renumbering.keep_flagged(n, self._partner, inserted)
+        _merge(state.x, state.v, state.p, self._partner, n, periodic, box.x0, width)
+        state.renumber(self.origin, n_new)
+        _insert(self.candidates, self._take, n_new - inserted, inserted, state.fields)
         return inserted, merged
-
-    def _accept_holes(self, count: int, box: Box):
-        order = np.argsort(self.key.to_numpy()[:count], kind="stable")
-        cx = self.cx.to_numpy()[:count][order]
-        accepted = []
-        r2 = self.hole_r ** 2
-        for k, c in enumerate(cx):
-            ok = True
-            for a in accepted:
-                d = _min_image(cx[a] - c, box)
-                if d @ d < r2:
-                    ok = False
-                    break
-            if ok:
-                accepted.append(k)
-        take = order[accepted]
-        return {"x": cx[accepted], "v": self.cv.to_numpy()[:count][take],
-                "p": self.cp.to_numpy()[:count][take],
-                "phase": self.cphase.to_numpy()[:count][take]}
-
-    def _merge(self, data: dict, count: int, box: Box) -> int:
-        pairs = self.pair.to_numpy()[:count]
-        pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
-        used = np.zeros(len(data["x"]), dtype=bool)
-        remove = []
-        for i, j in pairs:
-            if used[i] or used[j]:
-                continue
-            used[i] = used[j] = True
-            d = _min_image(data["x"][j] - data["x"][i], box)
-            mid = data["x"][i] + 0.5 * d
-            if box.periodic_x:
-                mid[0] = box.x0 + (mid[0] - box.x0) % box.width
-            data["x"][i] = mid
-            data["v"][i] = 0.5 * (data["v"][i] + data["v"][j])
-            data["p"][i] = 0.5 * (data["p"][i] + data["p"][j])
-            data["absorbed"][i] = j
-            remove.append(j)
-        keep = np.ones(len(data["x"]), dtype=bool)
-        keep[remove] = False
-        for name in data:
-            data[name] = data[name][keep]
-        return len(remove)
-
-
-def _min_image(d: np.ndarray, box: Box) -> np.ndarray:
-    d = np.array(d, dtype=float)
-    if box.periodic_x:
-        d[..., 0] -= box.width * np.round(d[..., 0] / box.width)
-    return d

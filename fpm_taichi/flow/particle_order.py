@@ -14,7 +14,10 @@ particles by index; the wall particles stay first, as they are), before the neig
 list is built again
 (:meth:`~fpm_taichi.flow.projection.Stepper._sort_particles`).  What a step carries
 over follows the permutation: the particles' data, the pressure unknown (the next
-solve's warm start), the volumes of the diagnostics and a multigrid hierarchy.
+solve's warm start), the volumes of the diagnostics and a multigrid hierarchy.  The
+permutation is built and applied on the device (since v0.30; through the host before):
+the cell list's fluid entries, compacted in its order
+(:mod:`fpm_taichi.engine.renumbering`).
 
 A permutation reorders the sums over neighbours and the blocked reductions, so a
 sorted run agrees with an unsorted one to rounding, not to the bit (the permutation
@@ -24,7 +27,7 @@ default therefore sorts only where the validated runs do not go, from
 alike (on a GPU, not measured: no device was lent to this work).
 """
 
-import numpy as np
+import taichi as ti
 
 SORT_EVERY = 20  # steps between sorts where the default sorts
 SORT_FROM = 80_000  # the default sorts from this many particles
@@ -45,10 +48,37 @@ def sort_due(numerics, n: int, step: int) -> bool:
     return every > 0 and step % every == 0
 
 
-def cell_order(members: np.ndarray, n_walls: int) -> np.ndarray:
-    """``origin`` of the sorted particles: particle k of the new order is particle
-    ``origin[k]`` of the old, the walls ``0 .. n_walls - 1`` first and unchanged, then
-    the fluid particles in the order of ``members`` (the cell list's particles, cell by
-    cell)."""
-    members = np.asarray(members)
-    return np.concatenate([np.arange(n_walls), members[members >= n_walls]])
+@ti.kernel
+def _flag_fluid(members: ti.template(), n: ti.i32, n_walls: ti.i32, kept: ti.template()):
+    """kept[k] = 1 where the cell list's entry k is a fluid particle."""
+    for k in range(n):
+        kept[k] = ti.cast(members[k] >= n_walls, ti.i32)
+
+
+@ti.kernel
+def _cell_origin(members: ti.template(), n: ti.i32, n_walls: ti.i32, kept: ti.template(),
+                 position: ti.template(), origin: ti.template(), absorbed: ti.template()):
+    """origin: the walls, then the fluid entries of the cell list at their compacted
+    positions (after the walls); nothing absorbed."""
+    for k in range(n_walls):
+        origin[k] = k
+    for k in range(n):
+        absorbed[k] = -1
+        if kept[k]:
+            origin[n_walls + position[k]] = members[k]
+
+
+def cell_order(members, n: int, n_walls: int, renumbering):
+    """The sort's renumbering of n particles into ``renumbering`` (a
+    :class:`~fpm_taichi.engine.renumbering.Renumbering`), on the device: particle k of
+    the new order is particle ``origin[k]`` of the old, the walls ``0 .. n_walls - 1``
+    first and unchanged, then the fluid particles in the order of ``members`` (the cell
+    list's particles, cell by cell); nothing is absorbed."""
+    _flag_fluid(members, n, n_walls, renumbering.kept)
+    fluid = renumbering.compact(n)
+    if fluid != n - n_walls:
+        raise ValueError(f"members must hold each of the {n} particles once; it holds "
+                         f"{fluid} fluid particles for {n - n_walls}")
+    _cell_origin(members, n, n_walls, renumbering.kept, renumbering.position,
+                 renumbering.origin, renumbering.absorbed)
+    renumbering.n = n

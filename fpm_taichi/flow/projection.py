@@ -128,9 +128,9 @@ from ..engine.field_pool import allocate, owned_by
 from ..engine.multigrid import ProxyMultigrid
 from ..engine.neighbors import NeighborList, SlotTable
 from ..engine.operators import DerivativeOperators
+from ..engine.renumbering import Renumbering, gather
 from ..engine.runtime import epsilon
-from ..engine.state import (FLUID, ParticleState, load_padded, numpy_dtype,
-                            rounded_capacity)
+from ..engine.state import FLUID, ParticleState, numpy_dtype, rounded_capacity
 from ..io.output import MEASURE_EVERY
 from . import interface, particle_order
 from .area_control import AreaControl, subtract_dilatation
@@ -495,8 +495,12 @@ class Stepper:
         # the viscous solution v~ (None without a viscous solve)
         self.viscous_velocity = tuple(self.flux_viscous.psi) if flux_viscous else \
             (self.viscous[0].psi, self.viscous[1].psi) if self.viscous else None
+        # the renumberings of particle management and of the sort into cell order,
+        # and the field the pressure unknown follows them through
+        self.renumbering = Renumbering(cap)
+        self._unknown_spare = allocate(float, cap)
         self.manager = ParticleManager(cap, self.neighbors, num, self.h, scene.dx,
-                                       len(scene.phases)) \
+                                       len(scene.phases), self.renumbering) \
             if self.features.management else None
         self.limits = TimeStepLimits(scene)
         x0, y0, x1, y1 = scene.domain
@@ -642,14 +646,13 @@ class Stepper:
     def _sort_particles(self):
         """The fluid particles in the order of the cell list just built, and what the
         next stages carry over with them (:mod:`.particle_order`)."""
-        n = self.n
-        origin = particle_order.cell_order(self.neighbors.members.to_numpy()[:n],
-                                           self.n_walls)
-        self.state.reorder(origin)
-        load_padded(self.pressure_unknown, self.pressure_unknown.to_numpy()[:n][origin])
-        self.diagnostics.follow(origin, np.full(n, -1))
+        n, order = self.n, self.renumbering
+        particle_order.cell_order(self.neighbors.members, n, self.n_walls, order)
+        self.state.renumber(order.origin, n)
+        gather(self.pressure_unknown, self._unknown_spare, order.origin, n)
+        self.diagnostics.follow(order)
         if self.pressure_multigrid:
-            self.pressure_multigrid.follow(origin)
+            self.pressure_multigrid.follow(order)
 
     def _manage(self):
         if self.step_index % self.scene.numerics.manage_every:
@@ -659,8 +662,8 @@ class Stepper:
         if inserted or merged:
             self.neighbors.build(self.state.x, self.state.n)
             if self.pressure_multigrid:
-                self.pressure_multigrid.follow(self.manager.origin)
-            self.diagnostics.follow(self.manager.origin, self.manager.absorbed)
+                self.pressure_multigrid.follow(self.renumbering)
+            self.diagnostics.follow(self.renumbering)
             # the particles are new: the pressure solve starts from their p, less the
             # hydrostatic part, once rho is known (_pressure); the viscous solves start
             # from v^n anyway
