@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 import taichi as ti
 
-from fpm_taichi.engine import vectors
+from fpm_taichi.engine import krylov, vectors
 from fpm_taichi.engine.krylov import KrylovSolver, SlotMatrix, SolveInfo
 
 CAP = 4096
@@ -72,14 +72,19 @@ def diagonal_values(n=N):
     return 2.2 + 200.0 * (np.arange(n) / n) ** 2
 
 
-@pytest.fixture(scope="module")
-def fields():
+def new_fields():
+    """x, b and a Tridiagonal's fields for up to CAP unknowns."""
     out = {name: ti.field(float, CAP) for name in ("x", "b", "diag")}
     out["off"] = ti.field(float, 2 * CAP)
     out["index"] = ti.field(ti.i32, 2 * CAP)
     out["count"] = ti.field(ti.i32, CAP)
     out["start"] = ti.field(ti.i32, CAP + 1)
     return out
+
+
+@pytest.fixture(scope="module")
+def fields():
+    return new_fields()
 
 
 @pytest.fixture(scope="module", params=[0, 10 ** 9], ids=["parallel", "serial"])
@@ -399,3 +404,48 @@ def test_reducer_ignores_entries_past_n(reducer, reduce_fields):
     assert out[1] == 1000 * 1001 / 2  # integers: exact
     reducer.sum(fa, 513, out, 1)
     assert out[1] == 513 * 514 / 2
+
+
+# -- solves side by side --------------------------------------------------------------
+
+def test_solves_side_by_side_are_the_solves_alone_bit_for_bit(fields, spd, monkeypatch):
+    """Two nonsymmetric systems of different sizes and a CG solve, each on fields and a
+    solver of its own, run with solve_together: the two BiCGSTAB solves' serial blocks
+    share launches (one thread each; PAIR_FROM lowered to their sizes), CG's run alone,
+    and each result is the solve's alone, bit for bit (iterations, residual, x).  With
+    the default PAIR_FROM systems this small are never paired."""
+    second, third = new_fields(), new_fields()
+    n1, n2 = 3 * vectors.BLOCK + 17, 2 * vectors.BLOCK + 5
+    systems = [(Tridiagonal(fields, diagonal_values(n1), -1.6, -0.4), fields, "bicgstab",
+                11),
+               (Tridiagonal(second, 1.0 + diagonal_values(n2), -0.3, -1.2), second,
+                "bicgstab", 12),
+               (Tridiagonal(third, diagonal_values(n2), -1.0, -1.0), third, "cg", 13)]
+    solvers = [KrylovSolver(CAP, serial_below=10 ** 9) for _ in systems]
+
+    def start():
+        for op, f, _, seed in systems:
+            f["b"].from_numpy(pad(rhs(seed, op.n)))
+            f["x"].from_numpy(pad(rhs(seed + 10, op.n)))
+
+    start()
+    alone = [(s.solve(op, f["b"], f["x"], method=m, rtol=1e-10),
+              f["x"].to_numpy()[:op.n]) for s, (op, f, m, _) in zip(solvers, systems)]
+    assert alone[0][0].iterations != alone[1][0].iterations  # one stops first
+    pairs = []
+    launch = krylov._bicg_serial_pair
+    monkeypatch.setattr(krylov, "_bicg_serial_pair",
+                        lambda *args: (pairs.append(args[0]), launch(*args)))
+    for pair_from, paired in ((n2, True), (krylov.PAIR_FROM, False)):
+        monkeypatch.setattr(krylov, "PAIR_FROM", pair_from)
+        pairs.clear()
+        start()
+        infos = krylov.solve_together(
+            s.steps(op, f["b"], f["x"], method=m, rtol=1e-10)
+            for s, (op, f, m, _) in zip(solvers, systems))
+        assert bool(pairs) == paired
+        for info, (op, f, _, _), (info_alone, x_alone) in zip(infos, systems, alone):
+            assert info.converged and info.iterations == info_alone.iterations
+            assert info.residual == info_alone.residual
+            np.testing.assert_array_equal(f["x"].to_numpy()[:op.n], x_alone)
+    spd.load()

@@ -49,7 +49,7 @@ import taichi as ti
 
 from .domain import displacement
 from .field_pool import allocate
-from .krylov import KrylovSolver, SlotMatrix, SolveInfo, matvec
+from .krylov import KrylovSolver, SlotMatrix, SolveInfo, matvec, run_alone
 from .lsq import (StencilGuard, cholesky_solve, guarded_factor, moment_matrix, taylor_row,
                   unit, weight, zeros66)
 from .neighbors import NeighborList, SlotTable, neighbour, slot
@@ -305,9 +305,18 @@ class EllipticSolver:
         ``preconditioner`` as for :meth:`KrylovSolver.solve` (None: Jacobi)."""
         if self.n == 0:
             raise RuntimeError("assemble() must be called before solve()")
-        info = self.krylov.solve(self.matrix(), self.rhs, self.psi, method=method,
-                                 rtol=rtol, maxiter=maxiter, check_every=check_every,
-                                 preconditioner=preconditioner)
+        return run_alone(self.steps(method, rtol, maxiter, check_every, preconditioner))
+
+    def steps(self, method: str = "bicgstab", rtol: float = 1e-10,
+              maxiter: int | None = None, check_every: int = 10, preconditioner=None):
+        """:meth:`solve` as a generator of serial blocks (:meth:`KrylovSolver.steps`),
+        for :func:`~fpm_taichi.engine.krylov.solve_together`."""
+        if self.n == 0:
+            raise RuntimeError("assemble() must be called before solve()")
+        info = yield from self.krylov.steps(self.matrix(), self.rhs, self.psi,
+                                            method=method, rtol=rtol, maxiter=maxiter,
+                                            check_every=check_every,
+                                            preconditioner=preconditioner)
         if self.constant_null_space:
             self.reducer.sum(self.psi, self.n, self.scalars, 0)
             add_scalar_slot(self.psi, self.scalars, 0, -1.0 / self.n, self.n)

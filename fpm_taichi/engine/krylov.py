@@ -30,6 +30,13 @@ order, :mod:`fpm_taichi.engine.vectors`):
   (:class:`SerialPreconditioner`: the multigrid cycle's, the same numbers as its
   parallel kernels).
 
+A solve is a generator (:meth:`KrylovSolver.steps`) that yields each serial block for
+its caller to run: :meth:`KrylovSolver.solve` runs them as they come
+(:func:`run_alone`), and :func:`solve_together` runs two independent solves side by
+side, two Jacobi-preconditioned BiCGSTAB blocks of at least :data:`PAIR_FROM` unknowns
+in one launch with a thread each (the viscous step's two components on the CPU's two
+cores), every solve doing what it does alone, bit for bit.
+
 Stopping rule (one function, :func:`converged`): ||b - A x||_2 <= rtol ||b||_2.  The
 recurrence residual decides when to stop iterating: the parallel iterations at the
 first check after it met the tolerance, a serial block at the very iteration that met
@@ -64,6 +71,15 @@ from .vectors import BLOCK, Reducer, blocked_dot, blocked_sum, copy, fill
 RHO, RHO_OLD, ALPHA, OMEGA, BETA, R0V, TS, TT, RR, BB, PQ, RZ, RZ_NEW, FLAG, STOP, USED = \
     range(16)
 NSLOTS = 16
+# iterations per CPU task of the loop that runs two serial blocks at once
+# (_bicg_serial_pair): the CPU splits a range-for into tasks of block_dim iterations,
+# and gives a loop of fewer than about a thousand to one thread
+PAIR_TASK = 1024
+# solve_together pairs the serial blocks of systems of this many unknowns and more: on
+# the 2-core machine two viscous solves side by side took 0.84x to 0.99x the time of
+# one after the other at 2,496 to 7,560 unknowns and 1.14x to 1.35x less at 9,600 to
+# 37,632 (a probe timing both ways on the same systems; docs/benchmarks.md)
+PAIR_FROM = 9_000
 METHODS = ("bicgstab", "cg")
 # below this many unknowns the CPU runs the serial iterations (module doc): on the
 # 2-core machine serial was faster at 37,632 unknowns and parallel at 148,992
@@ -465,18 +481,16 @@ def _serial_start(k, s: ti.template()):
         s[USED] = 0.0
 
 
-@ti.kernel
-def _bicg_serial(iterations: ti.i32, w: ti.template(), x: ti.template(), n: ti.i32,
-                 A: ti.template(), shift: float, s: ti.template(), pre: ti.template(),
-                 stop_at: float):
-    """Up to ``iterations`` BiCGSTAB iterations on one thread: the parallel kernels'
-    steps (direction, A phat, half, A shat, update) in the same order, stopping after
-    the first whose recurrence residual is at most ``stop_at`` (or that breaks down);
-    s[USED] counts them (``w`` the solver's BicgWork, ``A`` the MatrixFields, ``pre`` 0
-    for Jacobi or a SerialPreconditioner)."""
+@ti.func
+def _bicg_block(iterations, w: ti.template(), x: ti.template(), n, A: ti.template(),
+                shift, s: ti.template(), pre: ti.template(), stop_at):
+    """Up to ``iterations`` BiCGSTAB iterations on the calling thread: the parallel
+    kernels' steps (direction, A phat, half, A shat, update) in the same order, stopping
+    after the first whose recurrence residual is at most ``stop_at`` (or that breaks
+    down); s[USED] counts them (``w`` the solver's BicgWork, ``A`` the MatrixFields,
+    ``pre`` 0 for Jacobi or a SerialPreconditioner)."""
     r0, r, p, v, phat, sv, shat, t, inv = ti.static(w.r0, w.r, w.p, w.v, w.phat, w.sv,
                                                     w.shat, w.t, w.inv)
-    ti.loop_config(serialize=True)
     for k in range(iterations):
         _serial_start(k, s)
         if s[STOP] != 0.0:
@@ -507,6 +521,34 @@ def _bicg_serial(iterations: ti.i32, w: ti.template(), x: ti.template(), n: ti.i
             r[i] = sv[i] - s[OMEGA] * t[i]
         s[RR] = _dot_serial(r, r, n)
         _serial_stop(s, stop_at)
+
+
+@ti.kernel
+def _bicg_serial(iterations: ti.i32, w: ti.template(), x: ti.template(), n: ti.i32,
+                 A: ti.template(), shift: float, s: ti.template(), pre: ti.template(),
+                 stop_at: float):
+    """One serial block (:func:`_bicg_block`) on one thread."""
+    ti.loop_config(serialize=True)
+    for _ in range(1):
+        _bicg_block(iterations, w, x, n, A, shift, s, pre, stop_at)
+
+
+@ti.kernel
+def _bicg_serial_pair(iterations: ti.i32, w: ti.template(), x: ti.template(), n: ti.i32,
+                      A: ti.template(), shift: float, s: ti.template(), stop_at: float,
+                      iterations_2: ti.i32, w_2: ti.template(), x_2: ti.template(),
+                      n_2: ti.i32, A_2: ti.template(), shift_2: float,
+                      s_2: ti.template(), stop_at_2: float):
+    """Two Jacobi-preconditioned serial blocks of two independent solves at once, each
+    on a thread of its own: a loop of 2 PAIR_TASK iterations in tasks of PAIR_TASK
+    (the CPU gives a loop shorter than that to one thread), whose first iteration of
+    each task runs one block."""
+    ti.loop_config(block_dim=PAIR_TASK)
+    for task in range(2 * PAIR_TASK):
+        if task == 0:
+            _bicg_block(iterations, w, x, n, A, shift, s, 0, stop_at)
+        if task == PAIR_TASK:
+            _bicg_block(iterations_2, w_2, x_2, n_2, A_2, shift_2, s_2, 0, stop_at_2)
 
 
 # ------------------------------------------------------------------ CG steps
@@ -655,7 +697,7 @@ class KrylovSolver:
         return n < limit
 
     def solve(self, A: SlotMatrix, b, x, method="bicgstab", rtol=1e-10, maxiter=None,
-              check_every=10, preconditioner=None):
+              check_every=10, preconditioner=None) -> SolveInfo:
         """Solve A x = b, starting from the values in ``x`` (warm start).
 
         ``preconditioner``: None (Jacobi) or an object whose ``apply(src, dst, n)``
@@ -663,6 +705,14 @@ class KrylovSolver:
         ``serial_form(n)``, if it has one, gives the :class:`SerialPreconditioner` that
         the serial iterations call; e.g. a prepared
         :class:`~fpm_taichi.engine.multigrid.ProxyMultigrid`."""
+        return run_alone(self.steps(A, b, x, method, rtol, maxiter, check_every,
+                                    preconditioner))
+
+    def steps(self, A: SlotMatrix, b, x, method="bicgstab", rtol=1e-10, maxiter=None,
+              check_every=10, preconditioner=None):
+        """:meth:`solve` as a generator that yields each serial block (a
+        :class:`SerialBlock`) for its caller to run and returns the
+        :class:`SolveInfo` (:func:`run_alone`, :func:`solve_together`)."""
         if method not in METHODS:
             raise ValueError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
         if preconditioner is not None and method != "bicgstab":
@@ -688,8 +738,8 @@ class KrylovSolver:
             if method == "bicgstab" else self._cg_cycle
         iterations, restarts = 0, 0
         while True:
-            used, reason = iterate(A, b, x, b_norm, rtol, maxiter - iterations, check_every,
-                                   serial)
+            used, reason = yield from iterate(A, b, x, b_norm, rtol, maxiter - iterations,
+                                              check_every, serial)
             iterations += used
             residual = self._true_residual(A, b, x, b_norm, serial)
             if converged(residual * b_norm, b_norm, rtol):
@@ -719,12 +769,13 @@ class KrylovSolver:
         """Run up to ``budget`` iterations, checking every ``check_every`` (and at the
         last): one parallel iteration at a time, or with ``serial`` serial blocks of
         up to ``check_every``, each of which stops at the first iteration that meets
-        the tolerance (``serial_block(iterations, stop_at)``)."""
+        the tolerance (``serial_block(iterations, stop_at)``: the
+        :class:`SerialBlock` this generator yields)."""
         it = 0
         while it < budget:
             block = min(check_every - it % check_every, budget - it)
             if serial:
-                serial_block(block, rtol * b_norm)
+                yield serial_block(block, rtol * b_norm)
                 it += int(self.s[USED])
             else:
                 for _ in range(block):
@@ -769,11 +820,12 @@ class KrylovSolver:
         pre = 0 if preconditioner is None or not serial else preconditioner.serial_form(n)
 
         def serial_block(iterations, stop_at):
-            _bicg_serial(iterations, self.bicg_work, x, n, A.fields, A.shift, s, pre,
-                         stop_at)
+            half = (iterations, self.bicg_work, x, n, A.fields, A.shift, s)
+            return SerialBlock(_bicg_serial, half + (pre, stop_at),
+                               half + (stop_at,) if pre == 0 and n >= PAIR_FROM else None)
 
-        return self._iterate(budget, check_every, b_norm, rtol, initial, parallel_step,
-                             serial_block, serial)
+        return (yield from self._iterate(budget, check_every, b_norm, rtol, initial,
+                                         parallel_step, serial_block, serial))
 
     # -- CG --------------------------------------------------------------------------
     def _cg_cycle(self, A, b, x, b_norm, rtol, budget, check_every, serial):
@@ -796,7 +848,67 @@ class KrylovSolver:
             _cg_update(self.p, self.v, x, self.r, self.shat, self.inv_diag, n, part, s)
 
         def serial_block(iterations, stop_at):
-            _cg_serial(iterations, self.cg_work, x, n, A.fields, A.shift, s, stop_at)
+            return SerialBlock(_cg_serial, (iterations, self.cg_work, x, n, A.fields,
+                                            A.shift, s, stop_at), None)
 
-        return self._iterate(budget, check_every, b_norm, rtol, initial, parallel_step,
-                             serial_block, serial)
+        return (yield from self._iterate(budget, check_every, b_norm, rtol, initial,
+                                         parallel_step, serial_block, serial))
+
+
+class SerialBlock(NamedTuple):
+    """A serial block that a solve's generator (:meth:`KrylovSolver.steps`) asks to
+    run: its kernel and arguments, and for a Jacobi-preconditioned BiCGSTAB block of
+    at least PAIR_FROM unknowns its half of :func:`_bicg_serial_pair`'s arguments
+    (else None)."""
+
+    kernel: object
+    args: tuple
+    pair_args: tuple | None
+
+    def run(self):
+        self.kernel(*self.args)
+
+
+def run_alone(steps) -> SolveInfo:
+    """Run a solve's generator (:meth:`KrylovSolver.steps`) to its end, each serial
+    block as it comes; returns its SolveInfo."""
+    while True:
+        try:
+            block = next(steps)
+        except StopIteration as done:
+            return done.value
+        block.run()
+
+
+def solve_together(solves) -> list:
+    """Run several solves' generators (:meth:`KrylovSolver.steps`, on solvers and
+    systems that share no field) side by side: their serial blocks that are due at the
+    same time run two to a launch where both are Jacobi-preconditioned BiCGSTAB
+    (:func:`_bicg_serial_pair`, a thread each), the others one by one.  Each solve
+    runs the kernels it would run alone, in the same order, so its result is the same
+    bit for bit; returns the SolveInfos in the order given.  Solves that run parallel
+    iterations (no serial blocks) run one after the other."""
+    solves = list(solves)
+    results = [None] * len(solves)
+    due = {}
+
+    def advance(k):
+        try:
+            due[k] = next(solves[k])
+        except StopIteration as done:
+            results[k] = done.value
+            due.pop(k, None)
+
+    for k in range(len(solves)):
+        advance(k)
+    while due:
+        pairable = [k for k, block in due.items() if block.pair_args is not None]
+        for first, second in zip(pairable[::2], pairable[1::2]):
+            _bicg_serial_pair(*due[first].pair_args, *due[second].pair_args)
+        paired = set(pairable[:len(pairable) // 2 * 2])
+        for k, block in due.items():
+            if k not in paired:
+                block.run()
+        for k in list(due):
+            advance(k)
+    return results

@@ -125,6 +125,7 @@ from ..engine.clouds import BOTTOM, FIXED, FREE, LEFT, RIGHT, TOP
 from ..engine.domain import wall_lines
 from ..engine.elliptic import DIRICHLET, INTERIOR, NEUMANN, EllipticSolver
 from ..engine.field_pool import allocate, owned_by
+from ..engine.krylov import solve_together
 from ..engine.multigrid import ProxyMultigrid
 from ..engine.neighbors import NeighborList, SlotTable
 from ..engine.operators import DerivativeOperators
@@ -802,7 +803,10 @@ class Stepper:
             # row's fit starts from the stencils' moment matrices
             solver.assemble(s.x, s.normal, like=self.viscous[0] if k else None,
                             moments=ops)
-            self._solves["viscous_" + "xy"[k]] = solver.solve(rtol=self.scene.numerics.rtol)
+        # the two components' solves side by side (serial, a thread each on the CPU)
+        infos = solve_together(solver.steps(rtol=self.scene.numerics.rtol)
+                               for solver in self.viscous)
+        self._solves["viscous_x"], self._solves["viscous_y"] = infos
 
     def _viscous_flux(self):
         """Step 4 in flux form (``Numerics.viscous_form = "flux"``, :mod:`.flux_viscous`)."""
