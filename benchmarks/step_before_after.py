@@ -1,6 +1,7 @@
 """Time the same steps with two versions of the package, one after the other, in one run.
 
-    python benchmarks/step_before_after.py --before REV [--sizes 12,24,48] [--steps 6]
+    python benchmarks/step_before_after.py --before REV [--sizes 12,24,48] [--steps 10]
+        [--rounds K]
 
 ``REV`` is any git revision of this repository; it is exported with ``git archive``
 into a temporary folder, and the working tree (or ``--after DIR``) is the "after"
@@ -9,13 +10,18 @@ version steps the static drop of ``fpm-taichi bench step --scene laplace`` (radi
 0.25, sigma 1, density ratio 10, mu 0.1; size = particles per radius) in a child
 process of its own, with its own Taichi kernel cache, using only the API both share
 (``laplace_scene``, ``Stepper``, ``step``); the table gives ms/step for both and their
-ratio.  Not part of the package: the step benchmark itself is ``fpm-taichi bench
+ratio.  With ``--rounds K`` each size is measured K times, the two versions taking
+turns to go first (before, after; after, before; ...), and the table gives the medians
+of the times and of the K ratios, and the range of the ratios: on a machine whose speed
+drifts within minutes, one pair of runs can be off by more than the change it
+measures.  Not part of the package: the step benchmark itself is ``fpm-taichi bench
 step``.
 """
 
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -69,8 +75,12 @@ def main(argv=None):
     parser.add_argument("--sizes", default="12,24,48")
     parser.add_argument("--steps", type=int, default=10)
     parser.add_argument("--warmup", type=int, default=2)
+    parser.add_argument("--rounds", type=int, default=1,
+                        help="measurements per size and version, alternating (default 1)")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
+    if args.rounds < 1:
+        parser.error(f"--rounds must be at least 1; got {args.rounds}")
     sizes = [int(s) for s in args.sizes.split(",")]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -79,28 +89,45 @@ def main(argv=None):
         archive = subprocess.run(["git", "-C", str(ROOT), "archive", args.before,
                                   "fpm_taichi"], capture_output=True, check=True).stdout
         subprocess.run(["tar", "-x", "-C", str(before)], input=archive, check=True)
+        trees = (("before", before), ("after", args.after))
         for size in sizes:
-            row = {"size": size}
-            for name, tree in (("before", before), ("after", args.after)):
-                start = time.perf_counter()
-                row[name] = measure(tree, Path(tmp) / f"cache_{name}", size, args.steps,
-                                    args.warmup)
-                print(f"size {size} {name} ({row[name]['package']}): "
-                      f"{row[name]['ms_per_step']:.1f} ms/step "
-                      f"({time.perf_counter() - start:.0f} s with compilation)",
-                      file=sys.stderr)
-            row["speedup"] = row["before"]["ms_per_step"] / row["after"]["ms_per_step"]
-            rows.append(row)
+            runs = {"before": [], "after": []}
+            for k in range(args.rounds):
+                for name, tree in trees if k % 2 == 0 else trees[::-1]:
+                    start = time.perf_counter()
+                    run = measure(tree, Path(tmp) / f"cache_{name}", size, args.steps,
+                                  args.warmup)
+                    runs[name].append(run)
+                    print(f"size {size} {name} ({run['package']}): "
+                          f"{run['ms_per_step']:.1f} ms/step "
+                          f"({time.perf_counter() - start:.0f} s with compilation)",
+                          file=sys.stderr)
+            rows.append(_row(size, runs))
+    ratios = " (median; range)" if args.rounds > 1 else ""
     print(f"| size | particles | before ms/step ({args.before}) | after ms/step | "
-          f"speed-up | pressure iterations before / after |")
+          f"speed-up{ratios} | pressure iterations before / after |")
     print("|---|---|---|---|---|---|")
     for r in rows:
         b, a = r["before"], r["after"]
+        spread = (f" ({min(r['speedups']):.2f}x to {max(r['speedups']):.2f}x)"
+                  if args.rounds > 1 else "")
         print(f"| {r['size']} | {a['particles']:,} | {b['ms_per_step']:.1f} | "
-              f"{a['ms_per_step']:.1f} | {r['speedup']:.2f}x | "
+              f"{a['ms_per_step']:.1f} | {r['speedup']:.2f}x{spread} | "
               f"{b['pressure_iterations']:.0f} / {a['pressure_iterations']:.0f} |")
     if args.json:
         args.json.write_text(json.dumps({"before": args.before, "rows": rows}, indent=2))
+
+
+def _row(size: int, runs: dict) -> dict:
+    """A table row from the rounds of one size: each version's median ms/step (and its
+    first run's other numbers), the ratios of the rounds and their median."""
+    row = {"size": size, "speedups": [b["ms_per_step"] / a["ms_per_step"]
+                                      for b, a in zip(runs["before"], runs["after"])]}
+    for name, results in runs.items():
+        row[name] = dict(results[0], ms_per_step=statistics.median(
+            r["ms_per_step"] for r in results), rounds=[r["ms_per_step"] for r in results])
+    row["speedup"] = statistics.median(row["speedups"])
+    return row
 
 
 if __name__ == "__main__":
