@@ -14,6 +14,7 @@ One solver and one set of fields are allocated per module (kernel instantiations
 per field combination).
 """
 
+import dataclasses
 import math
 
 import numpy as np
@@ -413,7 +414,8 @@ def test_solves_side_by_side_are_the_solves_alone_bit_for_bit(fields, spd, monke
     solver of its own, run with solve_together: the two BiCGSTAB solves' serial blocks
     share launches (one thread each; PAIR_FROM lowered to their sizes), CG's run alone,
     and each result is the solve's alone, bit for bit (iterations, residual, x).  With
-    the default PAIR_FROM systems this small are never paired."""
+    the default PAIR_FROM systems this small are never paired, nor on one CPU
+    thread."""
     second, third = new_fields(), new_fields()
     n1, n2 = 3 * vectors.BLOCK + 17, 2 * vectors.BLOCK + 5
     systems = [(Tridiagonal(fields, diagonal_values(n1), -1.6, -0.4), fields, "bicgstab",
@@ -436,8 +438,13 @@ def test_solves_side_by_side_are_the_solves_alone_bit_for_bit(fields, spd, monke
     launch = krylov._bicg_serial_pair
     monkeypatch.setattr(krylov, "_bicg_serial_pair",
                         lambda *args: (pairs.append(args[0]), launch(*args)))
-    for pair_from, paired in ((n2, True), (krylov.PAIR_FROM, False)):
+    runtime = krylov.current()
+    one_thread = dataclasses.replace(runtime, threads=1)
+    for pair_from, running, paired in ((n2, runtime, True),
+                                       (krylov.PAIR_FROM, runtime, False),
+                                       (n2, one_thread, False)):
         monkeypatch.setattr(krylov, "PAIR_FROM", pair_from)
+        monkeypatch.setattr(krylov, "current", lambda running=running: running)
         pairs.clear()
         start()
         infos = krylov.solve_together(

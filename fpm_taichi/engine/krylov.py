@@ -64,7 +64,7 @@ import taichi as ti
 
 from .field_pool import allocate
 from .neighbors import slot_positions
-from .runtime import on_cpu
+from .runtime import current, on_cpu
 from .vectors import BLOCK, Reducer, blocked_dot, blocked_sum, copy, fill
 
 # slots of the scalar field
@@ -80,6 +80,8 @@ PAIR_TASK = 1024
 # one after the other at 2,496 to 7,560 unknowns and 1.14x to 1.35x less at 9,600 to
 # 37,632 (a probe timing both ways on the same systems; docs/benchmarks.md)
 PAIR_FROM = 9_000
+# ... and only where the CPU has two threads or more: on one the paired launch ran
+# both blocks one after the other, 0.85x to 0.87x the time of two launches
 METHODS = ("bicgstab", "cg")
 # below this many unknowns the CPU runs the serial iterations (module doc): on the
 # 2-core machine serial was faster at 37,632 unknowns and parallel at 148,992
@@ -887,8 +889,11 @@ def solve_together(solves) -> list:
     (:func:`_bicg_serial_pair`, a thread each), the others one by one.  Each solve
     runs the kernels it would run alone, in the same order, so its result is the same
     bit for bit; returns the SolveInfos in the order given.  Solves that run parallel
-    iterations (no serial blocks) run one after the other."""
+    iterations (no serial blocks) run one after the other, and on one CPU thread
+    nothing is paired."""
     solves = list(solves)
+    threads = current().threads if current() is not None else None
+    pair = threads is None or threads >= 2
     results = [None] * len(solves)
     due = {}
 
@@ -902,7 +907,8 @@ def solve_together(solves) -> list:
     for k in range(len(solves)):
         advance(k)
     while due:
-        pairable = [k for k, block in due.items() if block.pair_args is not None]
+        pairable = [k for k, block in due.items()
+                    if pair and block.pair_args is not None]
         for first, second in zip(pairable[::2], pairable[1::2]):
             _bicg_serial_pair(*due[first].pair_args, *due[second].pair_args)
         paired = set(pairable[:len(pairable) // 2 * 2])
