@@ -64,10 +64,11 @@ def _host_management(before, candidates, pairs, box, r_hole):
     data["origin"], data["absorbed"] = np.arange(n), np.full(n, -1)
     key, cx, cv, cp, cphase = candidates
     order = np.argsort(key, kind="stable")
+    ordered = cx[order]
     accepted = []
-    for k, c in enumerate(cx[order]):
-        if all(_min_image(cx[order][a] - c, box) @ _min_image(cx[order][a] - c, box)
-               >= r_hole ** 2 for a in accepted):
+    for k, c in enumerate(ordered):
+        gaps = [_min_image(ordered[a] - c, box) for a in accepted]
+        if all(d @ d >= r_hole ** 2 for d in gaps):
             accepted.append(k)
     take = order[accepted]
     pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]

@@ -18,7 +18,6 @@ out through NumPy (one bulk transfer per field), never element-wise; a renumberi
 the particles (:meth:`ParticleState.renumber`, :mod:`.renumbering`) stays on the device.
 """
 
-
 from typing import NamedTuple
 
 import numpy as np
