@@ -364,3 +364,31 @@ def test_init_with_the_running_settings_keeps_the_runtime_and_its_fields():
     """)
     assert result == {"kept": True, "trees": True, "x": [[0.25, 0.5]], "restarted": True}
 
+
+
+def test_float32_refuses_numerics_it_cannot_run_and_runs_those_it_can():
+    """In float32 the default viscous PDE weight (1e6) made the first viscous assembly
+    stop on an ill-conditioned stencil in every scene tried, and the default rtol
+    (1e-8) is below what its solves reach: the Stepper says so at once, naming both
+    parameters, and at the limits allowed the static drop's solves converge."""
+    result, _ = run_python("""
+        import json
+        from fpm_taichi.engine import runtime
+        runtime.init("cpu", "f32", quiet=True)
+        from fpm_taichi.flow.projection import F32_RTOL, F32_VISCOUS_PDE_WEIGHT, Stepper
+        from fpm_taichi.flow.scene import Numerics
+        from fpm_taichi.studies.scenes.laplace import laplace_scene
+        out = {}
+        try:
+            Stepper(laplace_scene())
+        except ValueError as e:
+            out["error"] = str(e)
+        st = Stepper(laplace_scene(numerics=Numerics(
+            viscous_pde_weight=F32_VISCOUS_PDE_WEIGHT, rtol=F32_RTOL)))
+        out["steps"] = [all(info.converged for info in st.step().solves.values())
+                        for _ in range(3)]
+        print(json.dumps(out))
+    """, timeout=600)
+    assert "viscous_pde_weight = 1e+06 must be at most 300" in result["error"]
+    assert "rtol = 1e-08 must be at least 1e-06" in result["error"]
+    assert result["steps"] == [True, True, True]
