@@ -375,7 +375,8 @@ def test_float32_refuses_numerics_it_cannot_run_and_runs_those_it_can():
         import json
         from fpm_taichi.engine import runtime
         runtime.init("cpu", "f32", quiet=True)
-        from fpm_taichi.flow.projection import F32_RTOL, F32_VISCOUS_PDE_WEIGHT, Stepper
+        from fpm_taichi.flow.float32_limits import F32_RTOL, F32_VISCOUS_PDE_WEIGHT
+        from fpm_taichi.flow.projection import Stepper
         from fpm_taichi.flow.scene import Numerics
         from fpm_taichi.studies.scenes.laplace import laplace_scene
         out = {}

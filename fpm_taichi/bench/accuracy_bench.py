@@ -37,6 +37,8 @@ import math
 import time
 from dataclasses import dataclass
 
+from ..flow.float32_limits import F32_RTOL, F32_VISCOUS_PDE_WEIGHT
+
 SCENES = ("poisson", "laplace", "rayleigh-taylor", "rising-bubble")
 
 
@@ -84,16 +86,19 @@ def _each(name: str, *values) -> tuple:
 
 
 # the numerics every scene varies at its middle resolution, and float32 where it works
-# (docs/precision.md: up to about 20k particles with rtol >= 1e-6)
+# (docs/precision.md: up to about 20k particles with rtol >= 1e-6; a flow also with the
+# viscous weight float32 can hold)
 _COMMON = ({"h_factor": 2.5}, {"h_factor": 3.5}) + _each("rtol", 1e-6, 1e-10)
 _FLOAT32 = ({"precision": "f32", "numerics": (("rtol", 1e-6),)},)
+_FLOAT32_FLOW = ({"precision": "f32", "numerics": (
+    ("rtol", F32_RTOL), ("viscous_pde_weight", F32_VISCOUS_PDE_WEIGHT))},)
 SWEEPS = {
     "poisson": Sweep(resolutions=(16, 32, 64, 128, 256), middle=64,
                      variants=_COMMON + _FLOAT32, quick=(8, 16)),
     "laplace": Sweep(resolutions=(8, 10, 12, 16, 24), middle=12,
                      variants=_COMMON + _each("cfl", 0.4)
                      + _each("capillary_safety", 1.0, 0.25)
-                     + _each("curvature_passes", 10, 40) + _FLOAT32,
+                     + _each("curvature_passes", 10, 40) + _FLOAT32_FLOW,
                      quick=(8, 10)),
     "rayleigh-taylor": Sweep(resolutions=(16, 24, 32, 48, 64, 96), middle=32,
                              variants=_COMMON + _each("cfl", 0.4)

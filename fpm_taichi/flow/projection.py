@@ -136,6 +136,7 @@ from ..io.output import MEASURE_EVERY
 from . import interface, particle_order
 from .area_control import AreaControl, subtract_dilatation
 from .diagnostics import Diagnostics
+from .float32_limits import check_float32
 from .flux_pressure import FluxPressure
 from .flux_viscous import FluxViscous
 from .management import ParticleManager, keep_inside, move_fluid
@@ -258,27 +259,6 @@ def _split(v: ti.template(), n: ti.i32, vx: ti.template(), vy: ti.template()):
     for i in range(n):
         vx[i] = v[i][0]
         vy[i] = v[i][1]
-
-
-def _check_float32(numerics, fpm_viscous: bool):
-    """In float32, numerics it cannot run are an error that names them, before the
-    first step stops on a stencil that the viscous weight made singular or the solves
-    miss a tolerance below float32's resolution."""
-    if runtime.current().precision != "f32":
-        return
-    problems = []
-    weight, rtol = numerics.viscous_pde_weight, numerics.rtol
-    if fpm_viscous and weight > F32_VISCOUS_PDE_WEIGHT:
-        problems.append(f"Numerics.viscous_pde_weight = {weight:g} must be at most "
-                        f"{F32_VISCOUS_PDE_WEIGHT:g} (the weight multiplies the "
-                        f"condition of the viscous rows' least-squares fits; the PDE row "
-                        f"then holds to about 1 / weight)")
-    if rtol < F32_RTOL:
-        problems.append(f"Numerics.rtol = {rtol:g} must be at least {F32_RTOL:g}")
-    if problems:
-        raise ValueError(f"float32 cannot run these numerics: {'; '.join(problems)}. "
-                         f"Set them so (not validated in float32) or run in float64, "
-                         f"the default")
 
 
 @ti.kernel
@@ -412,15 +392,6 @@ FIELD_TREES = 24
 # iteration (each costs two V-cycles)
 MULTIGRID_WALL_RING = 1.5
 MULTIGRID_CHECK_EVERY = 1
-# what float32 can run (docs/precision.md): the largest Numerics.viscous_pde_weight (the
-# weight scales the condition of the viscous rows' least-squares fits, and float32's
-# guard refuses 1 / cond below 100 eps = 1.2e-5: 300 ran 5 steps of the static drop at
-# R/dx 12 and 24, the Rayleigh-Taylor demo and the rising bubble at 1/40 and 1/80, where
-# 1,000 stopped the drop's first viscous assembly and the default 1e6 stopped all five),
-# and the smallest Numerics.rtol (with 1e-6 every solve of those five runs converged;
-# with the default 1e-8 the bubble's solves missed it from the first step on)
-F32_VISCOUS_PDE_WEIGHT = 300.0
-F32_RTOL = 1e-6
 FLAT_FILTER = (3.0, -3.0, 1.0)  # kappa^ = 3 B^n kappa - 3 B^2n kappa + B^3n kappa
 
 
@@ -513,7 +484,8 @@ class Stepper:
         self.pressure_preconditioner = pressure_preconditioner(scene, self.n)
         self.pressure_multigrid = self.new_pressure_multigrid() \
             if self.pressure_preconditioner == "multigrid" else None
-        _check_float32(num, fpm_viscous)
+        if runtime.current().precision == "f32":
+            check_float32(num, fpm_viscous)
         self.viscous = [EllipticSolver(self.neighbors, num.alpha,
                                        pde_weight=num.viscous_pde_weight)
                         for _ in range(2)] if fpm_viscous else []
