@@ -39,14 +39,17 @@ def _survivors(kept: ti.template(), position: ti.template(), partner: ti.templat
 
 @ti.kernel
 def gather(values: ti.template(), spare: ti.template(), origin: ti.template(), n: ti.i32):
-    """values[k] = values[origin[k]] for k < n with origin[k] >= 0 (through ``spare``,
-    a field of the same type); the others are left as they were."""
+    """f[k] = f[origin[k]] for k < n with origin[k] >= 0, for every field f of the tuple
+    ``values`` (through the fields of ``spare``, a tuple of fields of the same types),
+    in one launch; the others are left as they were."""
     for k in range(n):
         if origin[k] >= 0:
-            spare[k] = values[origin[k]]
+            for f, s in ti.static(zip(values, spare)):
+                s[k] = f[origin[k]]
     for k in range(n):
         if origin[k] >= 0:
-            values[k] = spare[k]
+            for f, s in ti.static(zip(values, spare)):
+                f[k] = s[k]
 
 
 class Renumbering:

@@ -24,6 +24,7 @@ import numpy as np
 import taichi as ti
 
 from .field_pool import allocate
+from .renumbering import gather
 from .runtime import ensure_initialized
 
 FLUID = 0
@@ -55,7 +56,8 @@ def rounded_capacity(needed: int) -> int:
 
 
 class ParticleFields(NamedTuple):
-    """The six fields of a :class:`ParticleState`, as one kernel argument."""
+    """The six fields of a :class:`ParticleState`, as one kernel argument (a tuple of
+    fields, as :func:`~fpm_taichi.engine.renumbering.gather` takes)."""
 
     x: object
     v: object
@@ -70,21 +72,6 @@ def _allocate_fields(capacity: int) -> ParticleFields:
     return ParticleFields(allocate(vec2, capacity), allocate(vec2, capacity),
                           allocate(float, capacity), allocate(ti.i32, capacity),
                           allocate(ti.i32, capacity), allocate(vec2, capacity))
-
-
-@ti.kernel
-def _renumber(origin: ti.template(), n: ti.i32, f: ti.template(), spare: ti.template()):
-    """Particle k < n takes the data of particle origin[k] (through ``spare``) where
-    origin[k] >= 0."""
-    for k in range(n):
-        o = origin[k]
-        if o >= 0:
-            spare.x[k], spare.v[k], spare.p[k] = f.x[o], f.v[o], f.p[o]
-            spare.phase[k], spare.kind[k], spare.normal[k] = f.phase[o], f.kind[o], f.normal[o]
-    for k in range(n):
-        if origin[k] >= 0:
-            f.x[k], f.v[k], f.p[k] = spare.x[k], spare.v[k], spare.p[k]
-            f.phase[k], f.kind[k], f.normal[k] = spare.phase[k], spare.kind[k], spare.normal[k]
 
 
 class ParticleState:
@@ -162,7 +149,7 @@ class ParticleState:
         the caller writes the others (inserted particles)."""
         if not 0 <= n <= self.capacity:
             raise ValueError(f"n must be in [0, capacity {self.capacity}]; got {n!r}")
-        _renumber(origin, n, self.fields, self._spare)
+        gather(self.fields, self._spare, origin, n)
         self.n = n
 
 

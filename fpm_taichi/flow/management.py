@@ -187,22 +187,41 @@ def _wrapped_x(d: float, periodic: ti.i32, width: float) -> float:
     return out
 
 
+@ti.func
+def _key_at(keys: ti.template(), a, component: ti.template()):
+    """keys[a], or its ``component`` where that is >= 0 (a vector field)."""
+    key = 0
+    if ti.static(component < 0):
+        key = keys[a]
+    else:
+        key = keys[a][component]
+    return key
+
+
+@ti.func
+def _sort_by_key(keys: ti.template(), component: ti.template(), count,
+                 order: ti.template()):
+    """order[0 .. count-1] = 0 .. count-1 in increasing key (:func:`_key_at`), equal
+    keys in index order: an insertion sort, on the calling thread."""
+    for a in range(count):
+        key = _key_at(keys, a, component)
+        b = a - 1
+        while b >= 0 and _key_at(keys, order[b], component) > key:
+            order[b + 1] = order[b]
+            b -= 1
+        order[b + 1] = a
+
+
 @ti.kernel
 def _accept_holes(c: ti.template(), count: ti.i32, r2: float, periodic: ti.i32,
                   width: float, order: ti.template(), take: ti.template(),
                   accepted: ti.template()):
     """take[0 .. m-1] = the candidates accepted, m = accepted[None]: in the order of
-    their keys (an insertion sort into ``order``; the keys are distinct), each only if
-    no candidate accepted before lies closer than sqrt(r2).  On one thread."""
+    their keys (sorted into ``order``; the keys are distinct), each only if no
+    candidate accepted before lies closer than sqrt(r2).  On one thread."""
     ti.loop_config(serialize=True)
     for _ in range(1):
-        for a in range(count):
-            key = c.key[a]
-            b = a - 1
-            while b >= 0 and c.key[order[b]] > key:
-                order[b + 1] = order[b]
-                b -= 1
-            order[b + 1] = a
+        _sort_by_key(c.key, -1, count, order)
         m = 0
         for k in range(count):
             ck = c.x[order[k]]
@@ -231,13 +250,7 @@ def _select_pairs(pair: ti.template(), count: ti.i32, n: ti.i32, order: ti.templ
         partner[k] = -1
     ti.loop_config(serialize=True)
     for _ in range(1):
-        for a in range(count):
-            key = pair[a][0]
-            b = a - 1
-            while b >= 0 and pair[order[b]][0] > key:
-                order[b + 1] = order[b]
-                b -= 1
-            order[b + 1] = a
+        _sort_by_key(pair, 0, count, order)
         m = 0
         for k in range(count):
             i, j = pair[order[k]][0], pair[order[k]][1]

@@ -653,7 +653,7 @@ class Stepper:
         n, order = self.n, self.renumbering
         particle_order.cell_order(self.neighbors.members, n, self.n_walls, order)
         self.state.renumber(order.origin, n)
-        gather(self.pressure_unknown, self._unknown_spare, order.origin, n)
+        gather((self.pressure_unknown,), (self._unknown_spare,), order.origin, n)
         self.diagnostics.follow(order)
         if self.pressure_multigrid:
             self.pressure_multigrid.follow(order)
