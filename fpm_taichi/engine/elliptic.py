@@ -50,8 +50,8 @@ import taichi as ti
 from .domain import displacement
 from .field_pool import allocate
 from .krylov import KrylovSolver, SlotMatrix, SolveInfo, matvec, run_alone
-from .lsq import (StencilGuard, cholesky_solve, guarded_factor, moment_matrix, taylor_row,
-                  unit, weight, zeros66)
+from .lsq import (KeptFit, StencilGuard, cholesky_solve, guarded_factor, moment_matrix,
+                  taylor_row, unit, weight, zeros66)
 from .neighbors import NeighborList, SlotTable, neighbour, slot
 from .operators import DEFAULT_ALPHA, DerivativeOperators
 from .runtime import epsilon
@@ -90,10 +90,10 @@ class Rows(NamedTuple):
 def _assemble_row(i, nb: ti.template(), normal: ti.template(), pb: ti.template(),
                   rows: ti.template(), h, alpha, period_x, w_pde, w_neu, rcond_min,
                   guard: ti.template(), stats: ti.template(), stored: ti.template(),
-                  moments: ti.template()):
+                  fit: ti.template()):
     """Row i of the system (module doc) into ``rows``, for the problem ``pb`` on the
     Neighborhood ``nb``; with ``stored`` (compile-time) the fit's sum_j w_j m_j m_j^T
-    is read from ``moments`` instead of summed again."""
+    and its weights w_ij are read from ``fit`` (a KeptFit) instead of formed again."""
     rows.diag[i] = 1.0
     if pb.bc[i] == DIRICHLET:
         rows.rhs[i] = pb.bval[i]
@@ -107,9 +107,9 @@ def _assemble_row(i, nb: ti.template(), normal: ti.template(), pb: ti.template()
         c = nb.count[i]
         M = zeros66()
         if ti.static(stored):
-            M = moments[i]
+            M = fit.moments[i]
         else:
-            M = moment_matrix(nb, i, h, alpha, period_x, 0)
+            M = moment_matrix(nb, i, h, alpha, period_x, 0, False, fit.weights)
         r = ti.Vector([pb.A[i], pb.B[i][0] / h, pb.B[i][1] / h, pb.C[i] / (h * h), 0.0,
                        pb.C[i] / (h * h)], dt=float)
         r_norm = r.norm()
@@ -127,7 +127,13 @@ def _assemble_row(i, nb: ti.template(), normal: ti.template(), pb: ti.template()
             sol = cholesky_solve(L, unit(0))
             for k in range(c):
                 d = displacement(nb.x[i], nb.x[neighbour(nb, i, k)], period_x)
-                rows.off[slot(nb, i, k)] = -weight(d, h, alpha) * taylor_row(d, h).dot(sol)
+                s = slot(nb, i, k)
+                w = 0.0
+                if ti.static(stored):
+                    w = fit.weights[s]
+                else:
+                    w = weight(d, h, alpha)
+                rows.off[s] = -w * taylor_row(d, h).dot(sol)
             rows.factors[i] = ti.Vector([w_pde * r.dot(sol), r_norm, w_neu * q.dot(sol)])
             rows.rhs[i] = _row_rhs(i, rows.factors, pb, h)
         elif r_norm == 0.0:
@@ -147,17 +153,17 @@ def _row_rhs(i, factors: ti.template(), pb: ti.template(), h):
 def _assemble(nb: ti.template(), normal: ti.template(), n: ti.i32, pb: ti.template(),
               rows: ti.template(), h: float, alpha: float, period_x: float, w_pde: float,
               w_neu: float, rcond_min: float, guard: ti.template(), stats: ti.template(),
-              stored: ti.template(), moments: ti.template()):
+              stored: ti.template(), fit: ti.template()):
     for i in range(n):
         _assemble_row(i, nb, normal, pb, rows, h, alpha, period_x, w_pde, w_neu,
-                      rcond_min, guard, stats, stored, moments)
+                      rcond_min, guard, stats, stored, fit)
 
 
 @ti.kernel
 def _assemble_like(nb: ti.template(), normal: ti.template(), n: ti.i32, pb: ti.template(),
                    rows: ti.template(), h: float, alpha: float, period_x: float,
                    w_pde: float, w_neu: float, rcond_min: float, guard: ti.template(),
-                   stats: ti.template(), stored: ti.template(), moments: ti.template(),
+                   stats: ti.template(), stored: ti.template(), fit: ti.template(),
                    ref_pb: ti.template(), ref_rows: ti.template(),
                    ref_guard: ti.template()):
     """As :func:`_assemble`, copying from a solver assembled at the same positions each
@@ -176,7 +182,7 @@ def _assemble_like(nb: ti.template(), normal: ti.template(), n: ti.i32, pb: ti.t
             rows.rhs[i] = _row_rhs(i, rows.factors, pb, h)
         else:
             _assemble_row(i, nb, normal, pb, rows, h, alpha, period_x, w_pde, w_neu,
-                          rcond_min, guard, stats, stored, moments)
+                          rcond_min, guard, stats, stored, fit)
 
 
 class EllipticSolver:
@@ -247,8 +253,8 @@ class EllipticSolver:
 
         ``moments``: :class:`DerivativeOperators` that keep their moment matrices
         (``moments=True``), with the same weight, built on this neighbour list's latest
-        build; M = sum_j w_j m_j m_j^T is where each row's fit starts (bit for bit the
-        sum a row would form)."""
+        build; M = sum_j w_j m_j m_j^T is where each row's fit starts, and the rows take
+        their weights w_ij from there too (bit for bit what a row would form)."""
         nl = self.neighbors
         stored = moments is not None
         if stored and (moments.moments is None or moments.neighbors is not nl
@@ -262,7 +268,7 @@ class EllipticSolver:
         args = (nl.neighborhood(x), normal, nl.n, self.problem, self._rows(), nl.h,
                 self.alpha, nl.box.period, self.pde_weight, self.neumann_weight,
                 self.rcond_min, self.guard.fields, self._stats, stored,
-                moments.moments if stored else self.diag)
+                moments.kept_fit() if stored else KeptFit(self.diag, self.diag))
         if like is None:
             _assemble(*args)
         else:

@@ -39,7 +39,7 @@ import taichi as ti
 
 from .domain import displacement, mirror_image
 from .field_pool import allocate
-from .neighbors import neighbour
+from .neighbors import neighbour, slot
 from .state import FLUID
 
 NUNK = 6  # unknowns of the quadratic fit
@@ -59,6 +59,15 @@ def zeros6():
 def zeros66():
     """A zero 6 x 6 matrix in the running precision."""
     return ti.Matrix.zero(float, NUNK, NUNK)
+
+
+class KeptFit(NamedTuple):
+    """What a fit keeps for the fits at the same positions and weights to start from
+    (one kernel argument): M = sum_j w_j m_j m_j^T per particle, and w_ij per
+    neighbour slot."""
+
+    moments: object
+    weights: object
 
 
 class IllConditionedStencil(RuntimeError):
@@ -92,20 +101,32 @@ def fit_row(d, h, differences):
 
 
 @ti.func
-def moment(d, h, alpha, differences):
-    """w(d) m m^T: the term of one neighbour at displacement d in M = sum_j w_j m_j m_j^T."""
+def weighted_moment(w, d, h, differences):
+    """w m m^T, m the fit row of displacement d."""
     m = fit_row(d, h, differences)
-    return weight(d, h, alpha) * m.outer_product(m)
+    return w * m.outer_product(m)
 
 
 @ti.func
-def moment_matrix(nb: ti.template(), i, h, alpha, period_x, differences):
+def moment(d, h, alpha, differences):
+    """w(d) m m^T: the term of one neighbour at displacement d in M = sum_j w_j m_j m_j^T."""
+    return weighted_moment(weight(d, h, alpha), d, h, differences)
+
+
+@ti.func
+def moment_matrix(nb: ti.template(), i, h, alpha, period_x, differences,
+                  keep_weights: ti.template(), weights: ti.template()):
     """M of particle i over all its neighbours (``nb`` a Neighborhood); in a difference
-    fit, whose unknown 0 is absent, M_00 = 1 keeps the factor regular."""
+    fit, whose unknown 0 is absent, M_00 = 1 keeps the factor regular.  With
+    ``keep_weights`` (compile-time) each neighbour's w_ij is kept in ``weights`` (a
+    field on the neighbour slots) for the stencils that the same fit gives."""
     M = zeros66()
     for k in range(nb.count[i]):
-        M += moment(displacement(nb.x[i], nb.x[neighbour(nb, i, k)], period_x), h, alpha,
-                    differences)
+        d = displacement(nb.x[i], nb.x[neighbour(nb, i, k)], period_x)
+        w = weight(d, h, alpha)
+        if ti.static(keep_weights):
+            weights[slot(nb, i, k)] = w
+        M += weighted_moment(w, d, h, differences)
     if differences:
         M[0, 0] = 1.0
     return M

@@ -29,8 +29,8 @@ import taichi as ti
 
 from .domain import displacement
 from .field_pool import allocate
-from .lsq import (StencilGuard, cholesky_solve, fit_row, guarded_factor, moment_matrix, unit,
-                  weight)
+from .lsq import (KeptFit, StencilGuard, cholesky_solve, fit_row, guarded_factor,
+                  moment_matrix, unit, weight)
 from .neighbors import NeighborList, SlotTable, neighbour, slot
 from .runtime import epsilon
 
@@ -42,12 +42,12 @@ FITS = ("full", "difference")
 def _build(nb: ti.template(), n: ti.i32, coef: ti.template(), h: float, alpha: float,
            period_x: float, differences: ti.i32, rcond_min: float, guard: ti.template(),
            hessian: ti.template(), second: ti.template(), keep: ti.template(),
-           moments: ti.template()):
+           fit: ti.template()):
     for i in range(n):
         c = nb.count[i]
-        M = moment_matrix(nb, i, h, alpha, period_x, differences)
+        M = moment_matrix(nb, i, h, alpha, period_x, differences, keep, fit.weights)
         if ti.static(keep):
-            moments[i] = M
+            fit.moments[i] = M
         L, ok = guarded_factor(guard, i, M, c, rcond_min)
         if ok:
             sx = cholesky_solve(L, unit(1))
@@ -61,8 +61,12 @@ def _build(nb: ti.template(), n: ti.i32, coef: ti.template(), h: float, alpha: f
             for k in range(c):
                 d = displacement(nb.x[i], nb.x[neighbour(nb, i, k)], period_x)
                 m = fit_row(d, h, differences)
-                w = weight(d, h, alpha)
                 s = slot(nb, i, k)
+                w = 0.0
+                if ti.static(keep):
+                    w = fit.weights[s]
+                else:
+                    w = weight(d, h, alpha)
                 coef[s] = ti.Vector([w * m.dot(sx) / h, w * m.dot(sy) / h,
                                      w * m.dot(sl) / (h * h)])
                 if ti.static(hessian):
@@ -132,11 +136,12 @@ class DerivativeOperators:
         self._coef = SlotTable(neighbors, ti.types.vector(3, float))
         self.hessian = bool(hessian)
         self._second = SlotTable(neighbors, ti.types.vector(3, float)) if hessian else None
-        # with ``moments``, the full fit's M = sum_j w_j m_j m_j^T per particle, kept:
-        # the FPM elliptic rows start from the same matrix
-        # (EllipticSolver.assemble(moments=...))
+        # with ``moments``, the full fit's M = sum_j w_j m_j m_j^T per particle and
+        # its weights w_ij per slot, kept: the FPM elliptic rows start from the same
+        # matrix and weights (EllipticSolver.assemble(moments=...))
         self.moments = (allocate(ti.types.matrix(6, 6, float), neighbors.capacity)
                         if moments else None)
+        self._weights = SlotTable(neighbors, float) if moments else None
         self.built_on = None  # the neighbour build the stencils and moments are for
         self.guard = StencilGuard(neighbors.capacity)
         self.n = 0
@@ -151,9 +156,13 @@ class DerivativeOperators:
         keep = self.moments is not None
         _build(nl.neighborhood(x), nl.n, coef, nl.h, self.alpha, nl.box.period,
                int(self.fit == "difference"), self.rcond_min, self.guard.fields,
-               self.hessian, second, keep, self.moments if keep else coef)
+               self.hessian, second, keep, self.kept_fit() if keep else KeptFit(coef, coef))
         self.built_on = nl.builds
         self.guard.raise_if_bad(x, nl.count, "derivative stencil", self.rcond_min)
+
+    def kept_fit(self) -> KeptFit:
+        """The moment matrices and slot weights kept (only with ``moments``)."""
+        return KeptFit(self.moments, self._weights.field())
 
     def stencil_args(self):
         """(n, neighbour Table, stencils): what a kernel needs to apply the stencils;

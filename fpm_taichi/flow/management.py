@@ -25,6 +25,7 @@ every ``Numerics.manage_every`` steps (default 1); the host reads counts only.  
 particles stay first, the survivors keep their order, the new particles come last.
 """
 
+import math
 from typing import NamedTuple
 
 import taichi as ti
@@ -100,6 +101,16 @@ class Candidates(NamedTuple):
     phase: object
 
 
+# the candidates' directions (cos t, sin t), t = 2 pi m / DIRECTIONS, as the kernel's
+# constants
+_DIRECTIONS = tuple((math.cos(m * (2.0 * math.pi / DIRECTIONS)),
+                     math.sin(m * (2.0 * math.pi / DIRECTIONS))) for m in range(DIRECTIONS))
+# a neighbour further than 2 r from particle i is further than r from each of its
+# candidates (|c - x_i| = r); the factor's margin is far above the rounding of the two
+# distances
+_NEAR_MARGIN = 1.0 + 1e-6
+
+
 @ti.kernel
 def _find_holes(nb: ti.template(), v: ti.template(), p: ti.template(),
                 phase: ti.template(), normal: ti.template(), n: ti.i32, r: float,
@@ -107,11 +118,18 @@ def _find_holes(nb: ti.template(), v: ti.template(), p: ti.template(),
                 periodic: ti.i32, margin: float, out: ti.template(), cap: ti.i32):
     """The candidates (``out``) of the module doc: points at distance r from a particle
     in DIRECTIONS directions that lie further than r from all its neighbours, with
-    the Shepard averages of velocity and pressure there and the phase of most weight."""
+    the Shepard averages of velocity and pressure there and the phase of most weight.
+    A neighbour is tested against the candidates only if it lies within 2 r of the
+    particle (no other can be within r of one)."""
+    near2 = (2.0 * r * _NEAR_MARGIN) ** 2
     for i in range(n):
-        for m in range(DIRECTIONS):
-            t = m * (2.0 * 3.141592653589793 / DIRECTIONS)
-            e = ti.Vector([ti.cos(t), ti.sin(t)])
+        period = 0.0
+        if periodic:
+            period = x1 - x0
+        centres = ti.Matrix.zero(float, DIRECTIONS, 2)
+        open_ = ti.Vector.zero(ti.i32, DIRECTIONS)
+        for m in ti.static(range(DIRECTIONS)):
+            e = ti.Vector([_DIRECTIONS[m][0], _DIRECTIONS[m][1]])
             ok = True
             if nb.kind[i] != FLUID and e.dot(normal[i]) > -0.5:
                 ok = False
@@ -120,16 +138,24 @@ def _find_holes(nb: ti.template(), v: ti.template(), p: ti.template(),
                 ok = False
             if c[1] < y0 + margin or c[1] > y1 - margin:
                 ok = False
-            period = 0.0
             if periodic:
-                period = x1 - x0
                 c[0] = x0 + (c[0] - x0) - period * ti.floor((c[0] - x0) / period)
-            if ok:
-                for k in range(nb.count[i]):
-                    d = displacement(c, nb.x[neighbour(nb, i, k)], period)
-                    if d.dot(d) < r * r:
-                        ok = False
-            if ok:
+            centres[m, 0] = c[0]
+            centres[m, 1] = c[1]
+            open_[m] = int(ok)
+        if open_.any():
+            for k in range(nb.count[i]):
+                xj = nb.x[neighbour(nb, i, k)]
+                dij = displacement(nb.x[i], xj, period)
+                if dij.dot(dij) < near2:
+                    for m in ti.static(range(DIRECTIONS)):
+                        d = displacement(ti.Vector([centres[m, 0], centres[m, 1]]), xj,
+                                         period)
+                        if d.dot(d) < r * r:
+                            open_[m] = 0
+        for m in ti.static(range(DIRECTIONS)):
+            if open_[m]:
+                c = ti.Vector([centres[m, 0], centres[m, 1]])
                 sw = 0.0
                 sv = ti.Vector([0.0, 0.0])
                 sp = 0.0
