@@ -1,7 +1,9 @@
 """Renumberings built on the device (:mod:`fpm_taichi.engine.renumbering`) and the
 particle management that uses them (:mod:`fpm_taichi.flow.management`), against NumPy
-oracles: compaction keeps the flagged particles in order, and one management pass
-gives bit for bit what the host algorithm it replaced gives from the same candidates
+oracles: compaction keeps the flagged particles in order, detection lists the
+candidates that NumPy finds over the same neighbour lists, in key order (a cap keeping
+the first), and one management pass gives bit for bit what the host algorithm it
+replaced gives from the same candidates
 (holes accepted in key order and at least hole_radius h apart, pairs merged in index
 order, each particle in at most one, the survivors in order and the new particles
 last)."""
@@ -138,6 +140,79 @@ def test_a_management_pass_is_the_host_algorithm_bit_for_bit(periodic):
     after["absorbed"] = manager.absorbed.to_numpy()[:state.n]
     for name, values in expected.items():
         np.testing.assert_array_equal(after[name], values, err_msg=name)
+
+
+def _host_detection(state, neighbors, manager, box):
+    """The candidates of the module doc by NumPy over the same neighbour lists: holes
+    as (key, x, v, p, phase) in key order, pairs (i, j) in order of i."""
+    s = state.to_numpy()
+    x, v, p, phase = s["x"], s["v"], s["p"], s["phase"]
+    count = neighbors.count.to_numpy()[:state.n]
+    start = neighbors.start.to_numpy()[:state.n]
+    index = neighbors.index.to_numpy()
+    r, h, alpha, margin = manager.hole_r, manager.h, manager.alpha, manager.margin
+    holes, pairs = [], []
+    for i in range(state.n):
+        near = index[start[i]:start[i] + count[i]]
+        for m in range(6):
+            t = m * (2.0 * np.pi / 6)
+            c = x[i] + r * np.array([np.cos(t), np.sin(t)])
+            if not box.periodic_x and not margin <= c[0] <= 1.0 - margin:
+                continue
+            if not margin <= c[1] <= 1.0 - margin:
+                continue
+            if box.periodic_x:
+                c[0] = c[0] - np.floor(c[0])
+            gaps = _min_image(x[near] - c, box)
+            if len(near) and (gaps ** 2).sum(axis=1).min() < r * r:
+                continue
+            around = np.concatenate([near, [i]])
+            d = _min_image(c - x[around], box)
+            w = np.exp(-alpha * (d ** 2).sum(axis=1) / h ** 2)
+            votes = np.bincount(phase[around], weights=w, minlength=2)
+            holes.append((6 * i + m, c, w @ v[around] / w.sum(), w @ p[around] / w.sum(),
+                          int(np.argmax(votes))))
+        same = near[(near > i) & (phase[near] == phase[i])]
+        if len(same):
+            d2 = (_min_image(x[same] - x[i], box) ** 2).sum(axis=1)
+            if d2.min() < manager.merge_r ** 2:
+                pairs.append((i, same[np.argmin(d2)]))
+    return holes, np.array(pairs).reshape(-1, 2)
+
+
+@pytest.mark.parametrize("periodic", [False, True])
+def test_detection_lists_the_host_candidates_in_key_order_and_a_cap_keeps_the_first(
+        periodic):
+    box = Box(0.0, 0.0, 1.0, 1.0, periodic_x=periodic)
+    x, fields = _disordered_cloud(periodic)
+    state = ParticleState(CAP)
+    state.set_particles(x, **fields)
+    neighbors = NeighborList(CAP, box, H)
+    neighbors.build(state.x, state.n)
+    manager = ParticleManager(CAP, neighbors, Numerics(), H, DX, n_phases=2)
+    holes, pairs = _host_detection(state, neighbors, manager, box)
+    assert manager.detect(state) == (len(holes), len(pairs))
+    assert len(holes) > 20 and len(pairs) >= 3
+
+    def listed(count):
+        return ([f.to_numpy()[:count[0]] for f in (manager.key, manager.cx, manager.cv,
+                                                    manager.cp, manager.cphase)],
+                manager.pair.to_numpy()[:count[1]])
+
+    (key, cx, cv, cp, cphase), pair = listed((len(holes), len(pairs)))
+    np.testing.assert_array_equal(key, [hole[0] for hole in holes])
+    np.testing.assert_allclose(cx, [hole[1] for hole in holes], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(cv, [hole[2] for hole in holes], rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(cp, [hole[3] for hole in holes], rtol=1e-12, atol=1e-14)
+    np.testing.assert_array_equal(cphase, [hole[4] for hole in holes])
+    np.testing.assert_array_equal(pair, pairs)
+    # more candidates than the lists hold: the first in key order, bit for bit
+    manager.cap = 2
+    assert manager.detect(state) == (2, 2)
+    (key2, cx2, cv2, cp2, cphase2), pair2 = listed((2, 2))
+    for short, full in ((key2, key), (cx2, cx), (cv2, cv), (cp2, cp), (cphase2, cphase),
+                        (pair2, pair)):
+        np.testing.assert_array_equal(short, full[:2])
 
 
 def test_a_management_pass_that_overflows_the_capacity_says_so():

@@ -103,11 +103,19 @@ def scan_blocks(n: int) -> int:
 @ti.kernel
 def exclusive_scan(counts: ti.template(), starts: ti.template(), blocks: ti.template(),
                    n: ti.i32, serial: ti.template()):
+    """:func:`prefix_sum` in a launch of its own."""
+    prefix_sum(counts, starts, blocks, n, serial)
+
+
+@ti.func
+def prefix_sum(counts: ti.template(), starts: ti.template(), blocks: ti.template(), n,
+               serial: ti.template()):
     """starts[c] = sum_{c' < c} counts[c'] for c = 0 .. n (starts[n] is the total), in
     blocks of SCAN_BLOCK entries: each block's sum (in parallel), an exclusive scan of the
     block sums (serial, n / SCAN_BLOCK entries), then each block's own running sum from
     its start (in parallel).  Integer sums, so the result does not depend on the
-    order.  ``blocks`` holds at least :func:`scan_blocks` (n) entries."""
+    order.  ``blocks`` holds at least :func:`scan_blocks` (n) entries.  Called at a
+    kernel's top level (its loops are the kernel's)."""
     nblocks = (n + SCAN_BLOCK - 1) // SCAN_BLOCK
     ti.loop_config(serialize=serial)
     for b in range(nblocks):

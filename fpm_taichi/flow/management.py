@@ -19,9 +19,15 @@ section 10).
     particle at their midpoint with the averaged velocity and pressure (pairs taken in
     index order, each particle in at most one pair).
 
-Detection, the choice of holes and pairs (on one thread, in the fixed orders above) and
-the renumbering of the particles (:mod:`fpm_taichi.engine.renumbering`) run in kernels
-every ``Numerics.manage_every`` steps (default 1); the host reads counts only.  Wall
+Detection marks each particle's candidates in parallel; prefix sums of the counts
+(integers) then give every candidate its place in a list in the fixed order above (key
+i DIRECTIONS + m for the holes, i for the pairs), so no sort is needed and the lists do
+not depend on the thread count: where more than ``cap`` of a kind are found in a step
+(``max(256, capacity / 20)``), the first ``cap`` in that order are kept, and the rest
+are found again the next step.  The choice of holes and pairs runs on one thread along
+the lists.  All of it, and the renumbering of the particles
+(:mod:`fpm_taichi.engine.renumbering`), run in kernels every
+``Numerics.manage_every`` steps (default 1); the host reads counts only.  Wall
 particles stay first, the survivors keep their order, the new particles come last.
 """
 
@@ -33,7 +39,7 @@ import taichi as ti
 from ..engine.domain import NO_WALLS, Box, displacement
 from ..engine.field_pool import allocate
 from ..engine.lsq import shepard_weight
-from ..engine.neighbors import neighbour
+from ..engine.neighbors import neighbour, prefix_sum, scan_blocks, serial_cells
 from ..engine.renumbering import Renumbering
 from ..engine.state import FLUID, ParticleState
 
@@ -90,10 +96,9 @@ def keep_inside(x, v, n_walls: int, n: int, box: Box, dx: float, counter) -> int
 
 
 class Candidates(NamedTuple):
-    """The hole filling's candidate particles: how many were found, a key that orders
-    them (particle and direction), and their position, velocity, pressure and phase."""
+    """The hole filling's candidate particles, in the order of a key (particle and
+    direction): the key, and their position, velocity, pressure and phase."""
 
-    found: object
     key: object
     x: object
     v: object
@@ -111,38 +116,95 @@ _DIRECTIONS = tuple((math.cos(m * (2.0 * math.pi / DIRECTIONS)),
 _NEAR_MARGIN = 1.0 + 1e-6
 
 
+class Marks(NamedTuple):
+    """What detection leaves per particle (one kernel argument): the directions of its
+    candidate holes (bit m for direction m) and how many, the fluid neighbour it
+    proposes to merge with (-1: none) and whether it proposes one, and the two lists'
+    starts (the prefix sums of the counts) with the prefix sums' block sums."""
+
+    hole_bits: object
+    holes: object
+    hole_start: object
+    nearest: object
+    proposes: object
+    pair_start: object
+    blocks: object
+
+
+@ti.func
+def _candidate_points(nb: ti.template(), normal: ti.template(), i, r, x0, y0, x1, y1,
+                      periodic, margin, period):
+    """Particle i's DIRECTIONS candidate points c = x_i + r e_m (rows of a matrix,
+    wrapped into the period), and whether each may be a hole: inside the domain by
+    ``margin`` and, around a wall particle, pointing into the fluid."""
+    centres = ti.Matrix.zero(float, DIRECTIONS, 2)
+    open_ = ti.Vector.zero(ti.i32, DIRECTIONS)
+    for m in ti.static(range(DIRECTIONS)):
+        e = ti.Vector([_DIRECTIONS[m][0], _DIRECTIONS[m][1]])
+        ok = True
+        if nb.kind[i] != FLUID and e.dot(normal[i]) > -0.5:
+            ok = False
+        c = nb.x[i] + r * e
+        if not periodic and (c[0] < x0 + margin or c[0] > x1 - margin):
+            ok = False
+        if c[1] < y0 + margin or c[1] > y1 - margin:
+            ok = False
+        if periodic:
+            c[0] = x0 + (c[0] - x0) - period * ti.floor((c[0] - x0) / period)
+        centres[m, 0] = c[0]
+        centres[m, 1] = c[1]
+        open_[m] = int(ok)
+    return centres, open_
+
+
+@ti.func
+def _hole_average(nb: ti.template(), i, c, v: ti.template(), p: ti.template(),
+                  phase: ti.template(), h, alpha, period):
+    """(sum w, <v>, <p>, the phase of most weight) of the Shepard average about the
+    point c over the fluid particles among i's neighbours and i itself."""
+    sw = 0.0
+    sv = ti.Vector([0.0, 0.0])
+    sp = 0.0
+    votes = ti.Vector.zero(float, MAX_PHASES)
+    for k in range(nb.count[i] + 1):
+        j, w, fluid = shepard_weight(nb, i, k, c, 0, NO_WALLS, h, alpha, period, False)
+        if fluid:
+            sw += w
+            sv += w * v[j]
+            sp += w * p[j]
+            votes[phase[j]] += w
+    best = 0
+    for q in range(1, MAX_PHASES):
+        if votes[q] > votes[best]:
+            best = q
+    mean_v = sv * 0.0
+    mean_p = 0.0
+    if sw > 0.0:
+        mean_v = sv / sw
+        mean_p = sp / sw
+    return sw, mean_v, mean_p, best
+
+
 @ti.kernel
-def _find_holes(nb: ti.template(), v: ti.template(), p: ti.template(),
-                phase: ti.template(), normal: ti.template(), n: ti.i32, r: float,
-                h: float, alpha: float, x0: float, y0: float, x1: float, y1: float,
-                periodic: ti.i32, margin: float, out: ti.template(), cap: ti.i32):
-    """The candidates (``out``) of the module doc: points at distance r from a particle
-    in DIRECTIONS directions that lie further than r from all its neighbours, with
-    the Shepard averages of velocity and pressure there and the phase of most weight.
-    A neighbour is tested against the candidates only if it lies within 2 r of the
-    particle (no other can be within r of one)."""
+def _detect(nb: ti.template(), v: ti.template(), p: ti.template(), phase: ti.template(),
+            normal: ti.template(), n: ti.i32, r: float, h: float, alpha: float,
+            x0: float, y0: float, x1: float, y1: float, periodic: ti.i32, margin: float,
+            merge_r: float, marks: ti.template(), found: ti.template()):
+    """Each particle's candidates (``marks``; ``found`` = how many holes and pairs):
+
+    * holes: the points at distance r from it in DIRECTIONS directions that lie further
+      than r from all its neighbours and have a fluid particle to average over (a
+      neighbour is tested only if it lies within 2 r of the particle: no other can be
+      within r of a candidate);
+    * a pair: a fluid particle and the nearest of its fluid neighbours of the same
+      phase and a higher index, if closer than ``merge_r``."""
     near2 = (2.0 * r * _NEAR_MARGIN) ** 2
     for i in range(n):
         period = 0.0
         if periodic:
             period = x1 - x0
-        centres = ti.Matrix.zero(float, DIRECTIONS, 2)
-        open_ = ti.Vector.zero(ti.i32, DIRECTIONS)
-        for m in ti.static(range(DIRECTIONS)):
-            e = ti.Vector([_DIRECTIONS[m][0], _DIRECTIONS[m][1]])
-            ok = True
-            if nb.kind[i] != FLUID and e.dot(normal[i]) > -0.5:
-                ok = False
-            c = nb.x[i] + r * e
-            if not periodic and (c[0] < x0 + margin or c[0] > x1 - margin):
-                ok = False
-            if c[1] < y0 + margin or c[1] > y1 - margin:
-                ok = False
-            if periodic:
-                c[0] = x0 + (c[0] - x0) - period * ti.floor((c[0] - x0) / period)
-            centres[m, 0] = c[0]
-            centres[m, 1] = c[1]
-            open_[m] = int(ok)
+        centres, open_ = _candidate_points(nb, normal, i, r, x0, y0, x1, y1, periodic,
+                                           margin, period)
         if open_.any():
             for k in range(nb.count[i]):
                 xj = nb.x[neighbour(nb, i, k)]
@@ -153,54 +215,71 @@ def _find_holes(nb: ti.template(), v: ti.template(), p: ti.template(),
                                          period)
                         if d.dot(d) < r * r:
                             open_[m] = 0
+        bits = 0
+        holes = 0
         for m in ti.static(range(DIRECTIONS)):
             if open_[m]:
-                c = ti.Vector([centres[m, 0], centres[m, 1]])
-                sw = 0.0
-                sv = ti.Vector([0.0, 0.0])
-                sp = 0.0
-                votes = ti.Vector.zero(float, MAX_PHASES)
-                for k in range(nb.count[i] + 1):
-                    j, w, fluid = shepard_weight(nb, i, k, c, 0, NO_WALLS, h, alpha,
-                                                 period, False)
-                    if fluid:
-                        sw += w
-                        sv += w * v[j]
-                        sp += w * p[j]
-                        votes[phase[j]] += w
+                sw, _, _, _ = _hole_average(nb, i, ti.Vector([centres[m, 0], centres[m, 1]]),
+                                            v, p, phase, h, alpha, period)
                 if sw > 0.0:
-                    slot = ti.atomic_add(out.found[None], 1)
-                    if slot < cap:
-                        best = 0
-                        for q in range(1, MAX_PHASES):
-                            if votes[q] > votes[best]:
-                                best = q
-                        out.key[slot] = i * DIRECTIONS + m
-                        out.x[slot] = c
-                        out.v[slot] = sv / sw
-                        out.p[slot] = sp / sw
-                        out.phase[slot] = best
-
-
-@ti.kernel
-def _find_crowded(x: ti.template(), kind: ti.template(), phase: ti.template(), n: ti.i32,
-                  table: ti.template(), r: float, period: float, found: ti.template(),
-                  pair: ti.template(), cap: ti.i32):
-    for i in range(n):
-        if kind[i] == FLUID:
-            best = -1
-            best_d2 = r * r
-            for k in range(table.count[i]):
-                j = neighbour(table, i, k)
-                if j > i and kind[j] == FLUID and phase[j] == phase[i]:
-                    d = displacement(x[i], x[j], period)
+                    bits |= 1 << m
+                    holes += 1
+        marks.hole_bits[i] = bits
+        marks.holes[i] = holes
+        if holes:
+            ti.atomic_add(found[0], holes)
+        best = -1
+        if nb.kind[i] == FLUID:
+            best_d2 = merge_r * merge_r
+            for k in range(nb.count[i]):
+                j = neighbour(nb, i, k)
+                if j > i and nb.kind[j] == FLUID and phase[j] == phase[i]:
+                    d = displacement(nb.x[i], nb.x[j], period)
                     if d.dot(d) < best_d2:
                         best_d2 = d.dot(d)
                         best = j
-            if best >= 0:
-                slot = ti.atomic_add(found[None], 1)
-                if slot < cap:
-                    pair[slot] = ti.Vector([i, best])
+        marks.nearest[i] = best
+        marks.proposes[i] = int(best >= 0)
+        if best >= 0:
+            ti.atomic_add(found[1], 1)
+
+
+@ti.kernel
+def _list_candidates(nb: ti.template(), v: ti.template(), p: ti.template(),
+                     phase: ti.template(), normal: ti.template(), n: ti.i32, r: float,
+                     h: float, alpha: float, x0: float, y0: float, x1: float, y1: float,
+                     periodic: ti.i32, margin: float, marks: ti.template(),
+                     serial: ti.template(), out: ti.template(), pair: ti.template(),
+                     cap: ti.i32):
+    """The candidates that :func:`_detect` marked, as two lists in the order of their
+    keys, the first ``cap`` of each: holes (key i DIRECTIONS + m: particle i, direction
+    m) with the Shepard averages of velocity and pressure there and the phase of most
+    weight, and pairs (i, j) by i.  Each particle's place in a list is the prefix sum
+    of the counts before it, so the lists do not depend on the thread count."""
+    prefix_sum(marks.holes, marks.hole_start, marks.blocks, n, serial)
+    prefix_sum(marks.proposes, marks.pair_start, marks.blocks, n, serial)
+    for i in range(n):
+        period = 0.0
+        if periodic:
+            period = x1 - x0
+        if marks.hole_bits[i]:
+            centres, _ = _candidate_points(nb, normal, i, r, x0, y0, x1, y1, periodic,
+                                           margin, period)
+            at = marks.hole_start[i]
+            for m in ti.static(range(DIRECTIONS)):
+                if marks.hole_bits[i] & (1 << m):
+                    if at < cap:
+                        c = ti.Vector([centres[m, 0], centres[m, 1]])
+                        _, mean_v, mean_p, best = _hole_average(nb, i, c, v, p, phase, h,
+                                                                alpha, period)
+                        out.key[at] = i * DIRECTIONS + m
+                        out.x[at] = c
+                        out.v[at] = mean_v
+                        out.p[at] = mean_p
+                        out.phase[at] = best
+                    at += 1
+        if marks.proposes[i] and marks.pair_start[i] < cap:
+            pair[marks.pair_start[i]] = ti.Vector([i, marks.nearest[i]])
 
 
 @ti.func
@@ -213,44 +292,17 @@ def _wrapped_x(d: float, periodic: ti.i32, width: float) -> float:
     return out
 
 
-@ti.func
-def _key_at(keys: ti.template(), a, component: ti.template()):
-    """keys[a], or its ``component`` where that is >= 0 (a vector field)."""
-    key = 0
-    if ti.static(component < 0):
-        key = keys[a]
-    else:
-        key = keys[a][component]
-    return key
-
-
-@ti.func
-def _sort_by_key(keys: ti.template(), component: ti.template(), count,
-                 order: ti.template()):
-    """order[0 .. count-1] = 0 .. count-1 in increasing key (:func:`_key_at`), equal
-    keys in index order: an insertion sort, on the calling thread."""
-    for a in range(count):
-        key = _key_at(keys, a, component)
-        b = a - 1
-        while b >= 0 and _key_at(keys, order[b], component) > key:
-            order[b + 1] = order[b]
-            b -= 1
-        order[b + 1] = a
-
-
 @ti.kernel
 def _accept_holes(c: ti.template(), count: ti.i32, r2: float, periodic: ti.i32,
-                  width: float, order: ti.template(), take: ti.template(),
-                  accepted: ti.template()):
-    """take[0 .. m-1] = the candidates accepted, m = accepted[None]: in the order of
-    their keys (sorted into ``order``; the keys are distinct), each only if no
-    candidate accepted before lies closer than sqrt(r2).  On one thread."""
+                  width: float, take: ti.template(), accepted: ti.template()):
+    """take[0 .. m-1] = the candidates accepted, m = accepted[None]: in the order of the
+    list (that of their keys), each only if no candidate accepted before lies closer
+    than sqrt(r2).  On one thread, O(count m) work."""
     ti.loop_config(serialize=True)
     for _ in range(1):
-        _sort_by_key(c.key, -1, count, order)
         m = 0
         for k in range(count):
-            ck = c.x[order[k]]
+            ck = c.x[k]
             ok = 1
             for a in range(m):
                 d = c.x[take[a]] - ck
@@ -259,27 +311,26 @@ def _accept_holes(c: ti.template(), count: ti.i32, r2: float, periodic: ti.i32,
                     ok = 0
                     break
             if ok:
-                take[m] = order[k]
+                take[m] = k
                 m += 1
         accepted[None] = m
 
 
 @ti.kernel
-def _select_pairs(pair: ti.template(), count: ti.i32, n: ti.i32, order: ti.template(),
-                  kept: ti.template(), partner: ti.template(), merged: ti.template()):
-    """Of the crowded pairs (i, j), in the order of i (each i proposes at most one),
-    those whose particles are in no pair taken before: partner[i] = j and kept[j] = 0
-    (every other particle: kept 1, partner -1); merged[None] = how many.  The sort and
-    the choice on one thread."""
+def _select_pairs(pair: ti.template(), count: ti.i32, n: ti.i32, kept: ti.template(),
+                  partner: ti.template(), merged: ti.template()):
+    """Of the crowded pairs (i, j), in the order of the list (that of i; each i
+    proposes at most one), those whose particles are in no pair taken before:
+    partner[i] = j and kept[j] = 0 (every other particle: kept 1, partner -1);
+    merged[None] = how many.  The choice on one thread."""
     for k in range(n):
         kept[k] = 1
         partner[k] = -1
     ti.loop_config(serialize=True)
     for _ in range(1):
-        _sort_by_key(pair, 0, count, order)
         m = 0
         for k in range(count):
-            i, j = pair[order[k]][0], pair[order[k]][1]
+            i, j = pair[k][0], pair[k][1]
             if kept[i] and partner[i] < 0 and kept[j] and partner[j] < 0:
                 partner[i] = j
                 kept[j] = 0
@@ -343,15 +394,19 @@ class ParticleManager:
         self.cap = max(256, capacity // 20)  # candidates per step (the rest: next step)
         cap = self.cap
         self.found = allocate(ti.i32, ())
+        self._found = allocate(ti.i32, 2)  # the holes and pairs detected
         self.key = allocate(ti.i32, cap)
         self.cx = allocate(ti.types.vector(2, float), cap)
         self.cv = allocate(ti.types.vector(2, float), cap)
         self.cp = allocate(float, cap)
         self.cphase = allocate(ti.i32, cap)
         self.pair = allocate(ti.types.vector(2, ti.i32), cap)
-        self.candidates = Candidates(self.found, self.key, self.cx, self.cv, self.cp,
-                                     self.cphase)
-        self._order = allocate(ti.i32, cap)  # the candidates or pairs, sorted
+        self.candidates = Candidates(self.key, self.cx, self.cv, self.cp, self.cphase)
+        self._marks = Marks(*(allocate(ti.i32, capacity) for _ in range(2)),
+                            allocate(ti.i32, capacity + 1),
+                            *(allocate(ti.i32, capacity) for _ in range(2)),
+                            allocate(ti.i32, capacity + 1),
+                            allocate(ti.i32, scan_blocks(capacity)))
         self._take = allocate(ti.i32, cap)  # the candidates accepted
         self._partner = allocate(ti.i32, capacity)  # the particle merged into each
         self.renumbering = renumbering or Renumbering(capacity)
@@ -369,30 +424,37 @@ class ParticleManager:
         (-1: none), a field of ``renumbering``."""
         return self.renumbering.absorbed
 
+    def detect(self, state: ParticleState) -> tuple[int, int]:
+        """List the candidate holes (:attr:`key`, :attr:`cx`, :attr:`cv`, :attr:`cp`,
+        :attr:`cphase`) and crowded pairs (:attr:`pair`) of ``state``, each in key
+        order, at most :attr:`cap` of each; returns how many of each are listed."""
+        nl, box = self.neighbors, self.neighbors.box
+        self._found.fill(0)
+        args = (nl.neighborhood(state.x, state.kind), state.v, state.p, state.phase,
+                state.normal, state.n, self.hole_r, self.h, self.alpha, box.x0, box.y0,
+                box.x1, box.y1, int(box.periodic_x), self.margin)
+        _detect(*args, self.merge_r, self._marks, self._found)
+        holes, crowded = (min(int(k), self.cap) for k in self._found.to_numpy())
+        if holes or crowded:
+            _list_candidates(*args, self._marks, serial_cells(state.n), self.candidates,
+                             self.pair, self.cap)
+        self.candidates_found = (holes, crowded)
+        return holes, crowded
+
     def manage(self, state: ParticleState):
         """Fill holes and merge crowded pairs; returns (inserted, merged).  After a
         change, :attr:`origin` and :attr:`absorbed` describe it.  Detection, choice
         and renumbering run on the device: the host reads counts only."""
-        nl, box, margin = self.neighbors, self.neighbors.box, self.margin
-        periodic = int(box.periodic_x)
-        self.found[None] = 0
-        _find_holes(nl.neighborhood(state.x, state.kind), state.v, state.p, state.phase,
-                    state.normal, state.n, self.hole_r, self.h, self.alpha, box.x0, box.y0,
-                    box.x1, box.y1, periodic, margin, self.candidates, self.cap)
-        holes = min(int(self.found[None]), self.cap)
-        self.found[None] = 0
-        _find_crowded(state.x, state.kind, state.phase, state.n, nl.table(), self.merge_r,
-                      box.period, self.found, self.pair, self.cap)
-        crowded = min(int(self.found[None]), self.cap)
-        self.candidates_found = (holes, crowded)
+        holes, crowded = self.detect(state)
         if not holes and not crowded:
             return 0, 0
-        n, width = state.n, box.width
+        box = self.neighbors.box
+        periodic, n, width = int(box.periodic_x), state.n, box.width
         _accept_holes(self.candidates, holes, self.hole_r ** 2, periodic, width,
-                      self._order, self._take, self.found)
+                      self._take, self.found)
         inserted = int(self.found[None])
-        _select_pairs(self.pair, crowded, n, self._order, self.renumbering.kept,
-                      self._partner, self.found)
+        _select_pairs(self.pair, crowded, n, self.renumbering.kept, self._partner,
+                      self.found)
         merged = int(self.found[None])
         n_new = self.renumbering.keep_flagged(n, self._partner, inserted)
         _merge(state.x, state.v, state.p, self._partner, n, periodic, box.x0, width)
