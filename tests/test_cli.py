@@ -206,10 +206,15 @@ def test_run_rising_bubble_short(tmp_path, capsys):
 def test_bench_step_writes_json_table_and_figure(tmp_path, capsys):
     paths = {k: tmp_path / f"step.{k}" for k in ("json", "md", "png")}
     assert main(["bench", "step", "--scene", "rayleigh-taylor", "--sizes", "16",
-                 "--steps", "2", "--warmup", "1", "--json", str(paths["json"]),
-                 "--table", str(paths["md"]), "--figure", str(paths["png"])]) == 0
+                 "--steps", "2", "--warmup", "1", "--repeat", "3",
+                 "--json", str(paths["json"]), "--table", str(paths["md"]),
+                 "--figure", str(paths["png"])]) == 0
     result = json.loads(paths["json"].read_text())
     (row,) = result["rows"]
+    blocks = row["ms_per_step_blocks"]  # three blocks: the fastest, and the median
+    assert len(blocks) == 3 and row["ms_per_step"] == min(blocks)
+    assert row["ms_per_step_median"] == pytest.approx(sorted(blocks)[1])
+    assert "median of 3" in paths["md"].read_text()
     assert row["size"] == 16 and row["particles"] > 256 and row["ms_per_step"] > 0
     assert row["us_per_particle_step"] == pytest.approx(
         1e3 * row["ms_per_step"] / row["particles"])

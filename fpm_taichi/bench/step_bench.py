@@ -3,7 +3,8 @@
 For each size the scene is built, stepped ``warmup`` times (kernel compilation; keep
 at least 2: a scene that starts at rest skips its viscous solves on the first step,
 their right-hand side being zero, so their kernels compile on the second), then
-``steps`` timed steps: wall time per step, microseconds per
+``steps`` timed steps (``repeat`` blocks of them: the fastest block's numbers, with the
+median block's time beside them): wall time per step, microseconds per
 particle-step, each stage's share of the step (``Stepper.stage_seconds``; what is
 left is the diagnostics and the time-step choice), the mean iterations of every solve,
 whether the Krylov iterations ran serially (:mod:`fpm_taichi.engine.krylov`), and the
@@ -49,29 +50,38 @@ def step_scene(name: str, size: int, preconditioner: str = "auto"):
     return dataclasses.replace(scene, numerics=numerics)
 
 
-def time_steps(stepper, steps: int, warmup: int) -> dict:
-    """Time ``steps`` steps of ``stepper`` after ``warmup`` untimed ones."""
+def time_steps(stepper, steps: int, warmup: int, repeat: int = 1) -> dict:
+    """Time ``repeat`` blocks of ``steps`` steps of ``stepper`` after ``warmup``
+    untimed ones: the fastest block's ms/step, microseconds per particle-step and stage
+    shares (a busy machine only ever adds time to a block), the median block's ms/step
+    beside them, and every block's; the solves' mean iterations over all blocks."""
     for _ in range(warmup):
         stepper.step()
-    stepper.stage_seconds = {k: 0.0 for k in stepper.stage_seconds}
-    iterations = {}
-    start = time.perf_counter()
-    for _ in range(steps):
-        report = stepper.step()
-        for solve, info in report.solves.items():
-            iterations.setdefault(solve, []).append(info.iterations)
-    total = time.perf_counter() - start
-    stages = {k: v / total for k, v in stepper.stage_seconds.items()}
-    return {"particles": int(stepper.n), "ms_per_step": 1e3 * total / steps,
-            "us_per_particle_step": 1e6 * total / steps / stepper.n,
+    iterations, blocks = {}, []
+    for _ in range(repeat):
+        stepper.stage_seconds = {k: 0.0 for k in stepper.stage_seconds}
+        start = time.perf_counter()
+        for _ in range(steps):
+            report = stepper.step()
+            for solve, info in report.solves.items():
+                iterations.setdefault(solve, []).append(info.iterations)
+        total = time.perf_counter() - start
+        blocks.append((total, {k: v / total for k, v in stepper.stage_seconds.items()},
+                       stepper.n))
+    total, stages, n = min(blocks, key=lambda block: block[0])
+    return {"particles": int(n), "ms_per_step": 1e3 * total / steps,
+            "us_per_particle_step": 1e6 * total / steps / n,
+            "ms_per_step_median": 1e3 * float(np.median([b[0] for b in blocks])) / steps,
+            "ms_per_step_blocks": [1e3 * b[0] / steps for b in blocks],
             "stage_share": stages, "outside_stages_share": 1.0 - sum(stages.values()),
             "iterations": {k: float(np.mean(v)) for k, v in iterations.items()}}
 
 
 def step_benchmark(scene: str, sizes, steps: int = 10, warmup: int = 2,
-                   preconditioner: str = "auto", progress=None) -> dict:
+                   preconditioner: str = "auto", progress=None, repeat: int = 1) -> dict:
     """One row per size (module doc); ``progress(message)`` is told of each;
-    ``preconditioner`` as for :func:`step_scene`.
+    ``preconditioner`` as for :func:`step_scene`; ``repeat`` blocks of ``steps``
+    timed steps per size (:func:`time_steps`).
     Between runs the Taichi runtime restarts when its room for fields runs out
     (:func:`fpm_taichi.engine.runtime.make_room`): objects built before are invalid then."""
     from ..engine.krylov import KrylovSolver
@@ -83,16 +93,19 @@ def step_benchmark(scene: str, sizes, steps: int = 10, warmup: int = 2,
         runtime.make_room(FIELD_TREES)  # the sizes before hold no fields any more
         stepper = Stepper(step_scene(scene, size, preconditioner))
         multigrid = stepper.pressure_multigrid
-        row = {"size": size, **time_steps(stepper, steps, warmup),
+        row = {"size": size, **time_steps(stepper, steps, warmup, repeat),
                "serial_krylov": KrylovSolver(1).is_serial(stepper.n, multigrid),
                "preconditioner": stepper.pressure_preconditioner,
                "multigrid_builds": multigrid.builds if multigrid else 0}
         rows.append(row)
         if progress:
+            median = (f" (median of {repeat} blocks {row['ms_per_step_median']:.1f})"
+                      if repeat > 1 else "")
             progress(f"{scene} size {size}: {row['particles']} particles, "
-                     f"{row['ms_per_step']:.1f} ms/step, "
+                     f"{row['ms_per_step']:.1f} ms/step{median}, "
                      f"{row['us_per_particle_step']:.1f} us per particle-step")
-    return {"scene": scene, "steps": steps, "warmup": warmup, "rows": rows,
+    return {"scene": scene, "steps": steps, "warmup": warmup, "repeat": repeat,
+            "rows": rows,
             "growth_exponent": growth_exponent(rows), "machine": machine_info()}
 
 
@@ -107,13 +120,18 @@ def growth_exponent(rows) -> float | None:
 
 def format_step_table(result: dict) -> str:
     """A Markdown table of :func:`step_benchmark`'s rows."""
-    lines = ["| size | particles | ms/step | us per particle-step | pressure iterations "
+    repeat = result.get("repeat", 1)
+    median = f" | ms/step, median of {repeat}" if repeat > 1 else ""
+    lines = [f"| size | particles | ms/step{' (fastest block)' if repeat > 1 else ''}"
+             f"{median} | us per particle-step | pressure iterations "
              "| pressure share | viscous share | outside the stages | Krylov | pressure "
              "preconditioner |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|" + ("---|" if median else "")]
     for r in result["rows"]:
         share = r["stage_share"]
-        lines.append(f"| {r['size']} | {r['particles']:,} | {r['ms_per_step']:.1f} | "
+        median = f" {r['ms_per_step_median']:.1f} |" if repeat > 1 else ""
+        lines.append(f"| {r['size']} | {r['particles']:,} | {r['ms_per_step']:.1f} |"
+                     f"{median} "
                      f"{r['us_per_particle_step']:.1f} | "
                      f"{r['iterations'].get('pressure', 0):.0f} | "
                      f"{100 * share.get('pressure', 0):.0f} % | "

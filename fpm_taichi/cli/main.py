@@ -111,6 +111,9 @@ def build_parser() -> argparse.ArgumentParser:
                            "the diagnostics among them)")
     step.add_argument("--warmup", type=positive_int, default=2,
                       help="untimed steps first (default 2)")
+    step.add_argument("--repeat", type=positive_int, default=1,
+                      help="blocks of --steps timed steps per size: the table gives the "
+                           "fastest block and the median block's ms/step (default 1)")
     step.add_argument("--preconditioner", choices=("auto", "jacobi", "multigrid"),
                       default="auto",
                       help="the pressure solve's preconditioner (Numerics."
@@ -227,7 +230,8 @@ def _bench_step(args):
     set_serial_below(args.serial_below)
     info = runtime.init(args.arch, args.precision, threads=args.threads)
     result = step_benchmark(args.scene, args.sizes, steps=args.steps, warmup=args.warmup,
-                            preconditioner=args.preconditioner, progress=_progress)
+                            preconditioner=args.preconditioner, progress=_progress,
+                            repeat=args.repeat)
     result.update(command="fpm-taichi " + " ".join(sys.argv[1:]), arch=info.arch,
                   precision=info.precision, version=__version__)
     _report(args, result, format_step_table(result), step_figure)
