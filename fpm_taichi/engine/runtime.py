@@ -102,6 +102,7 @@ def init(
     threads: int | None = None,
     cache_dir: str | None = None,
     quiet: bool = False,
+    kernel_profiler: bool = False,
 ) -> RuntimeInfo:
     """Start (or restart) the Taichi runtime.
 
@@ -121,6 +122,9 @@ def init(
         Offline kernel cache location (default :func:`default_cache_dir`).
     quiet : bool
         Suppress the fallback message of ``auto``.
+    kernel_profiler : bool
+        Time every kernel launch (Taichi's kernel profiler, ``ti.profiler``); it
+        synchronises after each kernel, so steps take longer.
 
     A call with the settings of the running runtime (those of its own init, and the
     same ``FPM_TAICHI_OPTIMIZE``) keeps it, with its fields and compiled kernels: a
@@ -129,7 +133,8 @@ def init(
     build new objects afterwards.
     """
     _validate(arch, precision, threads)
-    settings = (arch, precision, threads, cache_dir, optimize_kernels())
+    settings = (arch, precision, threads, cache_dir, optimize_kernels(),
+                bool(kernel_profiler))
     if _current is not None and settings == _started_with:
         return _current
     return _start(settings, quiet)
@@ -138,7 +143,7 @@ def init(
 def _start(settings: tuple, quiet: bool) -> RuntimeInfo:
     """Start the runtime with ``settings`` (those of :func:`init`), ending a running one."""
     global _current, _started_with
-    arch, precision, threads, cache_dir, optimize = settings
+    arch, precision, threads, cache_dir, optimize, profiler = settings
     if arch == "cuda" and not cuda_available():  # refuse before touching a running runtime
         raise RuntimeNotAvailable(_NO_CUDA)
     import taichi as ti
@@ -155,6 +160,7 @@ def _start(settings: tuple, quiet: bool) -> RuntimeInfo:
         offline_cache=True,
         offline_cache_file_path=cache_dir or default_cache_dir(),
         log_level=ti.ERROR,
+        kernel_profiler=profiler,
     )
     if threads is not None:
         kwargs["cpu_max_num_threads"] = threads
