@@ -209,6 +209,29 @@ def test_restart_writes_the_compiled_kernels_to_the_cache(tmp_path):
     assert result["settings"] == ["cpu", "f64", 1, str(tmp_path)]
 
 
+def test_the_kernel_profiler_times_launches_and_survives_a_restart(tmp_path):
+    result, _ = run_python(f"""
+        import json
+        import taichi as ti
+        from fpm_taichi.engine import runtime
+        from fpm_taichi.engine.state import ParticleState
+        out = {{}}
+        for profiler in (False, True):
+            runtime.init("cpu", "f64", threads=1, cache_dir={str(tmp_path)!r},
+                         kernel_profiler=profiler)
+            ParticleState(16).set_particles([[0.0, 0.0]])
+            ti.sync()
+            out[str(profiler)] = ti.profiler.get_kernel_profiler_total_time()
+        runtime.restart()
+        ti.profiler.clear_kernel_profiler_info()
+        ParticleState(16).set_particles([[0.0, 0.0]])
+        ti.sync()
+        out["restarted"] = ti.profiler.get_kernel_profiler_total_time()
+        print(json.dumps(out))
+    """)
+    assert result["False"] == 0 and result["True"] > 0 and result["restarted"] > 0
+
+
 @pytest.mark.parametrize("needed, capacity", [
     (1, 256), (256, 256), (257, 512), (1000, 1024), (2048, 2048), (2049, 4096),
     (4992, 8192), (8193, 16384), (65_536, 65_536), (65_537, 81_920), (81_921, 98_304),
