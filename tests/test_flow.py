@@ -282,6 +282,38 @@ def test_second_viscous_component_copies_rows_bit_for_bit():
         second.assemble(x, normal, like=st.pressure)
 
 
+def test_the_phase_averages_from_the_fits_weights_are_the_evaluated_ones_bit_for_bit():
+    """smooth_phase_fields with the weights the stencils' fit kept (the step's path)
+    gives what evaluating them gives; with other weights it does not."""
+    import taichi as ti
+
+    from fpm_taichi.engine.field_pool import allocate
+    from fpm_taichi.flow import interface
+
+    st = Stepper(two_phase(), capacity=CAP)
+    st.step()
+    st.step()
+    s, nl = st.state, st.neighbors
+    assert st.ops.built_on == nl.builds
+    weights = st.ops.kept_fit().weights
+    out = [interface.Properties(*(allocate(float, CAP) for _ in range(3)))
+           for _ in range(3)]
+    doubled = allocate(float, weights.shape[0])
+    doubled.from_numpy(2.0 * weights.to_numpy())
+
+    def average(props, kept, w):
+        interface.smooth_phase_fields(
+            nl.neighborhood(s.x, s.kind), s.n,
+            interface.Phases(s.phase, st.density, st.viscosity), props, st.h, st.alpha,
+            st.period, st._walls, 0, st._contact, kept, w)
+        ti.sync()
+        return np.stack([f.to_numpy()[:s.n] for f in props])
+
+    evaluated = average(out[0], False, weights)
+    assert np.array_equal(average(out[1], True, weights), evaluated)
+    assert not np.array_equal(average(out[2], True, doubled), evaluated)
+
+
 def test_progress_says_how_the_krylov_iterations_run(capsys):
     from fpm_taichi.engine import krylov
 

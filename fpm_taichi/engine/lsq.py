@@ -263,6 +263,27 @@ def neighbour_or_self(nb: ti.template(), i, k):
 
 
 @ti.func
+def slot_shepard_weight(nb: ti.template(), i, k, centre, image, walls, h, alpha,
+                        period_x, kept: ti.template(), weights: ti.template()):
+    """:func:`shepard_weight` with ``cutoff`` for slot k around particle i; with
+    ``kept`` (compile-time: the centre x_i, image 0, k < count[i]) its weight is read
+    from ``weights`` (the fit's w_ij, :class:`KeptFit`) instead of evaluated, the same
+    number."""
+    if ti.static(kept):
+        j = neighbour(nb, i, k)
+        w = 0.0
+        ok = nb.kind[j] == FLUID
+        if ok:
+            d = displacement(nb.x[i], nb.x[j], period_x)
+            ok = d.dot(d) <= h * h
+            if ok:
+                w = weights[slot(nb, i, k)]
+        return j, w, ok
+    else:
+        return shepard_weight(nb, i, k, centre, image, walls, h, alpha, period_x, True)
+
+
+@ti.func
 def shepard_weight(nb: ti.template(), i, k, centre, image, walls, h, alpha, period_x,
                    cutoff: ti.template()):
     """(j, w, ok) for slot k around particle i (``nb`` a Neighborhood): j the particle

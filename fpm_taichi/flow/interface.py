@@ -36,7 +36,7 @@ from ..engine import runtime
 from ..engine.domain import (NO_WALLS, displacement, image_allowed, images_near,
                              mirror_image, mirror_point, reflect, wall_distance)
 from ..engine.lsq import (cholesky_solve, factor, moment, neighbour_or_self, shepard_weight,
-                          taylor_row, unit, weight, zeros66)
+                          slot_shepard_weight, taylor_row, unit, weight, zeros66)
 from ..engine.neighbors import neighbour, slot
 from ..engine.state import FLUID
 
@@ -71,12 +71,14 @@ class Band(NamedTuple):
 
 @ti.func
 def _phase_sums(nb: ti.template(), i, centre, first_image, ph: ti.template(), h, alpha,
-                period_x, walls, images):
+                period_x, walls, images, kept: ti.template(), weights: ti.template()):
     """[sum w, sum w c, sum w rho, sum w mu, lowest phase, highest phase] with
     w = w(x_j - centre), over the fluid particles j among the neighbours of i and i
     itself (w = 1 when centre = x_i), as seen in images ``first_image`` to
     ``images - 1`` (:func:`fpm_taichi.engine.domain.mirror_image`; 0 is the particles
-    themselves), those within h of centre (:func:`~fpm_taichi.engine.lsq.shepard_weight`)."""
+    themselves), those within h of centre (:func:`~fpm_taichi.engine.lsq.shepard_weight`);
+    with ``kept`` (compile-time; centre x_i and image 0 only) the weights are the fit's
+    in ``weights`` (:func:`~fpm_taichi.engine.lsq.slot_shepard_weight`)."""
     s = ti.Vector([0.0, 0.0, 0.0, 0.0, 1e9, -1e9])
     if first_image == 0 and nb.kind[i] == FLUID:
         s = ti.Vector([1.0, ti.cast(ph.phase[i], float), ph.density[ph.phase[i]],
@@ -85,8 +87,8 @@ def _phase_sums(nb: ti.template(), i, centre, first_image, ph: ti.template(), h,
     for m in range(first_image, images):
         if image_allowed(m, period_x):
             for k in range(nb.count[i] + ti.min(m, 1)):
-                j, w, ok = shepard_weight(nb, i, k, centre, m, walls, h, alpha, period_x,
-                                          True)
+                j, w, ok = slot_shepard_weight(nb, i, k, centre, m, walls, h, alpha,
+                                               period_x, kept, weights)
                 if ok:
                     p = ti.cast(ph.phase[j], float)
                     s[0] += w
@@ -101,15 +103,18 @@ def _phase_sums(nb: ti.template(), i, centre, first_image, ph: ti.template(), h,
 @ti.kernel
 def smooth_phase_fields(nb: ti.template(), n: ti.i32, ph: ti.template(),
                         out: ti.template(), h: float, alpha: float, period_x: float,
-                        walls: ti.math.vec4, mirror: ti.template(), contact: ti.template()):
+                        walls: ti.math.vec4, mirror: ti.template(), contact: ti.template(),
+                        kept: ti.template(), weights: ti.template()):
     """Shepard averages c~, rho, mu (into the Properties ``out``) over the fluid
-    particles around each particle.  Without ``mirror`` (a compile-time switch),
+    particles around each particle (with ``kept``, compile-time, the neighbours' weights
+    about the particle itself read from the fit's ``weights``, the same numbers as
+    evaluated; :func:`~fpm_taichi.engine.lsq.slot_shepard_weight`).  Without ``mirror``,
     ``contact`` counts the particles within 3 h of a wall line that see both phases:
     where there is none, the mirror changes nothing here or in the normals, curvature
     and band averages.  With ``mirror``, there the sums take in the mirror images of
     the fluid particles across the wall as well (module doc)."""
     for i in range(n):
-        s = _phase_sums(nb, i, nb.x[i], 0, ph, h, alpha, period_x, walls, 1)
+        s = _phase_sums(nb, i, nb.x[i], 0, ph, h, alpha, period_x, walls, 1, kept, weights)
         if ti.static(not mirror):
             # 3 h: a normal, and a band value, can reach a particle within h of a wall
             # from a particle that sees both phases up to 2 h further in
@@ -120,9 +125,10 @@ def smooth_phase_fields(nb: ti.template(), n: ti.i32, ph: ti.template(),
             if images > 1:
                 centre = mirror_point(nb.x[i], walls, period_x)
                 if nb.kind[i] != FLUID:
-                    s = _phase_sums(nb, i, centre, 0, ph, h, alpha, period_x, walls, 1)
+                    s = _phase_sums(nb, i, centre, 0, ph, h, alpha, period_x, walls, 1,
+                                    False, weights)
                 seen = _phase_sums(nb, i, centre, 1, ph, h, alpha, period_x, walls,
-                                   images)
+                                   images, False, weights)
                 for q in ti.static(range(4)):
                     s[q] += seen[q]
         if s[0] > 0.0:

@@ -691,11 +691,15 @@ class Stepper:
                     interface.Phases(s.phase, self.density, self.viscosity),
                     interface.Properties(f.colour, f.rho, f.mu), self.h, self.alpha,
                     self.period, self._walls)
+            # the weights about each particle are the stencils' fit's where it keeps
+            # them for these positions (not at set-up, nor before the stencils)
+            kept = self.ops.moments is not None and self.ops.built_on == nl.builds
+            weights = self.ops.kept_fit().weights if kept else f.colour
             self._contact[None] = 0
-            interface.smooth_phase_fields(*args, 0, self._contact)
+            interface.smooth_phase_fields(*args, 0, self._contact, kept, weights)
             mirror = int(self.scene.numerics.mirror_walls and self._contact[None] > 0)
             if mirror:
-                interface.smooth_phase_fields(*args, 1, self._contact)
+                interface.smooth_phase_fields(*args, 1, self._contact, kept, weights)
             self._mirror = (self._walls, mirror)
         else:
             _uniform_properties(s.n, s.kind, s.phase, self.density, self.viscosity,
