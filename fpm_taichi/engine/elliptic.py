@@ -51,7 +51,7 @@ from .domain import displacement
 from .field_pool import allocate
 from .krylov import KrylovSolver, SlotMatrix, SolveInfo, matvec, run_alone
 from .lsq import (KeptFit, StencilGuard, cholesky_solve, guarded_factor, moment_matrix,
-                  taylor_row, unit, weight, zeros66)
+                  slot_weight, taylor_row, unit, zeros66)
 from .neighbors import NeighborList, SlotTable, neighbour, slot
 from .operators import DEFAULT_ALPHA, DerivativeOperators
 from .runtime import epsilon
@@ -128,12 +128,8 @@ def _assemble_row(i, nb: ti.template(), normal: ti.template(), pb: ti.template()
             for k in range(c):
                 d = displacement(nb.x[i], nb.x[neighbour(nb, i, k)], period_x)
                 s = slot(nb, i, k)
-                w = 0.0
-                if ti.static(stored):
-                    w = fit.weights[s]
-                else:
-                    w = weight(d, h, alpha)
-                rows.off[s] = -w * taylor_row(d, h).dot(sol)
+                rows.off[s] = -slot_weight(d, h, alpha, stored, fit.weights, s) \
+                    * taylor_row(d, h).dot(sol)
             rows.factors[i] = ti.Vector([w_pde * r.dot(sol), r_norm, w_neu * q.dot(sol)])
             rows.rhs[i] = _row_rhs(i, rows.factors, pb, h)
         elif r_norm == 0.0:

@@ -83,6 +83,18 @@ def weight(d, h, alpha):
 
 
 @ti.func
+def slot_weight(d, h, alpha, kept: ti.template(), weights: ti.template(), s):
+    """The weight w(d) of the neighbour in slot s: with ``kept`` (compile-time) read
+    from ``weights`` (a :class:`KeptFit`'s, for the same d), else evaluated."""
+    w = 0.0
+    if ti.static(kept):
+        w = weights[s]
+    else:
+        w = weight(d, h, alpha)
+    return w
+
+
+@ti.func
 def taylor_row(d, h):
     """The scaled Taylor row m = [1, xi, eta, xi^2/2, xi eta, eta^2/2], (xi, eta) = d/h."""
     xi = d[0] / h
@@ -277,7 +289,7 @@ def slot_shepard_weight(nb: ti.template(), i, k, centre, image, walls, h, alpha,
             d = displacement(nb.x[i], nb.x[j], period_x)
             ok = d.dot(d) <= h * h
             if ok:
-                w = weights[slot(nb, i, k)]
+                w = slot_weight(d, h, alpha, True, weights, slot(nb, i, k))
         return j, w, ok
     else:
         return shepard_weight(nb, i, k, centre, image, walls, h, alpha, period_x, True)

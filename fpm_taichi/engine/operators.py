@@ -30,7 +30,7 @@ import taichi as ti
 from .domain import displacement
 from .field_pool import allocate
 from .lsq import (KeptFit, StencilGuard, cholesky_solve, fit_row, guarded_factor,
-                  moment_matrix, unit, weight)
+                  moment_matrix, slot_weight, unit)
 from .neighbors import NeighborList, SlotTable, neighbour, slot
 from .runtime import epsilon
 
@@ -62,11 +62,7 @@ def _build(nb: ti.template(), n: ti.i32, coef: ti.template(), h: float, alpha: f
                 d = displacement(nb.x[i], nb.x[neighbour(nb, i, k)], period_x)
                 m = fit_row(d, h, differences)
                 s = slot(nb, i, k)
-                w = 0.0
-                if ti.static(keep):
-                    w = fit.weights[s]
-                else:
-                    w = weight(d, h, alpha)
+                w = slot_weight(d, h, alpha, keep, fit.weights, s)
                 coef[s] = ti.Vector([w * m.dot(sx) / h, w * m.dot(sy) / h,
                                      w * m.dot(sl) / (h * h)])
                 if ti.static(hessian):
