@@ -220,6 +220,7 @@ def test_bench_step_writes_json_table_and_figure(tmp_path, capsys):
         1e3 * row["ms_per_step"] / row["particles"])
     assert row["iterations"]["pressure"] > 0 and row["serial_krylov"] is True
     assert 0 < sum(row["stage_share"].values()) <= 1
+    assert 0 < row["diagnostics_share"] <= row["outside_stages_share"]
     assert result["machine"]["cpu_model"] and result["command"].startswith("fpm-taichi")
     assert "| 16 |" in paths["md"].read_text() and paths["png"].stat().st_size > 0
     assert row["preconditioner"] == "jacobi" and row["multigrid_builds"] == 0  # "auto"

@@ -6,7 +6,8 @@ their right-hand side being zero, so their kernels compile on the second), then
 ``steps`` timed steps (``repeat`` blocks of them: the fastest block's numbers, with the
 median block's time beside them): wall time per step, microseconds per
 particle-step, each stage's share of the step (``Stepper.stage_seconds``; what is
-left is the diagnostics and the time-step choice), the mean iterations of every solve,
+left is the diagnostics and the time-step choice), the diagnostics' own share
+(``Stepper.diagnostics_seconds``), the mean iterations of every solve,
 whether the Krylov iterations ran serially (:mod:`fpm_taichi.engine.krylov`), and the
 pressure solve's preconditioner with the builds of its multigrid hierarchy
 (:mod:`fpm_taichi.engine.multigrid`).  Steps are
@@ -60,6 +61,7 @@ def time_steps(stepper, steps: int, warmup: int, repeat: int = 1) -> dict:
     iterations, blocks = {}, []
     for _ in range(repeat):
         stepper.stage_seconds = {k: 0.0 for k in stepper.stage_seconds}
+        stepper.diagnostics_seconds = 0.0
         start = time.perf_counter()
         for _ in range(steps):
             report = stepper.step()
@@ -67,13 +69,14 @@ def time_steps(stepper, steps: int, warmup: int, repeat: int = 1) -> dict:
                 iterations.setdefault(solve, []).append(info.iterations)
         total = time.perf_counter() - start
         blocks.append((total, {k: v / total for k, v in stepper.stage_seconds.items()},
-                       stepper.n))
-    total, stages, n = min(blocks, key=lambda block: block[0])
+                       stepper.diagnostics_seconds / total, stepper.n))
+    total, stages, diagnostics, n = min(blocks, key=lambda block: block[0])
     return {"particles": int(n), "ms_per_step": 1e3 * total / steps,
             "us_per_particle_step": 1e6 * total / steps / n,
             "ms_per_step_median": 1e3 * float(np.median([b[0] for b in blocks])) / steps,
             "ms_per_step_blocks": [1e3 * b[0] / steps for b in blocks],
             "stage_share": stages, "outside_stages_share": 1.0 - sum(stages.values()),
+            "diagnostics_share": diagnostics,
             "iterations": {k: float(np.mean(v)) for k, v in iterations.items()}}
 
 
@@ -124,9 +127,9 @@ def format_step_table(result: dict) -> str:
     median = f" | ms/step, median of {repeat}" if repeat > 1 else ""
     lines = [f"| size | particles | ms/step{' (fastest block)' if repeat > 1 else ''}"
              f"{median} | us per particle-step | pressure iterations "
-             "| pressure share | viscous share | outside the stages | Krylov | pressure "
-             "preconditioner |",
-             "|---|---|---|---|---|---|---|---|---|---|" + ("---|" if median else "")]
+             "| pressure share | viscous share | outside the stages | diagnostics | Krylov "
+             "| pressure preconditioner |",
+             "|---|---|---|---|---|---|---|---|---|---|---|" + ("---|" if median else "")]
     for r in result["rows"]:
         share = r["stage_share"]
         median = f" {r['ms_per_step_median']:.1f} |" if repeat > 1 else ""
@@ -137,6 +140,7 @@ def format_step_table(result: dict) -> str:
                      f"{100 * share.get('pressure', 0):.0f} % | "
                      f"{100 * share.get('viscous', 0):.0f} % | "
                      f"{100 * r['outside_stages_share']:.1f} % | "
+                     f"{100 * r.get('diagnostics_share', math.nan):.1f} % | "
                      f"{'serial' if r['serial_krylov'] else 'parallel'} | "
                      f"{_preconditioner_cell(r)} |")
     if result.get("growth_exponent") is not None:

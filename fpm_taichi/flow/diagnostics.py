@@ -92,9 +92,10 @@ def _finite(a):
 @ti.kernel
 def _quick_reduce(n: ti.i32, x: ti.template(), v: ti.template(), kind: ti.template(),
                   rho: ti.template(), volume: ti.template(), count: ti.template(),
-                  partial: ti.template(), out: ti.template()):
+                  partial: ti.template(), out: ti.types.ndarray()):
     """out = (max |v|^2, sum rho V |v|^2 / 2, non-finite particles, min count, max
-    count) over the fluid particles (the finiteness check over all), blocked."""
+    count) over the fluid particles (the finiteness check over all), blocked; ``out``
+    a host array, written by the kernel itself (no launch to read a field back)."""
     for blk in range((n + BLOCK - 1) // BLOCK):
         speed2, energy, bad = 0.0, 0.0, 0.0
         low, high = 1e30, 0.0
@@ -115,7 +116,8 @@ def _quick_reduce(n: ti.i32, x: ti.template(), v: ti.template(), kind: ti.templa
             p = partial[blk]
             total = ti.Vector([ti.max(total[0], p[0]), total[1] + p[1], total[2] + p[2],
                                ti.min(total[3], p[3]), ti.max(total[4], p[4])])
-        out[None] = total
+        for c in ti.static(range(_QUICK)):
+            out[c] = total[c]
 
 
 @ti.kernel
@@ -169,6 +171,7 @@ class Diagnostics:
         self._partial = allocate(ti.types.vector(_QUICK, float),
                                  max(1, (cap + BLOCK - 1) // BLOCK))
         self._out = allocate(ti.types.vector(_QUICK, float), ())
+        self._quick = np.zeros(_QUICK)  # quick()'s sums, written by its kernel
         self._unmeasured = {key: math.nan
                             for key in full_only_columns(stepper.scene.phases)}
 
@@ -211,8 +214,8 @@ class Diagnostics:
         st = self.stepper
         n = st.state.n
         _quick_reduce(n, st.state.x, st.state.v, st.state.kind, st.fields.rho, self.volume,
-                      st.neighbors.count, self._partial, self._out)
-        speed2, energy, bad, low, high = (float(a) for a in self._out.to_numpy())
+                      st.neighbors.count, self._partial, self._quick)
+        speed2, energy, bad, low, high = (float(a) for a in self._quick)
         if bad:
             speed2 = energy = math.nan
         return {"max_speed": math.sqrt(speed2), "kinetic_energy": energy,

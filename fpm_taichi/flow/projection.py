@@ -401,7 +401,8 @@ class Stepper:
     ``stepper.step()`` advances one adaptive step and returns a :class:`StepReport`;
     ``stepper.state`` holds the particles (wall particles first, then fluid),
     ``stepper.fields`` the derived per-particle fields (rho, mu, colour, kappa, ...).
-    ``stage_seconds`` accumulates the wall-clock time of each stage.
+    ``stage_seconds`` accumulates the wall-clock time of each stage, and
+    ``diagnostics_seconds`` that of the step's diagnostics (after the stages).
     ``measure_every`` (default :data:`~fpm_taichi.io.output.MEASURE_EVERY`) sets how
     often a step's diagnostics are a full measurement with areas and centroids (0: only
     when :meth:`step` is asked to or must), and ``measure_after_management`` (default
@@ -538,6 +539,7 @@ class Stepper:
         self.max_speed = max(float(np.abs(particles.v).max(initial=0.0)),
                              self._wall_speed_max)
         self.stage_seconds = {name: 0.0 for name in self.features.stage_names()}
+        self.diagnostics_seconds = 0.0
         self.measure_every = MEASURE_EVERY
         self.measure_after_management = False
         self._stages = self._compose()
@@ -589,7 +591,9 @@ class Stepper:
         managed = self._inserted or self._merged
         full = measure or limit == "end" or (self.measure_after_management and managed) \
             or (self.measure_every and self.step_index % self.measure_every == 0)
+        start = time.perf_counter()  # the diagnostics read back to the host: synced
         self.last = self.diagnostics.measure() if full else self.diagnostics.quick()
+        self.diagnostics_seconds += time.perf_counter() - start
         self.max_speed = self.last["max_speed"]  # NaN stays NaN: the run stops
         if self._wall_speed_max > self.max_speed:  # a moving wall limits the step too
             self.max_speed = self._wall_speed_max
