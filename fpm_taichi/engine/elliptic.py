@@ -253,8 +253,8 @@ class EllipticSolver:
         their weights w_ij from there too (bit for bit what a row would form)."""
         nl = self.neighbors
         stored = moments is not None
-        if stored and (moments.moments is None or moments.neighbors is not nl
-                       or moments.alpha != self.alpha or moments.built_on != nl.builds):
+        if stored and (moments.neighbors is not nl or moments.alpha != self.alpha
+                       or not moments.keeps_current_fit()):
             raise ValueError("assemble(moments=...) needs DerivativeOperators that keep "
                              "their moments, with the same alpha, built on this neighbour "
                              "list's latest build")

@@ -160,6 +160,12 @@ class DerivativeOperators:
         """The moment matrices and slot weights kept (only with ``moments``)."""
         return KeptFit(self.moments, self._weights.field())
 
+    def keeps_current_fit(self) -> bool:
+        """Whether these operators keep their fit (``moments``) and built it on their
+        neighbour list's latest build: what a fit at the same positions may start
+        from."""
+        return self.moments is not None and self.built_on == self.neighbors.builds
+
     def stencil_args(self):
         """(n, neighbour Table, stencils): what a kernel needs to apply the stencils;
         the stencils hold (c^x_ij, c^y_ij, c^lap_ij) per slot."""

@@ -34,6 +34,7 @@ particles stay first, the survivors keep their order, the new particles come las
 import math
 from typing import NamedTuple
 
+import numpy as np
 import taichi as ti
 
 from ..engine.domain import NO_WALLS, Box, displacement
@@ -189,8 +190,9 @@ def _hole_average(nb: ti.template(), i, c, v: ti.template(), p: ti.template(),
 def _detect(nb: ti.template(), v: ti.template(), p: ti.template(), phase: ti.template(),
             normal: ti.template(), n: ti.i32, r: float, h: float, alpha: float,
             x0: float, y0: float, x1: float, y1: float, periodic: ti.i32, margin: float,
-            merge_r: float, marks: ti.template(), found: ti.template()):
-    """Each particle's candidates (``marks``; ``found`` = how many holes and pairs):
+            merge_r: float, marks: ti.template(), found: ti.types.ndarray()):
+    """Each particle's candidates (``marks``; ``found``, a host array of two zeros, +=
+    how many holes and pairs, written by the kernel: no launch to read it back):
 
     * holes: the points at distance r from it in DIRECTIONS directions that lie further
       than r from all its neighbours and have a fluid particle to average over (a
@@ -394,7 +396,7 @@ class ParticleManager:
         self.cap = max(256, capacity // 20)  # candidates per step (the rest: next step)
         cap = self.cap
         self.found = allocate(ti.i32, ())
-        self._found = allocate(ti.i32, 2)  # the holes and pairs detected
+        self._detected = np.zeros(2, dtype=np.int32)  # the holes and pairs detected
         self.key = allocate(ti.i32, cap)
         self.cx = allocate(ti.types.vector(2, float), cap)
         self.cv = allocate(ti.types.vector(2, float), cap)
@@ -402,11 +404,14 @@ class ParticleManager:
         self.cphase = allocate(ti.i32, cap)
         self.pair = allocate(ti.types.vector(2, ti.i32), cap)
         self.candidates = Candidates(self.key, self.cx, self.cv, self.cp, self.cphase)
-        self._marks = Marks(*(allocate(ti.i32, capacity) for _ in range(2)),
-                            allocate(ti.i32, capacity + 1),
-                            *(allocate(ti.i32, capacity) for _ in range(2)),
-                            allocate(ti.i32, capacity + 1),
-                            allocate(ti.i32, scan_blocks(capacity)))
+        per_particle, starts = capacity, capacity + 1
+        self._marks = Marks(hole_bits=allocate(ti.i32, per_particle),
+                            holes=allocate(ti.i32, per_particle),
+                            hole_start=allocate(ti.i32, starts),
+                            nearest=allocate(ti.i32, per_particle),
+                            proposes=allocate(ti.i32, per_particle),
+                            pair_start=allocate(ti.i32, starts),
+                            blocks=allocate(ti.i32, scan_blocks(capacity)))
         self._take = allocate(ti.i32, cap)  # the candidates accepted
         self._partner = allocate(ti.i32, capacity)  # the particle merged into each
         self.renumbering = renumbering or Renumbering(capacity)
@@ -429,12 +434,12 @@ class ParticleManager:
         :attr:`cphase`) and crowded pairs (:attr:`pair`) of ``state``, each in key
         order, at most :attr:`cap` of each; returns how many of each are listed."""
         nl, box = self.neighbors, self.neighbors.box
-        self._found.fill(0)
+        self._detected[:] = 0
         args = (nl.neighborhood(state.x, state.kind), state.v, state.p, state.phase,
                 state.normal, state.n, self.hole_r, self.h, self.alpha, box.x0, box.y0,
                 box.x1, box.y1, int(box.periodic_x), self.margin)
-        _detect(*args, self.merge_r, self._marks, self._found)
-        holes, crowded = (min(int(k), self.cap) for k in self._found.to_numpy())
+        _detect(*args, self.merge_r, self._marks, self._detected)
+        holes, crowded = (min(int(k), self.cap) for k in self._detected)
         if holes or crowded:
             _list_candidates(*args, self._marks, serial_cells(state.n), self.candidates,
                              self.pair, self.cap)

@@ -697,7 +697,7 @@ class Stepper:
                     self.period, self._walls)
             # the weights about each particle are the stencils' fit's where it keeps
             # them for these positions (not at set-up, nor before the stencils)
-            kept = self.ops.moments is not None and self.ops.built_on == nl.builds
+            kept = self.ops.keeps_current_fit()
             weights = self.ops.kept_fit().weights if kept else f.colour
             self._contact[None] = 0
             interface.smooth_phase_fields(*args, 0, self._contact, kept, weights)
