@@ -265,7 +265,9 @@ def test_quick_measurement_matches_the_full_one_and_full_ones_come_when_due():
 
 
 def test_second_viscous_component_copies_rows_bit_for_bit():
-    """assemble(like=...) gives the rows and right-hand side of a fresh assembly."""
+    """assemble(like=...) gives the rows and right-hand side of a fresh assembly, and
+    its matrix records the rows it repeats (from a wall row on: the walls come first)
+    until the first solver is assembled again; a fresh assembly records none."""
     st = Stepper(two_phase(), capacity=CAP)
     st.step()
     st.step()
@@ -273,8 +275,16 @@ def test_second_viscous_component_copies_rows_bit_for_bit():
     x, normal = st.state.x, st.state.normal
     second.assemble(x, normal, like=first)
     copied = second.off.field().to_numpy(), second.rhs.to_numpy()
+    repeats = second.matrix().repeats
+    assert repeats.off is first.off.field() and 0 <= repeats.first_row <= st.n_walls
+    start = st.neighbors.table()[2].to_numpy()
+    shared = slice(start[repeats.first_row], start[st.n])
+    assert np.array_equal(copied[0][shared], first.off.field().to_numpy()[shared])
+    first.assemble(x, normal)
+    assert second.matrix().repeats is None
     second.assemble(x, normal)
     fresh = second.off.field().to_numpy(), second.rhs.to_numpy()
+    assert second.matrix().repeats is None
     n = st.n
     assert np.array_equal(copied[0][:n], fresh[0][:n])
     assert np.array_equal(copied[1][:n], fresh[1][:n]) and np.abs(fresh[1][:n]).max() > 0

@@ -456,3 +456,64 @@ def test_solves_side_by_side_are_the_solves_alone_bit_for_bit(fields, spd, monke
             assert info.residual == info_alone.residual
             np.testing.assert_array_equal(f["x"].to_numpy()[:op.n], x_alone)
     spd.load()
+
+
+def test_parallel_solves_side_by_side_share_launches_bit_for_bit(monkeypatch):
+    """Two BiCGSTAB solves on the parallel kernels, on one neighbour table, the second
+    matrix repeating the first's rows from row 40 on (RepeatedRows, as the viscous
+    step's second component does), run with solve_together: their iterations run two
+    to a launch, reading the repeated rows once, and each result is the solve's alone,
+    bit for bit.  Claiming rows that differ changes the second result, so the shared
+    rows are what the paired launches read; a matrix on another table is not paired."""
+    n, first_repeated = 2 * vectors.BLOCK + 37, 40
+    fields = new_fields()
+    second = new_fields()
+    for name in ("index", "count", "start"):
+        second[name] = fields[name]
+    A = Tridiagonal(fields, diagonal_values(n), -1.6, -0.4)
+    B = Tridiagonal(second, 1.0 + diagonal_values(n), -1.6, -0.4)
+    off = second["off"].to_numpy()
+    off[: 2 * first_repeated] *= 1.7  # rows below first_repeated differ from A's
+    second["off"].from_numpy(off)
+    systems = [(A, fields, 21), (B, second, 22)]
+    solvers = [KrylovSolver(CAP, serial_below=0) for _ in systems]
+
+    def start():
+        for op, f, seed in systems:
+            f["b"].from_numpy(pad(rhs(seed, n)))
+            f["x"].from_numpy(pad(rhs(seed + 10, n)))
+
+    start()
+    alone = [(s.solve(op, f["b"], f["x"], rtol=1e-10), f["x"].to_numpy()[:n])
+             for s, (op, f, _) in zip(solvers, systems)]
+    assert alone[0][0].iterations != alone[1][0].iterations  # one stops first
+    pairs = []
+    launch = krylov._run_parallel_pair
+    monkeypatch.setattr(krylov, "_run_parallel_pair",
+                        lambda a, b: (pairs.append(a.iterations), launch(a, b)))
+
+    def together(systems, order=(0, 1)):
+        pairs.clear()
+        start()
+        infos = krylov.solve_together(
+            solvers[k].steps(systems[k][0], systems[k][1]["b"], systems[k][1]["x"],
+                             rtol=1e-10) for k in order)
+        return [infos[order.index(k)] for k in (0, 1)], \
+            [systems[k][1]["x"].to_numpy()[:n] for k in (0, 1)]
+
+    B.repeats = krylov.RepeatedRows(A.off, first_repeated)
+    for order in ((0, 1), (1, 0)):
+        infos, xs = together(systems, order)
+        assert sum(pairs) == min(info.iterations for info, _ in alone)
+        for info, x, (info_alone, x_alone) in zip(infos, xs, alone):
+            assert info.converged and info.iterations == info_alone.iterations
+            assert info.residual == info_alone.residual
+            np.testing.assert_array_equal(x, x_alone)
+    B.repeats = krylov.RepeatedRows(A.off, 0)  # a false claim: rows 0-39 differ
+    _, xs = together(systems)
+    np.testing.assert_array_equal(xs[0], alone[0][1])
+    assert not np.array_equal(xs[1], alone[1][1])
+    other = new_fields()  # another table: the solves run one by one
+    C = Tridiagonal(other, 1.0 + diagonal_values(n), -1.6, -0.4)
+    together([systems[0], (C, other, 22)])
+    assert not pairs

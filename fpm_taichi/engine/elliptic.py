@@ -49,7 +49,7 @@ import taichi as ti
 
 from .domain import displacement
 from .field_pool import allocate
-from .krylov import KrylovSolver, SlotMatrix, SolveInfo, matvec, run_alone
+from .krylov import KrylovSolver, RepeatedRows, SlotMatrix, SolveInfo, matvec, run_alone
 from .lsq import (KeptFit, StencilGuard, cholesky_solve, guarded_factor, moment_matrix,
                   slot_weight, taylor_row, unit, zeros66)
 from .neighbors import NeighborList, SlotTable, neighbour, slot
@@ -164,7 +164,8 @@ def _assemble_like(nb: ti.template(), normal: ti.template(), n: ti.i32, pb: ti.t
                    ref_guard: ti.template()):
     """As :func:`_assemble`, copying from a solver assembled at the same positions each
     non-Dirichlet row whose A, B, C and boundary type are the same there; only the
-    right-hand side is recomputed for it (the same arithmetic as a fresh row)."""
+    right-hand side is recomputed for it (the same arithmetic as a fresh row).
+    stats[2] ends as 1 + the last row assembled afresh (0 if every row was copied)."""
     for i in range(n):
         if pb.bc[i] != DIRICHLET and pb.bc[i] == ref_pb.bc[i] and pb.A[i] == ref_pb.A[i] \
                 and (pb.B[i] == ref_pb.B[i]).all() and pb.C[i] == ref_pb.C[i]:
@@ -177,6 +178,7 @@ def _assemble_like(nb: ti.template(), normal: ti.template(), n: ti.i32, pb: ti.t
             guard.rcond[i] = ref_guard.rcond[i]
             rows.rhs[i] = _row_rhs(i, rows.factors, pb, h)
         else:
+            ti.atomic_max(stats[2], i + 1)
             _assemble_row(i, nb, normal, pb, rows, h, alpha, period_x, w_pde, w_neu,
                           rcond_min, guard, stats, stored, fit)
 
@@ -232,7 +234,10 @@ class EllipticSolver:
         self.krylov = KrylovSolver(cap)
         self.reducer = Reducer(cap)
         self.scalars = allocate(float, 1)
-        self._stats = allocate(ti.i32, 2)  # Dirichlet rows, rows with A != 0
+        # Dirichlet rows, rows with A != 0, 1 + the last row not copied from ``like``
+        self._stats = allocate(ti.i32, 3)
+        self.assemblies = 0  # how often assembled (a copy's record is of one of them)
+        self._copied_from = None  # (like, its assemblies, the row from which all are copies)
         self.constant_null_space = False
         self.n = 0
 
@@ -277,7 +282,10 @@ class EllipticSolver:
             _assemble_like(*args, like.problem, like._rows(), like.guard.fields)
         self.guard.raise_if_bad(x, nl.count, "elliptic stencil (or a row with "
                                 "A = B = C = 0)", self.rcond_min)
-        dirichlet, with_a = self._stats[0], self._stats[1]
+        self.assemblies += 1
+        dirichlet, with_a, copied_from_row = self._stats.to_numpy().tolist()
+        self._copied_from = (like, like.assemblies, copied_from_row) \
+            if like is not None and like is not self else None
         if self.null_space == "auto":
             self.constant_null_space = dirichlet == 0 and with_a == 0
         else:
@@ -290,10 +298,17 @@ class EllipticSolver:
 
     def matrix(self, null_space_term: bool = True) -> SlotMatrix:
         """The assembled I - beta (with the rank-one term of a pure Neumann problem
-        unless ``null_space_term`` is false)."""
+        unless ``null_space_term`` is false); with the rows it copied from the solver
+        it was last assembled like (:class:`~fpm_taichi.engine.krylov.RepeatedRows`),
+        while that one is not assembled again."""
         nl = self.neighbors
         shift = 1.0 / self.n if self.constant_null_space and null_space_term else 0.0
-        return SlotMatrix(self.n, self.diag, self.off.field(), *nl.table(), shift)
+        repeats = None
+        if self._copied_from is not None:
+            like, assemblies, copied_from_row = self._copied_from
+            if like.assemblies == assemblies:
+                repeats = RepeatedRows(like.off.field(), copied_from_row)
+        return SlotMatrix(self.n, self.diag, self.off.field(), *nl.table(), shift, repeats)
 
     def apply_stencil(self, psi, out):
         """out = (I - beta) psi with the assembled stencils (no null-space term): the

@@ -30,12 +30,14 @@ order, :mod:`fpm_taichi.engine.vectors`):
   (:class:`SerialPreconditioner`: the multigrid cycle's, the same numbers as its
   parallel kernels).
 
-A solve is a generator (:meth:`KrylovSolver.steps`) that yields each serial block for
-its caller to run: :meth:`KrylovSolver.solve` runs them as they come
-(:func:`run_alone`), and :func:`solve_together` runs two independent solves side by
-side, two Jacobi-preconditioned BiCGSTAB blocks of at least :data:`PAIR_FROM` unknowns
-in one launch with a thread each (the viscous step's two components on the CPU's two
-cores), every solve doing what it does alone, bit for bit.
+A solve is a generator (:meth:`KrylovSolver.steps`) that yields each block of
+iterations, serial or parallel, for its caller to run: :meth:`KrylovSolver.solve` runs
+them as they come (:func:`run_alone`), and :func:`solve_together` runs independent
+solves side by side, every solve doing what it does alone, bit for bit (the viscous
+step's two components): two Jacobi-preconditioned BiCGSTAB serial blocks of at least
+:data:`PAIR_FROM` unknowns in one launch with a thread each (the CPU's two cores), or
+two such parallel blocks on one neighbour table in the same launches, where the second
+matrix's rows that repeat the first's (:class:`RepeatedRows`) are read once for both.
 
 Stopping rule (one function, :func:`converged`): ||b - A x||_2 <= rtol ||b||_2.  The
 recurrence residual decides when to stop iterating: the parallel iterations at the
@@ -147,11 +149,20 @@ class CgWork(NamedTuple):
     inv: object
 
 
+class RepeatedRows(NamedTuple):
+    """Rows ``first_row`` to n - 1 of a matrix have the off-diagonals ``off`` of
+    another on the same table (an assembly that copied them, bit for bit)."""
+
+    off: object
+    first_row: int
+
+
 @dataclass
 class SlotMatrix:
     """The matrix of the module doc: ``diag`` (d_i), ``off`` (a_s, one per slot), the
-    compact table ``index``/``count``/``start`` it is laid on, the size ``n`` and the
-    rank-one coefficient ``shift`` (gamma)."""
+    compact table ``index``/``count``/``start`` it is laid on, the size ``n``, the
+    rank-one coefficient ``shift`` (gamma), and ``repeats``, the rows it shares with
+    another matrix (:class:`RepeatedRows`, or None)."""
 
     n: int
     diag: object
@@ -160,6 +171,15 @@ class SlotMatrix:
     count: object
     start: object
     shift: float = 0.0
+    repeats: RepeatedRows | None = None
+
+    def repeats_rows_of(self, other: "SlotMatrix") -> int:
+        """The first row from which this matrix's off-diagonals are ``other``'s (n if
+        it repeats none of them)."""
+        if self.repeats is not None and self.repeats.off is other.off \
+                and _on_one_table(self, other):
+            return self.repeats.first_row
+        return self.n
 
     @cached_property
     def fields(self) -> MatrixFields:
@@ -428,42 +448,60 @@ def _bicg_omega(s: ti.template()):
     s[RHO_OLD] = s[RHO]
 
 
+@ti.func
+def _direction_row(i, w: ti.template(), s: ti.template(), jacobi: ti.template()):
+    """p_i = r_i + beta (p_i - omega v_i), and with ``jacobi`` phat_i = inv_i p_i."""
+    w.p[i] = w.r[i] + s[BETA] * (w.p[i] - s[OMEGA] * w.v[i])
+    if ti.static(jacobi):
+        w.phat[i] = w.inv[i] * w.p[i]
+
+
+@ti.func
+def _half_row(i, w: ti.template(), s: ti.template(), jacobi: ti.template()):
+    """s_i = r_i - alpha v_i, and with ``jacobi`` shat_i = inv_i s_i."""
+    w.sv[i] = w.r[i] - s[ALPHA] * w.v[i]
+    if ti.static(jacobi):
+        w.shat[i] = w.inv[i] * w.sv[i]
+
+
+@ti.func
+def _update_row(i, w: ti.template(), x: ti.template(), s: ti.template()):
+    """x_i += alpha phat_i + omega shat_i; r_i = s_i - omega t_i."""
+    x[i] += s[ALPHA] * w.phat[i] + s[OMEGA] * w.shat[i]
+    w.r[i] = w.sv[i] - s[OMEGA] * w.t[i]
+
+
 @ti.kernel
-def _bicg_direction(r0: ti.template(), r: ti.template(), p: ti.template(),
-                    v: ti.template(), phat: ti.template(), inv: ti.template(),
-                    n: ti.i32, partial: ti.template(), s: ti.template()):
-    """rho = (r0, r); beta; p = r + beta (p - omega v); phat = M^-1 p."""
-    blocked_dot(r0, r, n, partial, s, RHO)
+def _bicg_direction(w: ti.template(), n: ti.i32, partial: ti.template(),
+                    s: ti.template(), jacobi: ti.template()):
+    """rho = (r0, r); beta; p = r + beta (p - omega v); with ``jacobi`` phat = M^-1 p
+    (else another preconditioner sets phat)."""
+    blocked_dot(w.r0, w.r, n, partial, s, RHO)
     _bicg_beta(s)
     for i in range(n):
-        p[i] = r[i] + s[BETA] * (p[i] - s[OMEGA] * v[i])
-        phat[i] = inv[i] * p[i]
+        _direction_row(i, w, s, jacobi)
 
 
 @ti.kernel
-def _bicg_half(r0: ti.template(), v: ti.template(), r: ti.template(), sv: ti.template(),
-               shat: ti.template(), inv: ti.template(), n: ti.i32, partial: ti.template(),
-               s: ti.template()):
-    """alpha = rho / (r0, v); s = r - alpha v; shat = M^-1 s."""
-    blocked_dot(r0, v, n, partial, s, R0V)
+def _bicg_half(w: ti.template(), n: ti.i32, partial: ti.template(), s: ti.template(),
+               jacobi: ti.template()):
+    """alpha = rho / (r0, v); s = r - alpha v; with ``jacobi`` shat = M^-1 s."""
+    blocked_dot(w.r0, w.v, n, partial, s, R0V)
     _bicg_alpha(s)
     for i in range(n):
-        sv[i] = r[i] - s[ALPHA] * v[i]
-        shat[i] = inv[i] * sv[i]
+        _half_row(i, w, s, jacobi)
 
 
 @ti.kernel
-def _bicg_update(t: ti.template(), sv: ti.template(), x: ti.template(), r: ti.template(),
-                 phat: ti.template(), shat: ti.template(), n: ti.i32,
-                 partial: ti.template(), s: ti.template()):
+def _bicg_update(w: ti.template(), x: ti.template(), n: ti.i32, partial: ti.template(),
+                 s: ti.template()):
     """omega = (t, s) / (t, t); x += alpha phat + omega shat; r = s - omega t; ||r||^2."""
-    blocked_dot(t, sv, n, partial, s, TS)
-    blocked_dot(t, t, n, partial, s, TT)
+    blocked_dot(w.t, w.sv, n, partial, s, TS)
+    blocked_dot(w.t, w.t, n, partial, s, TT)
     _bicg_omega(s)
     for i in range(n):
-        x[i] += s[ALPHA] * phat[i] + s[OMEGA] * shat[i]
-        r[i] = sv[i] - s[OMEGA] * t[i]
-    blocked_dot(r, r, n, partial, s, RR)
+        _update_row(i, w, x, s)
+    blocked_dot(w.r, w.r, n, partial, s, RR)
 
 
 @ti.func
@@ -491,37 +529,30 @@ def _bicg_block(iterations, w: ti.template(), x: ti.template(), n, A: ti.templat
     after the first whose recurrence residual is at most ``stop_at`` (or that breaks
     down); s[USED] counts them (``w`` the solver's BicgWork, ``A`` the MatrixFields,
     ``pre`` 0 for Jacobi or a SerialPreconditioner)."""
-    r0, r, p, v, phat, sv, shat, t, inv = ti.static(w.r0, w.r, w.p, w.v, w.phat, w.sv,
-                                                    w.shat, w.t, w.inv)
     for k in range(iterations):
         _serial_start(k, s)
         if s[STOP] != 0.0:
             continue
-        s[RHO] = _dot_serial(r0, r, n)
+        s[RHO] = _dot_serial(w.r0, w.r, n)
         _bicg_beta(s)
         for i in range(n):
-            p[i] = r[i] + s[BETA] * (p[i] - s[OMEGA] * v[i])
-            if ti.static(pre == 0):
-                phat[i] = inv[i] * p[i]
+            _direction_row(i, w, s, ti.static(pre == 0))
         if ti.static(pre != 0):
-            pre.apply(p, phat, n, pre.fields)
-        _matvec_serial(phat, v, n, A, shift)
-        s[R0V] = _dot_serial(r0, v, n)
+            pre.apply(w.p, w.phat, n, pre.fields)
+        _matvec_serial(w.phat, w.v, n, A, shift)
+        s[R0V] = _dot_serial(w.r0, w.v, n)
         _bicg_alpha(s)
         for i in range(n):
-            sv[i] = r[i] - s[ALPHA] * v[i]
-            if ti.static(pre == 0):
-                shat[i] = inv[i] * sv[i]
+            _half_row(i, w, s, ti.static(pre == 0))
         if ti.static(pre != 0):
-            pre.apply(sv, shat, n, pre.fields)
-        _matvec_serial(shat, t, n, A, shift)
-        s[TS] = _dot_serial(t, sv, n)
-        s[TT] = _dot_serial(t, t, n)
+            pre.apply(w.sv, w.shat, n, pre.fields)
+        _matvec_serial(w.shat, w.t, n, A, shift)
+        s[TS] = _dot_serial(w.t, w.sv, n)
+        s[TT] = _dot_serial(w.t, w.t, n)
         _bicg_omega(s)
         for i in range(n):
-            x[i] += s[ALPHA] * phat[i] + s[OMEGA] * shat[i]
-            r[i] = sv[i] - s[OMEGA] * t[i]
-        s[RR] = _dot_serial(r, r, n)
+            _update_row(i, w, x, s)
+        s[RR] = _dot_serial(w.r, w.r, n)
         _serial_stop(s, stop_at)
 
 
@@ -767,12 +798,13 @@ class KrylovSolver:
         return None
 
     def _iterate(self, budget, check_every, b_norm, rtol, initial, parallel_step,
-                 serial_block, serial):
+                 serial_block, serial, parallel_half=None):
         """Run up to ``budget`` iterations, checking every ``check_every`` (and at the
-        last): one parallel iteration at a time, or with ``serial`` serial blocks of
-        up to ``check_every``, each of which stops at the first iteration that meets
-        the tolerance (``serial_block(iterations, stop_at)``: the
-        :class:`SerialBlock` this generator yields)."""
+        last): blocks of parallel iterations (the :class:`ParallelBlock` this
+        generator yields, ``parallel_half`` its :class:`ParallelHalf` or None), or
+        with ``serial`` serial blocks of up to ``check_every``, each of which stops at
+        the first iteration that meets the tolerance (``serial_block(iterations,
+        stop_at)``: the :class:`SerialBlock` this generator yields)."""
         it = 0
         while it < budget:
             block = min(check_every - it % check_every, budget - it)
@@ -780,8 +812,7 @@ class KrylovSolver:
                 yield serial_block(block, rtol * b_norm)
                 it += int(self.s[USED])
             else:
-                for _ in range(block):
-                    parallel_step()
+                yield ParallelBlock(block, parallel_step, parallel_half)
                 it += block
             reason = self._check(b_norm, rtol, initial)
             if reason:
@@ -806,18 +837,18 @@ class KrylovSolver:
         if converged(initial, b_norm, rtol):
             return 0, "converged"
 
+        w, jacobi = self.bicg_work, preconditioner is None
+
         def parallel_step():
-            _bicg_direction(self.r0, self.r, self.p, self.v, self.phat, self.inv_diag, n,
-                            part, s)
-            if preconditioner is not None:  # phat = M^-1 p instead of Jacobi's
-                preconditioner.apply(self.p, self.phat, n)
-            self._apply(A, self.phat, self.v)
-            _bicg_half(self.r0, self.v, self.r, self.sv, self.shat, self.inv_diag, n,
-                       part, s)
-            if preconditioner is not None:
-                preconditioner.apply(self.sv, self.shat, n)
-            self._apply(A, self.shat, self.t)
-            _bicg_update(self.t, self.sv, x, self.r, self.phat, self.shat, n, part, s)
+            _bicg_direction(w, n, part, s, jacobi)
+            if not jacobi:  # phat = M^-1 p
+                preconditioner.apply(w.p, w.phat, n)
+            self._apply(A, w.phat, w.v)
+            _bicg_half(w, n, part, s, jacobi)
+            if not jacobi:
+                preconditioner.apply(w.sv, w.shat, n)
+            self._apply(A, w.shat, w.t)
+            _bicg_update(w, x, n, part, s)
 
         pre = 0 if preconditioner is None or not serial else preconditioner.serial_form(n)
 
@@ -826,8 +857,10 @@ class KrylovSolver:
             return SerialBlock(_bicg_serial, half + (pre, stop_at),
                                half + (stop_at,) if pre == 0 and n >= PAIR_FROM else None)
 
+        half = ParallelHalf(A, w, x, part, s) \
+            if preconditioner is None and A.shift == 0.0 else None
         return (yield from self._iterate(budget, check_every, b_norm, rtol, initial,
-                                         parallel_step, serial_block, serial))
+                                         parallel_step, serial_block, serial, half))
 
     # -- CG --------------------------------------------------------------------------
     def _cg_cycle(self, A, b, x, b_norm, rtol, budget, check_every, serial):
@@ -871,9 +904,34 @@ class SerialBlock(NamedTuple):
         self.kernel(*self.args)
 
 
+class ParallelHalf(NamedTuple):
+    """What a Jacobi-preconditioned BiCGSTAB solve without a rank-one term brings to
+    iterations run two solves to a launch (:func:`_run_parallel_pair`)."""
+
+    A: SlotMatrix
+    w: BicgWork
+    x: object
+    partial: object
+    s: object
+
+
+class ParallelBlock(NamedTuple):
+    """``iterations`` parallel iterations (``step`` runs one) that a solve's generator
+    asks to run, and its :class:`ParallelHalf` where it can share launches (else
+    None)."""
+
+    iterations: int
+    step: object
+    half: ParallelHalf | None
+
+    def run(self):
+        for _ in range(self.iterations):
+            self.step()
+
+
 def run_alone(steps) -> SolveInfo:
-    """Run a solve's generator (:meth:`KrylovSolver.steps`) to its end, each serial
-    block as it comes; returns its SolveInfo."""
+    """Run a solve's generator (:meth:`KrylovSolver.steps`) to its end, each block as
+    it comes; returns its SolveInfo."""
     while True:
         try:
             block = next(steps)
@@ -882,15 +940,127 @@ def run_alone(steps) -> SolveInfo:
         block.run()
 
 
+# ------------------------------------------------------------------ solves side by side
+@ti.func
+def _row_pair(x: ti.template(), y: ti.template(), x2: ti.template(), y2: ti.template(),
+              i, A: ti.template(), A2: ti.template(), shared_from):
+    """y_i = (A x)_i and y2_i = (A2 x2)_i as :func:`_row` sums them; from row
+    ``shared_from`` on A2's off-diagonals are A's, read once for both."""
+    if i < shared_from:
+        y[i] = _row(x, i, A)
+        y2[i] = _row(x2, i, A2)
+    else:
+        value = A.diag[i] * x[i]
+        value2 = A2.diag[i] * x2[i]
+        s = A.start[i]
+        for k in range(A.count[i]):
+            a = A.off[s + k]
+            j = A.index[s + k]
+            value += a * x[j]
+            value2 += a * x2[j]
+        y[i] = value
+        y2[i] = value2
+
+
+@ti.kernel
+def _matvec_pair(x: ti.template(), y: ti.template(), x2: ti.template(), y2: ti.template(),
+                 n: ti.i32, A: ti.template(), A2: ti.template(), shared_from: ti.i32):
+    for i in range(n):
+        _row_pair(x, y, x2, y2, i, A, A2, shared_from)
+
+
+@ti.kernel
+def _bicg_direction_pair(w: ti.template(), partial: ti.template(), s: ti.template(),
+                         w2: ti.template(), partial2: ti.template(), s2: ti.template(),
+                         n: ti.i32):
+    """:func:`_bicg_direction` of two solves in one launch."""
+    blocked_dot(w.r0, w.r, n, partial, s, RHO)
+    blocked_dot(w2.r0, w2.r, n, partial2, s2, RHO)
+    _bicg_beta(s)
+    _bicg_beta(s2)
+    for i in range(n):
+        _direction_row(i, w, s, True)
+        _direction_row(i, w2, s2, True)
+
+
+@ti.kernel
+def _bicg_half_pair(w: ti.template(), partial: ti.template(), s: ti.template(),
+                    w2: ti.template(), partial2: ti.template(), s2: ti.template(),
+                    n: ti.i32):
+    """:func:`_bicg_half` of two solves in one launch."""
+    blocked_dot(w.r0, w.v, n, partial, s, R0V)
+    blocked_dot(w2.r0, w2.v, n, partial2, s2, R0V)
+    _bicg_alpha(s)
+    _bicg_alpha(s2)
+    for i in range(n):
+        _half_row(i, w, s, True)
+        _half_row(i, w2, s2, True)
+
+
+@ti.kernel
+def _bicg_update_pair(w: ti.template(), x: ti.template(), partial: ti.template(),
+                      s: ti.template(), w2: ti.template(), x2: ti.template(),
+                      partial2: ti.template(), s2: ti.template(), n: ti.i32):
+    """:func:`_bicg_update` of two solves in one launch."""
+    blocked_dot(w.t, w.sv, n, partial, s, TS)
+    blocked_dot(w.t, w.t, n, partial, s, TT)
+    blocked_dot(w2.t, w2.sv, n, partial2, s2, TS)
+    blocked_dot(w2.t, w2.t, n, partial2, s2, TT)
+    _bicg_omega(s)
+    _bicg_omega(s2)
+    for i in range(n):
+        _update_row(i, w, x, s)
+        _update_row(i, w2, x2, s2)
+    blocked_dot(w.r, w.r, n, partial, s, RR)
+    blocked_dot(w2.r, w2.r, n, partial2, s2, RR)
+
+
+def _on_one_table(A: SlotMatrix, B: SlotMatrix) -> bool:
+    """Whether A and B are laid on the same neighbour table, with the same size."""
+    return A.n == B.n and A.index is B.index and A.count is B.count \
+        and A.start is B.start
+
+
+def _run_parallel_pair(first: ParallelBlock, second: ParallelBlock):
+    """Both blocks' iterations, two solves to a launch: each solve's kernels do what
+    its own do, in the same order, so each result is the solve's alone, bit for bit.
+    Where one matrix repeats the other's rows (:attr:`SlotMatrix.repeats`), those rows
+    are read once for both."""
+    a, b = first.half, second.half
+    if a.A.repeats_rows_of(b.A) < a.A.n:
+        a, b = b, a
+    n, shared_from = a.A.n, b.A.repeats_rows_of(a.A)
+    for _ in range(first.iterations):
+        _bicg_direction_pair(a.w, a.partial, a.s, b.w, b.partial, b.s, n)
+        _matvec_pair(a.w.phat, a.w.v, b.w.phat, b.w.v, n, a.A.fields, b.A.fields,
+                     shared_from)
+        _bicg_half_pair(a.w, a.partial, a.s, b.w, b.partial, b.s, n)
+        _matvec_pair(a.w.shat, a.w.t, b.w.shat, b.w.t, n, a.A.fields, b.A.fields,
+                     shared_from)
+        _bicg_update_pair(a.w, a.x, a.partial, a.s, b.w, b.x, b.partial, b.s, n)
+
+
+def _shares_launches(first, second) -> bool:
+    """Whether two parallel blocks can run as one (:func:`_run_parallel_pair`)."""
+    return first.iterations == second.iterations \
+        and _on_one_table(first.half.A, second.half.A)
+
+
 def solve_together(solves) -> list:
     """Run several solves' generators (:meth:`KrylovSolver.steps`, on solvers and
-    systems that share no field) side by side: their serial blocks that are due at the
-    same time run two to a launch where both are Jacobi-preconditioned BiCGSTAB
-    (:func:`_bicg_serial_pair`, a thread each), the others one by one.  Each solve
-    runs the kernels it would run alone, in the same order, so its result is the same
-    bit for bit; returns the SolveInfos in the order given.  Solves that run parallel
-    iterations (no serial blocks) run one after the other, and on one CPU thread
-    nothing is paired."""
+    systems that share no field) side by side, each solve doing what it does alone,
+    in the same order, so that its result is the same bit for bit; returns the
+    SolveInfos in the order given.  Blocks due at the same time share launches where
+    they can:
+
+    * serial blocks of Jacobi-preconditioned BiCGSTAB run two to a launch, a thread
+      each (:func:`_bicg_serial_pair`; not on one CPU thread);
+    * parallel blocks of Jacobi-preconditioned BiCGSTAB of the same length on the same
+      neighbour table run two to each launch (:func:`_run_parallel_pair`): half the
+      launches, and where one matrix repeats the other's rows (the viscous step's two
+      components) those rows are read once.
+
+    The others run one by one."""
     solves = list(solves)
     threads = current().threads if current() is not None else None
     pair = threads is None or threads >= 2
@@ -907,11 +1077,17 @@ def solve_together(solves) -> list:
     for k in range(len(solves)):
         advance(k)
     while due:
-        pairable = [k for k, block in due.items()
-                    if pair and block.pair_args is not None]
-        for first, second in zip(pairable[::2], pairable[1::2]):
+        serial = [k for k, block in due.items() if pair and isinstance(block, SerialBlock)
+                  and block.pair_args is not None]
+        for first, second in zip(serial[::2], serial[1::2]):
             _bicg_serial_pair(*due[first].pair_args, *due[second].pair_args)
-        paired = set(pairable[:len(pairable) // 2 * 2])
+        paired = set(serial[:len(serial) // 2 * 2])
+        parallel = [k for k, block in due.items()
+                    if isinstance(block, ParallelBlock) and block.half is not None]
+        for first, second in zip(parallel[::2], parallel[1::2]):
+            if _shares_launches(due[first], due[second]):
+                _run_parallel_pair(due[first], due[second])
+                paired |= {first, second}
         for k, block in due.items():
             if k not in paired:
                 block.run()
