@@ -517,3 +517,56 @@ def test_parallel_solves_side_by_side_share_launches_bit_for_bit(monkeypatch):
     C = Tridiagonal(other, 1.0 + diagonal_values(n), -1.6, -0.4)
     together([systems[0], (C, other, 22)])
     assert not pairs
+
+
+def test_parallel_blocks_side_by_side_a_thread_each_are_the_parallel_ones_bit_for_bit(
+        monkeypatch):
+    """On a CPU of two threads or more, two blocks of parallel iterations of PAIR_FROM
+    to SERIAL_PAIR_BELOW unknowns run as serial blocks a thread each that run every
+    iteration (WHOLE_BLOCK): the same iterations, residuals and solutions as the
+    parallel kernels alone, bit for bit.  A serial solve, whose blocks stop at the
+    iteration that converged, ends elsewhere, so the two kinds of block are told
+    apart.  From SERIAL_PAIR_BELOW unknowns on, and on one thread, the blocks share
+    launches instead."""
+    n = 2 * vectors.BLOCK + 37
+    fields, second = new_fields(), new_fields()
+    for name in ("index", "count", "start"):
+        second[name] = fields[name]
+    systems = [(Tridiagonal(fields, diagonal_values(n), -1.6, -0.4), fields, 31),
+               (Tridiagonal(second, 1.0 + diagonal_values(n), -0.3, -1.2), second, 32)]
+    solvers = [KrylovSolver(CAP, serial_below=0) for _ in systems]
+
+    def start():
+        for op, f, seed in systems:
+            f["b"].from_numpy(pad(rhs(seed, n)))
+            f["x"].from_numpy(pad(rhs(seed + 10, n)))
+
+    start()
+    alone = [(s.solve(op, f["b"], f["x"], rtol=1e-10), f["x"].to_numpy()[:n])
+             for s, (op, f, _) in zip(solvers, systems)]
+    start()
+    op, f, _ = systems[0]
+    serial = KrylovSolver(CAP, serial_below=10 ** 9).solve(op, f["b"], f["x"], rtol=1e-10)
+    assert serial.iterations != alone[0][0].iterations
+    calls = []
+    for name in ("_bicg_serial_pair", "_run_parallel_pair"):
+        launch = getattr(krylov, name)
+        monkeypatch.setattr(krylov, name, lambda *args, name=name, launch=launch:
+                            (calls.append(name), launch(*args)))
+    monkeypatch.setattr(krylov, "PAIR_FROM", n)
+    runtime = krylov.current()
+    one_thread = dataclasses.replace(runtime, threads=1)
+    for below, running, route in ((n + 1, runtime, "_bicg_serial_pair"),
+                                  (n, runtime, "_run_parallel_pair"),
+                                  (n + 1, one_thread, "_run_parallel_pair")):
+        monkeypatch.setattr(krylov, "SERIAL_PAIR_BELOW", below)
+        monkeypatch.setattr(krylov, "current", lambda running=running: running)
+        calls.clear()
+        start()
+        infos = krylov.solve_together(s.steps(op, f["b"], f["x"], rtol=1e-10)
+                                      for s, (op, f, _) in zip(solvers, systems))
+        assert calls and set(calls) == {route}
+        for info, (op, f, _), (info_alone, x_alone) in zip(infos, systems, alone):
+            assert info.converged and info.iterations == info_alone.iterations
+            assert info.residual == info_alone.residual
+            np.testing.assert_array_equal(f["x"].to_numpy()[:n], x_alone)

@@ -34,10 +34,14 @@ A solve is a generator (:meth:`KrylovSolver.steps`) that yields each block of
 iterations, serial or parallel, for its caller to run: :meth:`KrylovSolver.solve` runs
 them as they come (:func:`run_alone`), and :func:`solve_together` runs independent
 solves side by side, every solve doing what it does alone, bit for bit (the viscous
-step's two components): two Jacobi-preconditioned BiCGSTAB serial blocks of at least
-:data:`PAIR_FROM` unknowns in one launch with a thread each (the CPU's two cores), or
-two such parallel blocks on one neighbour table in the same launches, where the second
-matrix's rows that repeat the first's (:class:`RepeatedRows`) are read once for both.
+step's two components).  Two Jacobi-preconditioned BiCGSTAB blocks of at least
+:data:`PAIR_FROM` unknowns run in one launch with a thread each where the CPU has two
+threads or more: serial blocks as they are, and blocks of parallel iterations below
+:data:`SERIAL_PAIR_BELOW` unknowns as serial blocks that run every iteration
+(:data:`WHOLE_BLOCK`, the parallel kernels' numbers).  Elsewhere (a GPU, one CPU
+thread, larger systems) two such parallel blocks on one neighbour table run in the same
+launches, where the second matrix's rows that repeat the first's
+(:class:`RepeatedRows`) are read once for both.
 
 Stopping rule (one function, :func:`converged`): ||b - A x||_2 <= rtol ||b||_2.  The
 recurrence residual decides when to stop iterating: the parallel iterations at the
@@ -84,6 +88,13 @@ PAIR_TASK = 1024
 PAIR_FROM = 9_000
 # ... and only where the CPU has two threads or more: on one the paired launch ran
 # both blocks one after the other, 0.85x to 0.87x the time of two launches
+# solve_together runs two blocks of parallel iterations below this many unknowns as
+# serial blocks a thread each that run every iteration (the same bits): on the 2-core
+# machine the viscous solves took 0.90x the time of the shared parallel launches at
+# 37,632 unknowns, 0.70x at 148,992 and 0.81x at 298,112, and 1.11x at 592,896
+# (benchmarks/viscous_pair.py, medians of 10; docs/benchmarks.md)
+SERIAL_PAIR_BELOW = 400_000
+WHOLE_BLOCK = -1.0  # a serial block's stop_at that runs all its iterations
 METHODS = ("bicgstab", "cg")
 # below this many unknowns the CPU runs the serial iterations (module doc): on the
 # 2-core machine serial was faster at 37,632 unknowns and parallel at 148,992
@@ -507,9 +518,10 @@ def _bicg_update(w: ti.template(), x: ti.template(), n: ti.i32, partial: ti.temp
 @ti.func
 def _serial_stop(s: ti.template(), stop_at):
     """After an iteration of a serial block: count it, and stop the block once
-    ||r|| <= stop_at or at a breakdown."""
+    ||r|| <= stop_at or at a breakdown; with stop_at < 0 (:data:`WHOLE_BLOCK`) never,
+    as a block of parallel iterations runs."""
     s[USED] += 1.0
-    if ti.sqrt(ti.max(s[RR], 0.0)) <= stop_at or s[FLAG] != 0.0:
+    if stop_at >= 0.0 and (ti.sqrt(ti.max(s[RR], 0.0)) <= stop_at or s[FLAG] != 0.0):
         s[STOP] = 1.0
 
 
@@ -928,6 +940,13 @@ class ParallelBlock(NamedTuple):
         for _ in range(self.iterations):
             self.step()
 
+    def whole_block_args(self) -> tuple:
+        """This block as its half of :func:`_bicg_serial_pair`'s arguments: a serial
+        block that runs every iteration (:data:`WHOLE_BLOCK`), the parallel kernels'
+        numbers on one thread."""
+        h = self.half
+        return (self.iterations, h.w, h.x, h.A.n, h.A.fields, h.A.shift, h.s, WHOLE_BLOCK)
+
 
 def run_alone(steps) -> SolveInfo:
     """Run a solve's generator (:meth:`KrylovSolver.steps`) to its end, each block as
@@ -1050,12 +1069,14 @@ def solve_together(solves) -> list:
     """Run several solves' generators (:meth:`KrylovSolver.steps`, on solvers and
     systems that share no field) side by side, each solve doing what it does alone,
     in the same order, so that its result is the same bit for bit; returns the
-    SolveInfos in the order given.  Blocks due at the same time share launches where
-    they can:
+    SolveInfos in the order given.  Blocks of Jacobi-preconditioned BiCGSTAB due at
+    the same time share launches where they can:
 
-    * serial blocks of Jacobi-preconditioned BiCGSTAB run two to a launch, a thread
-      each (:func:`_bicg_serial_pair`; not on one CPU thread);
-    * parallel blocks of Jacobi-preconditioned BiCGSTAB of the same length on the same
+    * on a CPU of two threads or more, two serial blocks of PAIR_FROM unknowns or more
+      run in one launch, a thread each (:func:`_bicg_serial_pair`), and so do two
+      blocks of parallel iterations of PAIR_FROM to SERIAL_PAIR_BELOW unknowns, as
+      serial blocks that run every iteration (:meth:`ParallelBlock.whole_block_args`);
+    * otherwise two blocks of parallel iterations of the same length on the same
       neighbour table run two to each launch (:func:`_run_parallel_pair`): half the
       launches, and where one matrix repeats the other's rows (the viscous step's two
       components) those rows are read once.
@@ -1085,9 +1106,15 @@ def solve_together(solves) -> list:
         parallel = [k for k, block in due.items()
                     if isinstance(block, ParallelBlock) and block.half is not None]
         for first, second in zip(parallel[::2], parallel[1::2]):
-            if _shares_launches(due[first], due[second]):
-                _run_parallel_pair(due[first], due[second])
-                paired |= {first, second}
+            a, b = due[first], due[second]
+            if pair and on_cpu() and all(PAIR_FROM <= block.half.A.n < SERIAL_PAIR_BELOW
+                                         for block in (a, b)):
+                _bicg_serial_pair(*a.whole_block_args(), *b.whole_block_args())
+            elif _shares_launches(a, b):
+                _run_parallel_pair(a, b)
+            else:
+                continue
+            paired |= {first, second}
         for k, block in due.items():
             if k not in paired:
                 block.run()
