@@ -471,3 +471,25 @@ def test_a_resumed_multigrid_run_is_bitwise_the_uninterrupted_one(tmp_path):
     assert a["step"] == b["step"] == 6
     for key in ("x", "v", "p"):
         assert np.array_equal(a[key], b[key]), key
+
+
+def test_the_coarse_levels_in_one_serial_launch_are_the_parallel_cycle_bit_for_bit(
+        drop_system, monkeypatch):
+    """On the CPU the parallel cycle runs its levels from the first below
+    SERIAL_LEVEL_BELOW rows in one launch on one thread (_coarse_levels): the same
+    result, bit for bit, as every level's parallel launches, with the levels from 1
+    on serial and from 2 on (a hierarchy of four levels: the coarsest cut to 30
+    unknowns)."""
+    scene, stepper = drop_system
+    monkeypatch.setattr(multigrid, "MAX_COARSE", 30)
+    mg = _prepared(stepper)
+    levels = len(mg.level_sizes) - 1  # levels above the dense one
+    assert levels >= 3 and mg._serial_from == 1  # 2,496 particles: all but the finest
+    r = np.random.default_rng(5).standard_normal(stepper.n)
+    results = {}
+    for serial_from in (1, 2, levels):
+        mg._serial_from = serial_from
+        results[serial_from] = _applied(mg, stepper, r)
+    for serial_from in (1, 2):
+        np.testing.assert_array_equal(results[serial_from], results[levels])
+    assert np.abs(results[levels] - r).max() > 0.1 * np.abs(r).max()  # not a copy

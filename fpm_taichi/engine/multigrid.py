@@ -59,7 +59,10 @@ Taichi fields and the cycle runs on the device, every row a gather (R_l = P_l^T 
 stored as its own CSR matrix, so restriction needs no atomics): parallel and
 deterministic, or, where the Krylov iterations run on one thread (the CPU below
 krylov.SERIAL_BELOW_CPU unknowns), inside their serial kernel (:func:`cycle_serial`,
-the same rows in the same order: the same numbers, without four launches a level),
+the same rows in the same order: the same numbers, without four launches a level);
+on the CPU the parallel cycle runs its coarse levels, from the first below the finest
+with fewer than :data:`SERIAL_LEVEL_BELOW` rows, in one serial launch the same way
+(:func:`_coarse_levels`),
 
     l < c, down:  b_{l+1} = R_l (b_l - L_l x0_l),   x0_l = w_l D_l^-1 b_l  (one Jacobi sweep)
     l = c:        y_c = L_c^-1 b_c                  (a dense inverse, n_c <= MAX_COARSE)
@@ -82,6 +85,7 @@ import taichi as ti
 from .field_pool import allocate, current_owner
 from .krylov import SerialPreconditioner, SlotMatrix
 from .neighbors import slot_positions
+from .runtime import on_cpu
 from .state import load_padded, rounded_capacity
 from .vectors import copy
 
@@ -89,6 +93,10 @@ MAX_COARSE = 300  # unknowns of the coarsest level (solved with a dense inverse)
 DIAGONAL_SHIFT = 1e-6  # D's factor 1 + 1e-6: L definite on a cloud with only walls
 SECTORS = 8  # a fluid particle's graph: its nearest neighbour in each 45-degree sector
 REBUILD_GROWTH = 1.5  # rebuild when a solve takes this many times the first's iterations
+# on the CPU the parallel cycle runs its levels (below the finest) from the first of
+# fewer rows than this down and back up in one launch on one thread (the same rows in
+# the same order), where four launches a level cost more than their work
+SERIAL_LEVEL_BELOW = 20_000
 SEED = 20261220  # NumPy's global generator during PyAMG's set-up (module doc)
 
 
@@ -369,17 +377,12 @@ class CycleFields(NamedTuple):
 
 
 @ti.func
-def cycle_serial(src: ti.template(), dst: ti.template(), n, c: ti.template()):
-    """dst = M^-1 src on the first n entries as :meth:`ProxyMultigrid.apply` computes
-    it, level by level on one thread (inside a serial loop; ``c`` the CycleFields)."""
-    levels, mapped = c.plan[LEVELS], c.plan[MAPPED]
-    if mapped:
-        for i in range(c.plan[BUILT]):
-            _scaled_mapped_row(i, src, c.scale, c.current_of, c.b)
-    else:
-        for i in range(n):
-            _scaled_row(i, src, c.scale, c.b)
-    for l in range(levels):
+def _levels_serial(c: ti.template(), first):
+    """The cycle from level ``first`` down and back up to it, on one thread: b_first in,
+    y_first out, the rows of the parallel kernels in their order (``c`` the
+    CycleFields)."""
+    levels = c.plan[LEVELS]
+    for l in range(first, levels):
         q = l * PLAN_WIDTH
         off, size, row0 = c.plan[q + OFF], c.plan[q + SIZE], c.plan[q + ROW0]
         for i in range(size):
@@ -388,14 +391,36 @@ def cycle_serial(src: ti.template(), dst: ti.template(), n, c: ti.template()):
             _restrict_row(i, c.R, c.plan[q + CROW0], c.y, c.b, c.plan[q + NEXT_OFF])
     for i in range(c.plan[COARSE_SIZE]):
         _dense_row(i, c.coarse, c.b, c.y, c.plan[COARSE_OFF], c.plan[COARSE_SIZE])
-    for up in range(levels):
-        q = (levels - 1 - up) * PLAN_WIDTH
+    for up in range(levels - first):
+        l = levels - 1 - up
+        q = l * PLAN_WIDTH
         off, size, row0 = c.plan[q + OFF], c.plan[q + SIZE], c.plan[q + ROW0]
-        omega = c.omega[levels - 1 - up]
         for i in range(size):
-            _prolong_start_row(i, c.P, row0, c.y, c.b, c.dinv, omega, c.x, off)
+            _prolong_start_row(i, c.P, row0, c.y, c.b, c.dinv, c.omega[l], c.x, off)
         for i in range(size):
-            _smooth_row(i, c.L, row0, c.x, c.b, c.dinv, omega, c.y, off, off)
+            _smooth_row(i, c.L, row0, c.x, c.b, c.dinv, c.omega[l], c.y, off, off)
+
+
+@ti.kernel
+def _coarse_levels(c: ti.template(), first: ti.i32):
+    """:func:`_levels_serial` from level ``first`` in one launch on one thread."""
+    ti.loop_config(serialize=True)
+    for _ in range(1):
+        _levels_serial(c, first)
+
+
+@ti.func
+def cycle_serial(src: ti.template(), dst: ti.template(), n, c: ti.template()):
+    """dst = M^-1 src on the first n entries as :meth:`ProxyMultigrid.apply` computes
+    it, level by level on one thread (inside a serial loop; ``c`` the CycleFields)."""
+    mapped = c.plan[MAPPED]
+    if mapped:
+        for i in range(c.plan[BUILT]):
+            _scaled_mapped_row(i, src, c.scale, c.current_of, c.b)
+    else:
+        for i in range(n):
+            _scaled_row(i, src, c.scale, c.b)
+    _levels_serial(c, 0)
     if mapped:
         for k in range(n):
             _unmapped_row(k, c.y, c.built_of, src, c.diag, dst)
@@ -472,6 +497,7 @@ class ProxyMultigrid:
         self._stale = True
         self.level_sizes = []
         self._plan = []
+        self._serial_from = 0  # the first level the parallel cycle runs serially
         # after follow(): each of the _size particles' index in the hierarchy, or -1
         # (inserted since), and for each of the hierarchy's its particle, or -1 (merged)
         self.mapped, self._size = False, 0
@@ -588,6 +614,9 @@ class ProxyMultigrid:
                        levels[l].omega, int(offsets[l + 1]), sizes[l + 1])
                       for l in range(c)]
         self._coarse_segment = (int(offsets[c]), sizes[c])
+        # the parallel cycle runs the levels from this one down in one serial launch
+        self._serial_from = next((l for l in range(1, c) if sizes[l] < SERIAL_LEVEL_BELOW),
+                                 c) if on_cpu() else c
         self._load_serial_plan()
 
     def _load_serial_plan(self):
@@ -616,10 +645,12 @@ class ProxyMultigrid:
         """The cycle for systems of n unknowns as the serial Krylov iterations call it
         (:func:`cycle_serial` and its fields; the same numbers as :meth:`apply`)."""
         self._check_size(n)
-        return SerialPreconditioner(cycle_serial, CycleFields(
-            self.x_all, self.b_all, self.y_all, self.dinv, self.coarse, self.L, self.P,
-            self.R, self.scale, self._current_of, self._built_of, self._diag,
-            *self._plan_fields))
+        return SerialPreconditioner(cycle_serial, self._cycle_fields())
+
+    def _cycle_fields(self) -> CycleFields:
+        return CycleFields(self.x_all, self.b_all, self.y_all, self.dinv, self.coarse,
+                           self.L, self.P, self.R, self.scale, self._current_of,
+                           self._built_of, self._diag, *self._plan_fields)
 
     def apply(self, src, dst, n: int):
         """dst = M^-1 src (module doc) on the first n entries: b holds each level's
@@ -632,11 +663,15 @@ class ProxyMultigrid:
             _scaled_mapped(src, self.scale, self._current_of, b, self.n)
         else:
             _scaled(src, self.scale, b, n)
-        for off, size, row0, crow0, omega, next_off, next_size in self._plan:
+        parallel = self._plan[:self._serial_from]
+        for off, size, row0, crow0, omega, next_off, next_size in parallel:
             _residual_of_start(self.L, row0, b, dinv, omega, y, off, size)
             _restrict(self.R, crow0, y, b, next_off, next_size)
-        _dense_solve(self.coarse, b, y, *self._coarse_segment)
-        for off, size, row0, _crow0, omega, _next_off, _next_size in reversed(self._plan):
+        if self._serial_from < len(self._plan):
+            _coarse_levels(self._cycle_fields(), self._serial_from)
+        else:
+            _dense_solve(self.coarse, b, y, *self._coarse_segment)
+        for off, size, row0, _crow0, omega, _next_off, _next_size in reversed(parallel):
             _prolong_start(self.P, row0, y, b, dinv, omega, x, off, size)
             out, out_off = (dst, 0) if off == 0 and not mapped else (y, off)
             _smooth(self.L, row0, x, b, dinv, omega, out, off, out_off, size)
