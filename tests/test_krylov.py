@@ -458,24 +458,19 @@ def test_solves_side_by_side_are_the_solves_alone_bit_for_bit(fields, spd, monke
     spd.load()
 
 
-def test_parallel_solves_side_by_side_share_launches_bit_for_bit(monkeypatch):
-    """Two BiCGSTAB solves on the parallel kernels, on one neighbour table, the second
-    matrix repeating the first's rows from row 40 on (RepeatedRows, as the viscous
-    step's second component does), run with solve_together: their iterations run two
-    to a launch, reading the repeated rows once, and each result is the solve's alone,
-    bit for bit.  Claiming rows that differ changes the second result, so the shared
-    rows are what the paired launches read; a matrix on another table is not paired."""
-    n, first_repeated = 2 * vectors.BLOCK + 37, 40
-    fields = new_fields()
-    second = new_fields()
+def _two_systems_on_one_table(n, lower_upper_2, seeds, edit_second=None):
+    """Two nonsymmetric tridiagonal systems of n unknowns on one neighbour table (the
+    second's off-diagonals ``lower_upper_2``, then ``edit_second(its fields)``),
+    parallel-path solvers for them, a function that loads their b and x0, and each
+    solved alone: ([(op, fields, seed)], solvers, start, [(SolveInfo, x)])."""
+    fields, second = new_fields(), new_fields()
     for name in ("index", "count", "start"):
         second[name] = fields[name]
-    A = Tridiagonal(fields, diagonal_values(n), -1.6, -0.4)
-    B = Tridiagonal(second, 1.0 + diagonal_values(n), -1.6, -0.4)
-    off = second["off"].to_numpy()
-    off[: 2 * first_repeated] *= 1.7  # rows below first_repeated differ from A's
-    second["off"].from_numpy(off)
-    systems = [(A, fields, 21), (B, second, 22)]
+    systems = [(Tridiagonal(fields, diagonal_values(n), -1.6, -0.4), fields, seeds[0]),
+               (Tridiagonal(second, 1.0 + diagonal_values(n), *lower_upper_2), second,
+                seeds[1])]
+    if edit_second is not None:
+        edit_second(second)
     solvers = [KrylovSolver(CAP, serial_below=0) for _ in systems]
 
     def start():
@@ -486,6 +481,26 @@ def test_parallel_solves_side_by_side_share_launches_bit_for_bit(monkeypatch):
     start()
     alone = [(s.solve(op, f["b"], f["x"], rtol=1e-10), f["x"].to_numpy()[:n])
              for s, (op, f, _) in zip(solvers, systems)]
+    return systems, solvers, start, alone
+
+
+def test_parallel_solves_side_by_side_share_launches_bit_for_bit(monkeypatch):
+    """Two BiCGSTAB solves on the parallel kernels, on one neighbour table, the second
+    matrix repeating the first's rows from row 40 on (RepeatedRows, as the viscous
+    step's second component does), run with solve_together: their iterations run two
+    to a launch, reading the repeated rows once, and each result is the solve's alone,
+    bit for bit.  Claiming rows that differ changes the second result, so the shared
+    rows are what the paired launches read; a matrix on another table is not paired."""
+    n, first_repeated = 2 * vectors.BLOCK + 37, 40
+
+    def differ_below_first_repeated(fields):
+        off = fields["off"].to_numpy()
+        off[: 2 * first_repeated] *= 1.7  # rows below first_repeated differ from A's
+        fields["off"].from_numpy(off)
+
+    systems, solvers, start, alone = _two_systems_on_one_table(
+        n, (-1.6, -0.4), (21, 22), differ_below_first_repeated)
+    (A, _, _), (B, _, _) = systems
     assert alone[0][0].iterations != alone[1][0].iterations  # one stops first
     pairs = []
     launch = krylov._run_parallel_pair
@@ -529,21 +544,7 @@ def test_parallel_blocks_side_by_side_a_thread_each_are_the_parallel_ones_bit_fo
     apart.  From SERIAL_PAIR_BELOW unknowns on, and on one thread, the blocks share
     launches instead."""
     n = 2 * vectors.BLOCK + 37
-    fields, second = new_fields(), new_fields()
-    for name in ("index", "count", "start"):
-        second[name] = fields[name]
-    systems = [(Tridiagonal(fields, diagonal_values(n), -1.6, -0.4), fields, 31),
-               (Tridiagonal(second, 1.0 + diagonal_values(n), -0.3, -1.2), second, 32)]
-    solvers = [KrylovSolver(CAP, serial_below=0) for _ in systems]
-
-    def start():
-        for op, f, seed in systems:
-            f["b"].from_numpy(pad(rhs(seed, n)))
-            f["x"].from_numpy(pad(rhs(seed + 10, n)))
-
-    start()
-    alone = [(s.solve(op, f["b"], f["x"], rtol=1e-10), f["x"].to_numpy()[:n])
-             for s, (op, f, _) in zip(solvers, systems)]
+    systems, solvers, start, alone = _two_systems_on_one_table(n, (-0.3, -1.2), (31, 32))
     start()
     op, f, _ = systems[0]
     serial = KrylovSolver(CAP, serial_below=10 ** 9).solve(op, f["b"], f["x"], rtol=1e-10)

@@ -482,37 +482,57 @@ def _update_row(i, w: ti.template(), x: ti.template(), s: ti.template()):
     w.r[i] = w.sv[i] - s[OMEGA] * w.t[i]
 
 
-@ti.kernel
-def _bicg_direction(w: ti.template(), n: ti.i32, partial: ti.template(),
-                    s: ti.template(), jacobi: ti.template()):
+@ti.func
+def _direction_step(w: ti.template(), n, partial: ti.template(), s: ti.template(),
+                    jacobi: ti.template()):
     """rho = (r0, r); beta; p = r + beta (p - omega v); with ``jacobi`` phat = M^-1 p
-    (else another preconditioner sets phat)."""
+    (else another preconditioner sets phat).  At kernel top level."""
     blocked_dot(w.r0, w.r, n, partial, s, RHO)
     _bicg_beta(s)
     for i in range(n):
         _direction_row(i, w, s, jacobi)
 
 
-@ti.kernel
-def _bicg_half(w: ti.template(), n: ti.i32, partial: ti.template(), s: ti.template(),
+@ti.func
+def _half_step(w: ti.template(), n, partial: ti.template(), s: ti.template(),
                jacobi: ti.template()):
-    """alpha = rho / (r0, v); s = r - alpha v; with ``jacobi`` shat = M^-1 s."""
+    """alpha = rho / (r0, v); s = r - alpha v; with ``jacobi`` shat = M^-1 s.  At
+    kernel top level."""
     blocked_dot(w.r0, w.v, n, partial, s, R0V)
     _bicg_alpha(s)
     for i in range(n):
         _half_row(i, w, s, jacobi)
 
 
-@ti.kernel
-def _bicg_update(w: ti.template(), x: ti.template(), n: ti.i32, partial: ti.template(),
+@ti.func
+def _update_step(w: ti.template(), x: ti.template(), n, partial: ti.template(),
                  s: ti.template()):
-    """omega = (t, s) / (t, t); x += alpha phat + omega shat; r = s - omega t; ||r||^2."""
+    """omega = (t, s) / (t, t); x += alpha phat + omega shat; r = s - omega t; ||r||^2.
+    At kernel top level."""
     blocked_dot(w.t, w.sv, n, partial, s, TS)
     blocked_dot(w.t, w.t, n, partial, s, TT)
     _bicg_omega(s)
     for i in range(n):
         _update_row(i, w, x, s)
     blocked_dot(w.r, w.r, n, partial, s, RR)
+
+
+@ti.kernel
+def _bicg_direction(w: ti.template(), n: ti.i32, partial: ti.template(),
+                    s: ti.template(), jacobi: ti.template()):
+    _direction_step(w, n, partial, s, jacobi)
+
+
+@ti.kernel
+def _bicg_half(w: ti.template(), n: ti.i32, partial: ti.template(), s: ti.template(),
+               jacobi: ti.template()):
+    _half_step(w, n, partial, s, jacobi)
+
+
+@ti.kernel
+def _bicg_update(w: ti.template(), x: ti.template(), n: ti.i32, partial: ti.template(),
+                 s: ti.template()):
+    _update_step(w, x, n, partial, s)
 
 
 @ti.func
@@ -993,13 +1013,8 @@ def _bicg_direction_pair(w: ti.template(), partial: ti.template(), s: ti.templat
                          w2: ti.template(), partial2: ti.template(), s2: ti.template(),
                          n: ti.i32):
     """:func:`_bicg_direction` of two solves in one launch."""
-    blocked_dot(w.r0, w.r, n, partial, s, RHO)
-    blocked_dot(w2.r0, w2.r, n, partial2, s2, RHO)
-    _bicg_beta(s)
-    _bicg_beta(s2)
-    for i in range(n):
-        _direction_row(i, w, s, True)
-        _direction_row(i, w2, s2, True)
+    _direction_step(w, n, partial, s, True)
+    _direction_step(w2, n, partial2, s2, True)
 
 
 @ti.kernel
@@ -1007,13 +1022,8 @@ def _bicg_half_pair(w: ti.template(), partial: ti.template(), s: ti.template(),
                     w2: ti.template(), partial2: ti.template(), s2: ti.template(),
                     n: ti.i32):
     """:func:`_bicg_half` of two solves in one launch."""
-    blocked_dot(w.r0, w.v, n, partial, s, R0V)
-    blocked_dot(w2.r0, w2.v, n, partial2, s2, R0V)
-    _bicg_alpha(s)
-    _bicg_alpha(s2)
-    for i in range(n):
-        _half_row(i, w, s, True)
-        _half_row(i, w2, s2, True)
+    _half_step(w, n, partial, s, True)
+    _half_step(w2, n, partial2, s2, True)
 
 
 @ti.kernel
@@ -1021,17 +1031,8 @@ def _bicg_update_pair(w: ti.template(), x: ti.template(), partial: ti.template()
                       s: ti.template(), w2: ti.template(), x2: ti.template(),
                       partial2: ti.template(), s2: ti.template(), n: ti.i32):
     """:func:`_bicg_update` of two solves in one launch."""
-    blocked_dot(w.t, w.sv, n, partial, s, TS)
-    blocked_dot(w.t, w.t, n, partial, s, TT)
-    blocked_dot(w2.t, w2.sv, n, partial2, s2, TS)
-    blocked_dot(w2.t, w2.t, n, partial2, s2, TT)
-    _bicg_omega(s)
-    _bicg_omega(s2)
-    for i in range(n):
-        _update_row(i, w, x, s)
-        _update_row(i, w2, x2, s2)
-    blocked_dot(w.r, w.r, n, partial, s, RR)
-    blocked_dot(w2.r, w2.r, n, partial2, s2, RR)
+    _update_step(w, x, n, partial, s)
+    _update_step(w2, x2, n, partial2, s2)
 
 
 def _on_one_table(A: SlotMatrix, B: SlotMatrix) -> bool:
