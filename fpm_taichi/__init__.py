@@ -24,7 +24,7 @@ first object you build start the default one, CPU and float64).
 
 from .engine.runtime import RuntimeNotAvailable, cuda_available, current, init
 
-__version__ = "0.32.0"
+__version__ = "0.33.0"
 
 _LAZY = {
     # the engine: particles, neighbours, least-squares operators, solvers

@@ -51,6 +51,8 @@ def _run(*args, timeout=300):
     (["run", "laplace", "--set", "sort_every=-2"],
      "Numerics.sort_every must be None (automatic) or an integer >= 0; got -2"),
     (["run", "laplace", "--set", "dt_max=x"], "--set dt_max takes a number or none"),
+    (["energy", "no/such/run"], "no/such/run holds no frames"),
+    (["energy", "no/such/run", "--from", "1", "--to", "0.5"], "--to (0.5) is before --from"),
 ])
 def test_bad_arguments_give_one_clear_line(capsys, args, message):
     try:
@@ -201,6 +203,14 @@ def test_run_rising_bubble_short(tmp_path, capsys):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["steps"] == 2 and set(summary["errors"]) == set(summary["reference"])
     assert list((tmp_path / "png").glob("*.png"))
+    # the energy budget of its two frames (t = 0 and the end)
+    assert main(["energy", str(tmp_path), "--csv", str(tmp_path / "energy.csv"),
+                 "--table", str(tmp_path / "energy.md")]) == 0
+    out = capsys.readouterr().out
+    assert "2 frames; largest |R|" in out
+    rows = (tmp_path / "energy.csv").read_text().splitlines()
+    assert rows[0].startswith("step,t,kinetic,surface,gravity_power,dissipation")
+    assert len(rows) == 3 and (tmp_path / "energy.md").read_text().startswith("| step |")
 
 
 def test_bench_step_writes_json_table_and_figure(tmp_path, capsys):

@@ -141,18 +141,27 @@ def test_measures_of_the_initial_bubble():
     assert 0.995 < state["circularity"] <= 1.0
 
 
-def test_short_run_rises_like_the_reference(tmp_path):
-    """dx = 1/24 to t = 0.5 (20 steps of 0.025; the benchmark's fluids): the bubble
-    rises, its rise velocity at t = 0.5 is near the reference's, its area is kept and
-    it is still nearly round; series.csv and summary.json are written.  Measured: V_c
-    -8.7 % and the rise -12.5 % against the reference (at dx = 1/40 and 1/80 in the
-    validation V_c(0.5) is -5.8 % and -2.6 %), area change 0.89 %, circularity 0.998
-    (0.9996 in the reference)."""
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    """dx = 1/24 to t = 0.5 (20 steps of 0.025; the benchmark's fluids), a frame at
+    every step: (its directory, its summary)."""
+    from fpm_taichi.studies.bubble_study import run_bubble
+
+    out = tmp_path_factory.mktemp("short_bubble")
+    return out, run_bubble(1 / 24, out, t_end=0.5, frame_every=1, progress=False)
+
+
+def test_short_run_rises_like_the_reference(short_run):
+    """The bubble rises, its rise velocity at t = 0.5 is near the reference's, its area
+    is kept and it is still nearly round; series.csv and summary.json are written.
+    Measured: V_c -8.7 % and the rise -12.5 % against the reference (at dx = 1/40 and
+    1/80 in the validation V_c(0.5) is -5.8 % and -2.6 %), area change 0.89 %,
+    circularity 0.998 (0.9996 in the reference)."""
     import json
 
-    from fpm_taichi.studies.bubble_study import reference_series, run_bubble
+    from fpm_taichi.studies.bubble_study import reference_series
 
-    s = run_bubble(1 / 24, tmp_path, t_end=0.5, progress=False)
+    tmp_path, s = short_run
     series = np.loadtxt(tmp_path / "series.csv", delimiter=",", skiprows=1)
     assert series.shape == (s["steps"] + 1, 6)  # step, t, y_c, V_c, circularity, area
     assert np.array_equal(series[:, 0], np.arange(s["steps"] + 1))
@@ -166,6 +175,22 @@ def test_short_run_rises_like_the_reference(tmp_path):
     assert v_c[-1] == pytest.approx(np.interp(0.5, ref["t"], ref["V_c"]), rel=0.12)
     assert s["area_change"] < 0.015
     assert s["min_circularity"] > 0.99
+
+
+def test_short_run_keeps_its_energy_budget(short_run):
+    """The work of gravity goes into kinetic energy and viscous dissipation
+    (fpm_taichi.studies.energy_budget): from t = 0.2, when the flow has started (before,
+    the step's gravity work lags the frames' by (dt / 2) dP_g/dt: -70 % at the first
+    step), the residual stays within 5 % of the work rate (measured: -2.4 % to +3.4 %),
+    and the viscous dissipation is a fifth to a third of it."""
+    from fpm_taichi.studies.energy_budget import budget
+
+    rows = budget(short_run[0], t_from=0.2 - 1e-9)
+    assert len(rows) == 13
+    for r in rows:
+        assert abs(r["relative_residual"]) < 0.05, r
+        assert 0.15 < r["dissipation"] / r["gravity_power"] < 0.35, r
+    assert all(b["kinetic"] > a["kinetic"] for a, b in zip(rows, rows[1:]))
 
 
 @pytest.mark.slow

@@ -1,6 +1,6 @@
 """Command line for flows: ``run laplace``, ``run rayleigh-taylor``, ``run
 rising-bubble``, ``run lid-driven-cavity``, ``run scene FILE.toml``, ``render DIR``,
-``export DIR --vtk``, ``validate laplace-sweep``, ``validate rt-growth``, ``validate rising-bubble``,
+``export DIR --vtk``, ``energy DIR``, ``validate laplace-sweep``, ``validate rt-growth``, ``validate rising-bubble``,
 ``validate curvature``, ``validate channel``, ``validate oscillating-drop`` and ``stress``
 (registered by :mod:`fpm_taichi.cli.main`)."""
 
@@ -114,6 +114,22 @@ def add_commands(commands):
                         help="VTK point data (DIR/vtk/frame_*.vtu) and the time series "
                              "DIR/vtk/run.pvd for ParaView")
     export.set_defaults(kind=None)
+
+    energy = commands.add_parser(
+        "energy", help="the energy budget of a run's frames",
+        description="Kinetic and surface energy, the work rate of gravity, the viscous "
+                    "dissipation and the residual R = P_g - D - dK/dt - dE_s/dt at "
+                    "every frame of DIR (no solver is run; "
+                    "fpm_taichi.studies.energy_budget).")
+    energy.add_argument("dir", type=Path, help="run directory")
+    energy.add_argument("--from", dest="t_from", type=float, default=0.0,
+                        help="first time to take (default 0)")
+    energy.add_argument("--to", dest="t_to", type=float, default=float("inf"),
+                        help="last time to take (default: the last frame)")
+    energy.add_argument("--csv", type=Path, default=None, help="write the rows to this CSV")
+    energy.add_argument("--table", type=Path, default=None,
+                        help="write the Markdown table to this file")
+    energy.set_defaults(kind=None)
 
     validate = commands.add_parser("validate", help="validation studies of flows")
     vkinds = validate.add_subparsers(dest="kind", required=True, metavar="STUDY")
@@ -541,6 +557,28 @@ def export_command(args):
     return 0
 
 
+def energy_command(args):
+    from ..io.output import DiagnosticsWriter
+    from ..studies.energy_budget import budget, table
+
+    if args.t_to < args.t_from:
+        raise ValueError(f"--to ({args.t_to}) is before --from ({args.t_from})")
+    rows = budget(args.dir, args.t_from, args.t_to)
+    text = table(rows)
+    print(text)
+    worst = max(rows, key=lambda r: abs(r["residual"]))
+    print(f"{len(rows)} frames; largest |R| {abs(worst['residual']):.4g} at t = "
+          f"{worst['t']:.4f} ({worst['relative_residual']:+.2%} of max(P_g, D))")
+    if args.table:
+        args.table.write_text(text + "\n")
+    if args.csv:
+        writer = DiagnosticsWriter(args.csv)
+        for r in rows:
+            writer.write(r)
+        writer.close()
+    return 0
+
+
 def laplace_sweep_command(args):
     from ..studies.laplace_study import figure, sweep, table
 
@@ -736,6 +774,7 @@ HANDLERS = {("run", "laplace"): run_laplace_command, ("run", "scene"): run_scene
             ("run", "rayleigh-taylor"): run_rayleigh_taylor_command,
             ("run", "lid-driven-cavity"): run_cavity_command,
             ("render", None): render_command, ("export", None): export_command,
+            ("energy", None): energy_command,
             ("validate", "laplace-sweep"): laplace_sweep_command,
             ("validate", "rt-growth"): rt_growth_command,
             ("validate", "curvature"): curvature_command,
