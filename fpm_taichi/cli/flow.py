@@ -563,7 +563,11 @@ def energy_command(args):
 
     if args.t_to < args.t_from:
         raise ValueError(f"--to ({args.t_to}) is before --from ({args.t_from})")
-    rows = budget(args.dir, args.t_from, args.t_to)
+    def progress(k, n):
+        if k % 10 == 0 or k == n:
+            print(f"[energy] frame {k}/{n}", file=sys.stderr, flush=True)
+
+    rows = budget(args.dir, args.t_from, args.t_to, progress)
     text = table(rows)
     print(text)
     worst = max(rows, key=lambda r: abs(r["residual"]))

@@ -168,23 +168,29 @@ def residuals(rows: list[dict]) -> list[dict]:
 
 def budget(run_dir, t_from: float = 0.0, t_to: float = math.inf,
            progress=None) -> list[dict]:
-    """The budget (module doc) over the frames of ``run_dir`` with t_from <= t <= t_to;
-    ``progress(k, n)`` is called after each frame if given."""
+    """The budget (module doc) over the frames of ``run_dir`` with t_from <= t <= t_to
+    (only those are read whole); ``progress(k, n)`` is called after each of the n."""
     paths = list_frames(run_dir)
     if not paths:
         raise ValueError(f"{run_dir} holds no frames (frames/frame_*.npz)")
+    chosen = [path for path in paths if t_from <= _frame_time(path) <= t_to]
     rows = []
-    for k, path in enumerate(paths):
+    for k, path in enumerate(chosen):
         frame = read_frame(path)
         if k == 0 and frame["meta"]["scene"].get("wall_velocity"):
             raise ValueError("the energy budget does not count the work of moving walls; "
                              f"the scene of {run_dir} has wall_velocity "
                              f"{frame['meta']['scene']['wall_velocity']}")
-        if t_from <= frame["t"] <= t_to:
-            rows.append(frame_energies(frame))
+        rows.append(frame_energies(frame))
         if progress:
-            progress(k + 1, len(paths))
+            progress(k + 1, len(chosen))
     return residuals(rows)
+
+
+def _frame_time(path) -> float:
+    """A frame's t, without reading its particles."""
+    with np.load(path) as data:
+        return float(data["t"])
 
 
 def table(rows: list[dict]) -> str:
