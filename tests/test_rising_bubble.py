@@ -181,7 +181,7 @@ def test_short_run_keeps_its_energy_budget(short_run):
     """The work of gravity goes into kinetic energy and viscous dissipation
     (fpm_taichi.studies.energy_budget): from t = 0.2, when the flow has started (before,
     the step's gravity work lags the frames' by (dt / 2) dP_g/dt: -70 % at the first
-    step), the residual stays within 5 % of the work rate (measured: -2.4 % to +3.4 %),
+    step), the residual stays within 5 % of the work rate (measured: -3.9 % to +3.4 %),
     and the viscous dissipation is a fifth to a third of it."""
     from fpm_taichi.studies.energy_budget import budget
 
